@@ -1,0 +1,38 @@
+# pmx: every target that needs the environment creates it first (a fresh clone needs no manual step).
+PY      ?= python3.11
+VENV    ?= .venv
+PYTHON  := $(VENV)/bin/python
+STAMP   := $(VENV)/.pmx-installed
+export PYTHONUNBUFFERED := 1
+
+.PHONY: setup test test-fast bench bench-gpu train-policy train-estimator assets clean-venv
+
+$(STAMP): pyproject.toml
+	@test -x $(PYTHON) || $(PY) -m venv $(VENV) || python3 -m venv $(VENV)
+	$(PYTHON) -m pip install -q --upgrade pip
+	$(PYTHON) -m pip install -q -e ".[dev]"
+	$(PYTHON) -m pmx.sim.assets build
+	@touch $(STAMP)
+
+setup: $(STAMP)
+
+assets: $(STAMP)
+	$(PYTHON) -m pmx.sim.assets build
+
+test: $(STAMP)
+	$(PYTHON) -m pytest -q --timeout=900 tests
+
+test-fast: $(STAMP)
+	$(PYTHON) -m pytest -q -m "not slow" tests
+
+bench: $(STAMP)
+	$(PYTHON) -m bench.env_throughput --envs 16 64 --steps 20
+
+train-policy: $(STAMP)
+	$(PYTHON) -m pmx.train_policy --policy psp --num-envs 64 --iterations 20 --out runs/default_psp
+
+train-estimator: $(STAMP)
+	$(PYTHON) -m pmx.estimator.train --out runs/default_estimator
+
+clean-venv:
+	rm -rf $(VENV)

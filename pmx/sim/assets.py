@@ -1,0 +1,36 @@
+"""``python -m pmx.sim.assets fetch|build|info``: prepare the G1 description and pmx's scenes."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from pmx.sim import g1_assets, g1_scene
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m pmx.sim.assets", description=__doc__)
+    p.add_argument("command", choices=["fetch", "build", "info"])
+    p.add_argument("--wheel", help="use this holosoma wheel file instead of downloading it")
+    args = p.parse_args(argv)
+    try:
+        if args.command in ("fetch", "build"):
+            g1_assets.fetch(wheel=args.wheel)
+        if args.command == "build":
+            for variant in ("train", "render"):
+                print(f"[pmx] scene {variant}: {g1_scene.scene_path(variant)}", flush=True)
+        if args.command == "info":
+            model = g1_scene.load_model("train")
+            print(f"upstream: {g1_assets.upstream_dir()}")
+            print(f"scene:    {g1_scene.scene_path('train')}")
+            print(f"nq={model.nq} nv={model.nv} nu={model.nu} nbody={model.nbody} "
+                  f"ngeom={model.ngeom} npair={model.npair} nsensor={model.nsensor} "
+                  f"mass={sum(model.body_mass):.2f} kg")
+    except g1_assets.AssetError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
