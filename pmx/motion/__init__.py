@@ -1,0 +1,20 @@
+"""pmx motion library: the ``Motion`` reference, its npz file, readers, resampling, FK, contacts.
+
+    from pmx import motion
+    m = motion.load_motion("clip.csv", fps=60, target_fps=50)   # or a .npz
+    m.save("clip.npz")
+    d = motion.default_motion()                                  # bundled synthetic default
+"""
+
+from pmx.motion.build import motion_from_trajectory, resample_motion, root_trajectory
+from pmx.motion.contacts import ContactConfig, derive_contacts
+from pmx.motion.format import Motion, MotionFileError, load, save
+from pmx.motion.readers import load_motion, read_unitree_csv
+from pmx.motion.stats import motion_summary
+from pmx.motion.synthetic import default_motion
+
+__all__ = [
+    "ContactConfig", "Motion", "MotionFileError", "default_motion", "derive_contacts", "load",
+    "load_motion", "motion_from_trajectory", "motion_summary", "read_unitree_csv", "resample_motion",
+    "root_trajectory", "save",
+]

@@ -1,0 +1,99 @@
+"""Command line of the motion library (thin: parses arguments, calls library functions).
+
+    python -m pmx.motion info FILE [--json] [--input-fps F]
+    python -m pmx.motion convert IN --out OUT.npz [--fps 50] [--input-fps 60]
+    python -m pmx.motion default --out OUT.npz [--duration 6] [--fps 50]
+
+A file that cannot be read prints ``error: <file>: <problem>`` and exits with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from pmx.motion import readers, resample, stats, synthetic
+from pmx.motion.format import MotionFileError
+
+
+def _print_summary(s: dict) -> None:
+    o = s["pressure_offset"]
+    lim = s["joint_limit_violations"]
+    lines = [
+        f"frames            {s['frames']}",
+        f"fps               {s['fps']:g}",
+        f"duration          {s['duration_s']:.3f} s",
+        f"joints            {s['joints']}",
+        f"contact fraction  left {s['contact_fraction']['left']:.3f}  right {s['contact_fraction']['right']:.3f}",
+        f"airborne fraction {s['airborne_fraction']:.3f}",
+        f"pressure offset   mean {o['mean']:.3f}  min {o['min']:.3f}  max {o['max']:.3f}",
+        f"  regimes         double {o['double_support']:.3f}  left {o['single_left']:.3f}  "
+        f"right {o['single_right']:.3f}  airborne {o['airborne']:.3f}",
+        f"joint limits      {lim['count']} frame-joints outside; worst {lim['worst_joint']} "
+        f"margin {lim['worst_margin_rad']:+.4f} rad (frame {lim['worst_frame']})",
+        f"lowest foot       {s['lowest_foot_height_m']:+.4f} m",
+        f"pressure source   {s['pressure_source']}",
+        f"source format     {s['source_format']}",
+    ]
+    print("\n".join(lines))
+
+
+def cmd_info(args) -> int:
+    motion = readers.load_motion(args.file, fps=args.input_fps)
+    summary = stats.motion_summary(motion)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        _print_summary(summary)
+    return 0
+
+
+def cmd_convert(args) -> int:
+    motion = readers.load_motion(args.input, fps=args.input_fps, target_fps=args.fps)
+    path = motion.save(args.out)
+    print(f"wrote {path}: {motion.num_frames} frames at {motion.fps:g} fps "
+          f"(pressure {motion.metadata.get('pressure_source', 'unknown')})")
+    return 0
+
+
+def cmd_default(args) -> int:
+    motion = synthetic.default_motion(duration=args.duration, fps=args.fps)
+    path = motion.save(args.out)
+    print(f"wrote {path}: {motion.num_frames} frames at {motion.fps:g} fps")
+    return 0
+
+
+def make_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m pmx.motion", description=__doc__.split("\n")[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    info = sub.add_parser("info", help="summary statistics of a motion file")
+    info.add_argument("file")
+    info.add_argument("--json", action="store_true", help="print JSON")
+    info.add_argument("--input-fps", type=float, default=None, help="frame rate of a .csv input")
+    info.set_defaults(func=cmd_info)
+    conv = sub.add_parser("convert", help="convert (and resample) a .csv / .npz motion to a pmx npz")
+    conv.add_argument("input")
+    conv.add_argument("--out", required=True)
+    conv.add_argument("--fps", type=float, default=resample.CONTROL_FPS, help="output frame rate (default 50)")
+    conv.add_argument("--input-fps", type=float, default=None, help="frame rate of a .csv input")
+    conv.set_defaults(func=cmd_convert)
+    dflt = sub.add_parser("default", help="write pmx's synthetic default motion")
+    dflt.add_argument("--out", required=True)
+    dflt.add_argument("--duration", type=float, default=6.0)
+    dflt.add_argument("--fps", type=float, default=resample.CONTROL_FPS)
+    dflt.set_defaults(func=cmd_default)
+    return p
+
+
+def main(argv=None) -> int:
+    args = make_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except MotionFileError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

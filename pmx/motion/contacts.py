@@ -1,0 +1,89 @@
+"""Foot contacts and the pressure offset of a motion that has no measured pressure.
+
+Contact of a foot at frame t: its lowest sole point (lowest sole-sphere centre minus the sphere
+radius) is at most ``height_threshold`` above the *ground height*, AND the horizontal speed of that
+lowest sphere is at most ``speed_threshold``. The ground height is the lowest sole point over the
+whole clip (both feet), not z = 0: retargeted clips are often not ground-calibrated for pmx's sole
+spheres (a clip floating 2 cm or sunk 1 cm would otherwise lose or gain every contact). Its value is
+recorded in the metadata.
+
+Loads: double support splits the body weight by the whole-body CoM (MuJoCo ``subtree_com`` of the
+root) projected, in the ground plane, onto the segment from the left sole centre to the right sole
+centre: the right foot carries the fraction ``s`` (clipped to [0.01, 0.99]), the left ``1 - s``.
+Single support puts all the load on the contact foot, flight none. The offset is always
+``pmx.pressure.pressure_offset(phi_left, phi_right)`` of these loads: ~0 left only, ~1 right only,
+(0, 1) both, 2 airborne.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from pmx import pressure
+from pmx.motion import kinematics
+
+
+@dataclasses.dataclass(frozen=True)
+class ContactConfig:
+    height_threshold: float = 0.03   # m above the clip's ground height
+    speed_threshold: float = 0.35    # m/s, horizontal speed of the lowest sole sphere
+    share_clip: tuple[float, float] = (0.01, 0.99)
+
+
+def foot_contact_from_soles(sole_pos_w, fps: float, cfg: ContactConfig = ContactConfig()):
+    """(T, 2) bool contacts [left, right] from sole-sphere centres (T, 2, 4, 3), and the ground height."""
+    sole = np.asarray(sole_pos_w, dtype=np.float64)
+    bottom = kinematics.sole_bottom_height(sole)          # (T, 2)
+    ground = float(bottom.min())
+    speed = np.linalg.norm(kinematics.linear_velocity(sole[..., :2], fps), axis=-1)  # (T, 2, 4)
+    lowest = np.argmin(sole[..., 2], axis=-1)              # (T, 2)
+    lowest_speed = np.take_along_axis(speed, lowest[..., None], axis=-1)[..., 0]
+    contact = (bottom - ground <= cfg.height_threshold) & (lowest_speed <= cfg.speed_threshold)
+    return contact, ground
+
+
+def right_share_from_com(com_w, sole_pos_w, clip=(0.01, 0.99)) -> np.ndarray:
+    """(T,) right foot's share of the load: CoM projected onto left -> right sole centres (xy)."""
+    com = np.asarray(com_w, dtype=np.float64)[..., :2]
+    centre = np.asarray(sole_pos_w, dtype=np.float64)[..., :2].mean(axis=-2)  # (T, 2, 2)
+    left, right = centre[..., 0, :], centre[..., 1, :]
+    seg = right - left
+    s = np.sum((com - left) * seg, axis=-1) / np.maximum(np.sum(seg * seg, axis=-1), 1e-12)
+    return np.clip(s, clip[0], clip[1])
+
+
+def loads_from_contacts(foot_contact, right_share):
+    """Per-foot loads (phi_left, phi_right) in body weights from contacts and the double-support split."""
+    c = np.asarray(foot_contact, dtype=bool)
+    s = np.asarray(right_share, dtype=np.float64)
+    both = c[..., 0] & c[..., 1]
+    phi_l = np.where(both, 1.0 - s, c[..., 0].astype(float))
+    phi_r = np.where(both, s, c[..., 1].astype(float))
+    return phi_l, phi_r
+
+
+def derive_contacts(sole_pos_w, com_w, fps: float, cfg: ContactConfig = ContactConfig(),
+                    foot_contact=None):
+    """Contacts, pressure offset and the metadata that documents them.
+
+    ``foot_contact`` (T, 2), when given, is used instead of the geometric contacts (the offset is then
+    derived from it). Returns ``(foot_contact (T,2) bool, pressure_offset (T,) float32, metadata)``.
+    """
+    contact, ground = foot_contact_from_soles(sole_pos_w, fps, cfg)
+    if foot_contact is not None:
+        contact = np.asarray(foot_contact, dtype=bool)
+    share = right_share_from_com(com_w, sole_pos_w, cfg.share_clip)
+    phi_l, phi_r = loads_from_contacts(contact, share)
+    offset = pressure.pressure_offset(phi_l, phi_r).astype(np.float32)
+    meta = {
+        "pressure_source": "geometry",
+        "contact_height_threshold_m": cfg.height_threshold,
+        "contact_speed_threshold_mps": cfg.speed_threshold,
+        "contact_ground_height_m": ground,
+        "contact_ground_reference": "lowest sole point over the clip",
+        "double_support_split": "CoM (subtree_com of root) projected on left->right sole centres, "
+                                f"clipped to [{cfg.share_clip[0]}, {cfg.share_clip[1]}]",
+    }
+    return contact, offset, meta
