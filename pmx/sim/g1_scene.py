@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
 from pathlib import Path
 
 import mujoco
@@ -199,14 +200,18 @@ def default_qpos(model: mujoco.MjModel) -> np.ndarray:
 def _fingerprint(variant: str, cfg: SceneConfig) -> str:
     payload = json.dumps({"builder": BUILDER_VERSION, "variant": variant, "cfg": dataclasses.asdict(cfg),
                           "upstream": g1_assets.SHA256, "mujoco": mujoco.__version__,
-                          "source": str(g1_assets.upstream_dir())}, sort_keys=True)
+                          "source": os.environ.get("PMX_G1_DIR", "")}, sort_keys=True)
     consts = Path(g1.__file__).read_bytes() + Path(__file__).read_bytes()
     return hashlib.sha256(payload.encode() + consts).hexdigest()[:16]
 
 
 def scene_path(variant: str = "train", cfg: SceneConfig = SceneConfig(),
                out_dir: Path | None = None) -> Path:
-    """Path of the generated scene XML, building it first when missing or stale."""
+    """Path of the generated scene XML, building it first when missing or stale.
+
+    The fingerprint covers the builder code, its settings, the pinned upstream hash and the mujoco
+    version, so a generated physics-only scene can be used (e.g. carried to a GPU machine) where the
+    upstream description itself is absent."""
     out_dir = Path(out_dir) if out_dir is not None else GENERATED_DIR
     suffix = "" if cfg == SceneConfig() else "_" + _fingerprint(variant, cfg)[:8]
     path = out_dir / f"g1_{variant}{suffix}.xml"

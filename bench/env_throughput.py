@@ -1,0 +1,115 @@
+"""Throughput of the G1 tracking environment vs raw physics of the same scene (a benchmark, not a test).
+
+    python -m bench.env_throughput --envs 1024 4096 8192 --steps 100 [--json OUT]
+
+For each environment count it measures, in one process on one device:
+  * raw physics: ``vmap`` of 4 ``mjx.step`` substeps (one 50 Hz control step) inside ``scan``, PD
+    targets held at the default pose - the scene's own physics and nothing else;
+  * the full environment: ``VecTrackingEnv.step`` (pushes, physics, observations with noise,
+    rewards incl. the pressure term, terminations, auto-reset with reference-state initialisation,
+    per-world randomised models) inside ``scan``, small random actions;
+and prints env-steps/s (control steps x worlds per second), physics steps/s, the ratio and the
+jit compile time of each program.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from mujoco import mjx
+
+from pmx.motion import default_motion, load_motion
+from pmx.sim import config as env_config
+from pmx.sim.tracking_env import TrackingEnv, VecTrackingEnv
+
+
+def _time(fn, *args):
+    t0 = time.perf_counter()
+    out = fn(*args)
+    jax.block_until_ready(out)
+    return time.perf_counter() - t0, out
+
+
+def bench_raw(env: TrackingEnv, n: int, steps: int):
+    m = env.mj_model
+    model = env.mjx_model
+    qpos0 = jnp.asarray(m.key_qpos[0])
+    ctrl0 = jnp.asarray(m.key_ctrl[0])
+    data = jax.vmap(lambda _: mjx.make_data(model).replace(qpos=qpos0, ctrl=ctrl0))(jnp.arange(n))
+
+    def control_step(d, _):
+        d = jax.vmap(lambda x: jax.lax.fori_loop(0, env.n_substeps, lambda _, y: mjx.step(model, y), x))(d)
+        return d, None
+
+    run = jax.jit(lambda d: jax.lax.scan(control_step, d, None, length=steps)[0])
+    compile_s, out = _time(run, data)
+    run_s, out = _time(run, data)
+    finite = bool(jnp.isfinite(out.qpos).all())
+    return compile_s, run_s, finite
+
+
+def bench_env(env: TrackingEnv, n: int, steps: int):
+    venv = VecTrackingEnv(env, n, jax.random.PRNGKey(1))
+    params = env.initial_params()
+    state = jax.jit(venv.reset)(jax.random.PRNGKey(0), params)
+
+    def body(carry, _):
+        s, key = carry
+        key, k = jax.random.split(key)
+        a = 0.1 * jax.random.normal(k, (n, env.action_size))
+        s = venv.step(s, a, params)
+        return (s, key), (s.done, s.info["nan_reset"])
+
+    run = jax.jit(lambda s, k: jax.lax.scan(body, (s, k), None, length=steps))
+    compile_s, _ = _time(run, state, jax.random.PRNGKey(2))
+    run_s, (carry, (done, nan)) = _time(run, state, jax.random.PRNGKey(3))
+    return compile_s, run_s, float(jnp.mean(done)), float(jnp.sum(nan))
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--envs", type=int, nargs="+", default=[1024, 4096, 8192])
+    p.add_argument("--steps", type=int, default=100, help="control steps per timed rollout")
+    p.add_argument("--motion", help="motion file (default: pmx's bundled synthetic motion)")
+    p.add_argument("--policy", choices=["psp", "beyondmimic"], default="psp")
+    p.add_argument("--skip-raw", action="store_true")
+    p.add_argument("--json", help="write the results here")
+    args = p.parse_args(argv)
+
+    motion = load_motion(args.motion, target_fps=50) if args.motion else default_motion()
+    cfg = env_config.psp() if args.policy == "psp" else env_config.beyondmimic()
+    env = TrackingEnv(motion, cfg)
+    dev = jax.devices()[0]
+    print(f"device: {dev.device_kind} ({dev.platform}), jax {jax.__version__}, host {platform.node()}")
+    print(f"scene: nv={env.mj_model.nv} contact pairs={env.mj_model.npair} "
+          f"iterations={env.mj_model.opt.iterations}/{env.mj_model.opt.ls_iterations} dt={env.mj_model.opt.timestep}")
+    rows = []
+    header = f"{'envs':>6} | {'raw env-steps/s':>15} | {'env env-steps/s':>15} | {'ratio':>5} | {'phys steps/s':>12} | {'compile raw/env s':>17} | done/nan"
+    print(header)
+    print("-" * len(header))
+    for n in args.envs:
+        row = {"envs": n, "steps": args.steps}
+        if not args.skip_raw:
+            c, t, finite = bench_raw(env, n, args.steps)
+            row.update(raw_compile_s=c, raw_env_steps_per_s=n * args.steps / t, raw_finite=finite)
+        c, t, done_frac, nans = bench_env(env, n, args.steps)
+        row.update(env_compile_s=c, env_steps_per_s=n * args.steps / t, done_fraction=done_frac, nan_resets=nans)
+        raw = row.get("raw_env_steps_per_s", float("nan"))
+        row["ratio"] = row["env_steps_per_s"] / raw if raw == raw else None
+        rows.append(row)
+        print(f"{n:>6} | {raw:>15,.0f} | {row['env_steps_per_s']:>15,.0f} | {row['ratio'] or float('nan'):>5.2f} | "
+              f"{raw * env.n_substeps:>12,.0f} | {row.get('raw_compile_s', float('nan')):>7.1f} / {c:>7.1f} | "
+              f"{done_frac:.3f}/{nans:.0f}", flush=True)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"device": dev.device_kind, "jax": jax.__version__, "rows": rows}, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,130 @@
+"""The motion command: the reference motion as device arrays, its per-frame lookup, and
+BeyondMimic's adaptive start sampling (failure statistics per 1-s bin of the motion).
+
+Everything here is a pure function over small pytrees. The task parameters that the trainer owns
+and may change between iterations (the pressure reference o_ref and the sampling statistics) live
+in ``TaskParams``, passed to ``reset``/``step`` from outside the environment.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from pmx.sim.config import SamplingConfig
+
+
+@struct.dataclass
+class MotionRef:
+    """A motion at the control rate, on device. Shapes: T frames, J=29 joints, B bodies."""
+    joint_pos: jax.Array        # (T, J)
+    joint_vel: jax.Array        # (T, J)
+    body_pos_w: jax.Array       # (T, B, 3)
+    body_quat_w: jax.Array      # (T, B, 4) w x y z
+    body_lin_vel_w: jax.Array   # (T, B, 3)
+    body_ang_vel_w: jax.Array   # (T, B, 3)
+    root_pos_w: jax.Array       # (T, 3)   free-joint position (pelvis)
+    root_quat_w: jax.Array      # (T, 4)
+    root_lin_vel_w: jax.Array   # (T, 3)
+    root_ang_vel_w: jax.Array   # (T, 3)
+    pressure_offset: jax.Array  # (T,)  the human o_ref(t) from the motion file
+    foot_contact: jax.Array     # (T, 2) human contact labels [left, right]
+
+    @property
+    def num_frames(self) -> int:
+        return self.joint_pos.shape[0]
+
+
+@struct.dataclass
+class Frame:
+    """One reference frame (the same fields as MotionRef without the time axis)."""
+    joint_pos: jax.Array
+    joint_vel: jax.Array
+    body_pos_w: jax.Array
+    body_quat_w: jax.Array
+    body_lin_vel_w: jax.Array
+    body_ang_vel_w: jax.Array
+    root_pos_w: jax.Array
+    root_quat_w: jax.Array
+    root_lin_vel_w: jax.Array
+    root_ang_vel_w: jax.Array
+    pressure_offset: jax.Array
+    foot_contact: jax.Array
+
+
+@struct.dataclass
+class TaskParams:
+    """Per-motion tables shared by all environments and owned by the trainer."""
+    o_ref: jax.Array            # (T,) pressure reference the reward compares against
+    bin_failed: jax.Array       # (n_bins,) smoothed failure statistics for adaptive sampling
+
+
+def frame_at(ref: MotionRef, t) -> Frame:
+    t = jnp.clip(t, 0, ref.num_frames - 1)
+    return Frame(*(getattr(ref, f.name)[t] for f in Frame.__dataclass_fields__.values()))
+
+
+def num_bins(num_frames: int, fps: float, cfg: SamplingConfig) -> int:
+    return max(1, int(np.ceil(num_frames / (cfg.bin_seconds * fps))))
+
+
+def initial_task_params(ref: MotionRef, fps: float, cfg: SamplingConfig) -> TaskParams:
+    return TaskParams(o_ref=jnp.asarray(ref.pressure_offset, jnp.float32),
+                      bin_failed=jnp.zeros((num_bins(ref.num_frames, fps, cfg),), jnp.float32))
+
+
+def sampling_probabilities(bin_failed: jax.Array, cfg: SamplingConfig) -> jax.Array:
+    """Failure statistics plus a uniform floor, smoothed towards earlier bins, normalised."""
+    n = bin_failed.shape[0]
+    p = bin_failed + cfg.uniform_ratio / n
+    if cfg.kernel_size > 1:
+        # bin i also gets weight from the bins after it (a failure at i makes earlier starts likely)
+        w = cfg.kernel_lambda ** jnp.arange(cfg.kernel_size)
+        padded = jnp.concatenate([p, jnp.full((cfg.kernel_size - 1,), p[-1])])
+        p = sum(w[k] * padded[k:k + n] for k in range(cfg.kernel_size)) / jnp.sum(w)
+    if not cfg.enabled:
+        p = jnp.ones_like(p)
+    return p / jnp.sum(p)
+
+
+def sample_start_frame(rng: jax.Array, bin_failed: jax.Array, num_frames: int, fps: float,
+                       cfg: SamplingConfig) -> jax.Array:
+    """A start frame: a bin by the adaptive probabilities, then uniform inside the bin."""
+    k_bin, k_in = jax.random.split(rng)
+    probs = sampling_probabilities(bin_failed, cfg)
+    b = jax.random.choice(k_bin, probs.shape[0], p=probs)
+    frames_per_bin = cfg.bin_seconds * fps
+    lo = jnp.floor(b * frames_per_bin).astype(jnp.int32)
+    hi = jnp.minimum(jnp.floor((b + 1) * frames_per_bin).astype(jnp.int32), num_frames - 1)
+    # the last frame cannot start an episode (nothing left to track)
+    hi = jnp.maximum(jnp.minimum(hi, num_frames - 2), lo)
+    return jax.random.randint(k_in, (), lo, hi + 1)
+
+
+def update_bin_failures(bin_failed: jax.Array, failed: jax.Array, frame: jax.Array, fps: float,
+                        cfg: SamplingConfig) -> jax.Array:
+    """EMA of the failure counts per bin. ``failed`` (N,) bool, ``frame`` (N,) int: the frame at which
+    each environment's episode terminated (only failures count; time-outs do not). One reduction
+    over the environment axis."""
+    n = bin_failed.shape[0]
+    b = jnp.clip((frame / (cfg.bin_seconds * fps)).astype(jnp.int32), 0, n - 1)
+    counts = jax.ops.segment_sum(failed.astype(jnp.float32), b, num_segments=n)
+    return cfg.ema_alpha * counts + (1.0 - cfg.ema_alpha) * bin_failed
+
+
+def motion_ref_from_motion(motion, root_body_index: int = 0) -> MotionRef:
+    """Device arrays of a ``pmx.motion.Motion`` (already at the control rate, bodies in model order)."""
+    f32 = lambda a: jnp.asarray(np.asarray(a), jnp.float32)  # noqa: E731
+    return MotionRef(
+        joint_pos=f32(motion.joint_pos), joint_vel=f32(motion.joint_vel),
+        body_pos_w=f32(motion.body_pos_w), body_quat_w=f32(motion.body_quat_w),
+        body_lin_vel_w=f32(motion.body_lin_vel_w), body_ang_vel_w=f32(motion.body_ang_vel_w),
+        root_pos_w=f32(motion.body_pos_w[:, root_body_index]),
+        root_quat_w=f32(motion.body_quat_w[:, root_body_index]),
+        root_lin_vel_w=f32(motion.body_lin_vel_w[:, root_body_index]),
+        root_ang_vel_w=f32(motion.body_ang_vel_w[:, root_body_index]),
+        pressure_offset=f32(motion.pressure_offset),
+        foot_contact=jnp.asarray(np.asarray(motion.foot_contact), bool),
+    )

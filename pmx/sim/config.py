@@ -1,0 +1,148 @@
+"""Configuration of the G1 tracking task: one frozen dataclass per concern, defaults = BeyondMimic.
+
+Variants are functions returning ``dataclasses.replace(default(), ...)``; configs are static (never
+traced). Reward weights and stds live here only; the term functions read them by name.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import field
+
+from pmx.sim.g1_scene import SceneConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardConfig:
+    # name -> weight; costs return positive magnitudes and take negative weights. Weight 0 = off.
+    weights: dict = field(default_factory=lambda: {
+        "motion_global_anchor_pos": 0.5,
+        "motion_global_anchor_ori": 0.5,
+        "motion_body_pos": 1.0,
+        "motion_body_ori": 1.0,
+        "motion_body_lin_vel": 1.0,
+        "motion_body_ang_vel": 1.0,
+        "action_rate_l2": -0.1,
+        "joint_limit": -10.0,
+        "undesired_contacts": -0.1,
+        "foot_pressure_offset": 0.0,    # PSP's r_p; 0 gives plain BeyondMimic
+    })
+    stds: dict = field(default_factory=lambda: {
+        "motion_global_anchor_pos": 0.3,
+        "motion_global_anchor_ori": 0.4,
+        "motion_body_pos": 0.3,
+        "motion_body_ori": 0.4,
+        "motion_body_lin_vel": 1.0,
+        "motion_body_ang_vel": 3.14,
+        "foot_pressure_offset": 0.4,
+    })
+    scale_by_dt: bool = True             # IsaacLab / mjlab multiply every term by the control dt
+    soft_joint_limit_factor: float = 0.9  # joint_limit penalises leaving 90 % of the range
+    undesired_contact_force: float = 1.0  # N
+
+
+@dataclasses.dataclass(frozen=True)
+class NoiseConfig:
+    """Uniform observation noise half-widths (BeyondMimic)."""
+    enabled: bool = True
+    motion_anchor_pos_b: float = 0.25
+    motion_anchor_ori_b: float = 0.05
+    base_lin_vel: float = 0.5
+    base_ang_vel: float = 0.2
+    joint_pos_rel: float = 0.01
+    joint_vel_rel: float = 0.5
+
+
+@dataclasses.dataclass(frozen=True)
+class ResetConfig:
+    """Reference-state initialisation noise (uniform half-widths)."""
+    pos_xy: float = 0.05
+    pos_z: float = 0.01
+    roll_pitch: float = 0.1
+    yaw: float = 0.2
+    lin_vel_xy: float = 0.5
+    lin_vel_z: float = 0.2
+    ang_vel_roll_pitch: float = 0.52
+    ang_vel_yaw: float = 0.78
+    joint_pos: float = 0.1
+
+
+@dataclasses.dataclass(frozen=True)
+class RandomizationConfig:
+    enabled: bool = True
+    friction: tuple = (0.3, 1.6)
+    joint_default_offset: float = 0.01
+    torso_com_offset: tuple = (0.025, 0.05, 0.05)   # x, y, z half-widths
+    push_interval_s: tuple = (1.0, 3.0)
+    push_lin_vel: tuple = (0.5, 0.5, 0.2)
+    push_ang_vel: tuple = (0.52, 0.52, 0.78)
+
+
+@dataclasses.dataclass(frozen=True)
+class TerminationConfig:
+    anchor_height: float = 0.25          # |z_ref - z_robot| of the anchor body
+    anchor_gravity_z: float = 0.8        # |g_z(ref) - g_z(robot)| of the projected gravity
+    end_effector_height: float = 0.25    # any end effector |z_ref - z_robot|
+    episode_length_s: float = 10.0
+
+
+@dataclasses.dataclass(frozen=True)
+class SamplingConfig:
+    """BeyondMimic's adaptive start sampling over 1-s bins of the motion."""
+    enabled: bool = True
+    bin_seconds: float = 1.0
+    ema_alpha: float = 0.001
+    uniform_ratio: float = 0.1
+    kernel_size: int = 1
+    kernel_lambda: float = 0.8
+
+
+@dataclasses.dataclass(frozen=True)
+class PressureConfig:
+    contact_force: float = 5.0   # N: a foot is in contact (and loads the offset) above this
+    k: float = 2.0               # airborne value of the offset
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    ctrl_dt: float = 0.02
+    scene: SceneConfig = SceneConfig()
+    rewards: RewardConfig = RewardConfig()
+    noise: NoiseConfig = NoiseConfig()
+    reset: ResetConfig = ResetConfig()
+    randomization: RandomizationConfig = RandomizationConfig()
+    terminations: TerminationConfig = TerminationConfig()
+    sampling: SamplingConfig = SamplingConfig()
+    pressure: PressureConfig = PressureConfig()
+    state_estimation: bool = True   # False drops anchor position and base linear velocity (policy)
+
+    @property
+    def n_substeps(self) -> int:
+        n = round(self.ctrl_dt / self.scene.timestep)
+        if abs(n * self.scene.timestep - self.ctrl_dt) > 1e-9:
+            raise ValueError(f"ctrl_dt {self.ctrl_dt} is not a multiple of the physics dt {self.scene.timestep}")
+        return n
+
+
+def default() -> EnvConfig:
+    return EnvConfig()
+
+
+def beyondmimic() -> EnvConfig:
+    """Plain BeyondMimic: pressure weight 0."""
+    return default()
+
+
+def psp(weight: float = 0.5, std: float = 0.4) -> EnvConfig:
+    """PSP: BeyondMimic plus the pressure-offset reward."""
+    base = default()
+    weights = dict(base.rewards.weights, foot_pressure_offset=weight)
+    stds = dict(base.rewards.stds, foot_pressure_offset=std)
+    return dataclasses.replace(base, rewards=dataclasses.replace(base.rewards, weights=weights, stds=stds))
+
+
+def deterministic(cfg: EnvConfig) -> EnvConfig:
+    """No observation noise, reset noise, randomisation or pushes (tests, evaluation baselines)."""
+    zero_reset = ResetConfig(**{f.name: 0.0 for f in dataclasses.fields(ResetConfig)})
+    return dataclasses.replace(cfg, noise=dataclasses.replace(cfg.noise, enabled=False), reset=zero_reset,
+                               randomization=dataclasses.replace(cfg.randomization, enabled=False))

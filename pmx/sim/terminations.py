@@ -1,0 +1,49 @@
+"""Termination terms (booleans), BeyondMimic's definitions. Fall detection in pmx IS this set:
+a fall is any of ``anchor_height``, ``anchor_orientation``, ``end_effector_height`` (and a
+non-finite physics state); ``pmx.eval`` uses the same functions. ``time_out`` is a truncation,
+not a failure."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from pmx import rotations as R
+from pmx.sim.commands import Frame
+from pmx.sim.config import TerminationConfig
+from pmx.sim.quantities import Relative, RobotView
+
+
+def anchor_height(robot: RobotView, ref: Frame, rel: Relative, anchor: int, ee, cfg: TerminationConfig):
+    return jnp.abs(ref.body_pos_w[anchor, 2] - robot.body_pos_w[anchor, 2]) > cfg.anchor_height
+
+
+def anchor_orientation(robot: RobotView, ref: Frame, rel: Relative, anchor: int, ee, cfg: TerminationConfig):
+    g_ref = R.gravity_in_frame(ref.body_quat_w[anchor])
+    g_rob = R.gravity_in_frame(robot.body_quat_w[anchor])
+    return jnp.abs(g_ref[2] - g_rob[2]) > cfg.anchor_gravity_z
+
+
+def end_effector_height(robot: RobotView, ref: Frame, rel: Relative, anchor: int, ee, cfg: TerminationConfig):
+    ee = jnp.asarray(ee)
+    return jnp.any(jnp.abs(rel.body_pos_w[ee, 2] - robot.body_pos_w[ee, 2]) > cfg.end_effector_height)
+
+
+FALL_FNS = {
+    "anchor_height": anchor_height,
+    "anchor_orientation": anchor_orientation,
+    "end_effector_height": end_effector_height,
+}
+
+
+def compute_falls(robot, ref, rel, anchor, ee, cfg: TerminationConfig) -> tuple[jax.Array, dict]:
+    terms = {name: fn(robot, ref, rel, anchor, ee, cfg) for name, fn in FALL_FNS.items()}
+    fell = jnp.zeros((), bool)
+    for v in terms.values():
+        fell = fell | v
+    return fell, {f"termination/{k}": v.astype(jnp.float32) for k, v in terms.items()}
+
+
+def physics_ok(data) -> jax.Array:
+    """False when the physics state went non-finite (the NaN guard)."""
+    return jnp.isfinite(data.qpos).all() & jnp.isfinite(data.qvel).all()

@@ -1,0 +1,269 @@
+"""G1 motion tracking in MJX with foot-pressure sensing (BeyondMimic + PSP's pressure reward).
+
+A pure-functional, Brax-compatible environment: ``reset(model, rng, params)`` and
+``step(model, state, action, params)`` act on ONE world and return ``brax.envs.base.State``;
+``VecTrackingEnv`` vmaps them over N worlds (per-world randomised models). The task parameters
+``params`` (pressure reference o_ref(t) and adaptive-sampling statistics) come from outside, so the
+trainer can update them between iterations.
+
+Action (29,): joint position targets = default (+ per-episode offset) + action_scale * action.
+Observations: ``obs["state"]`` (policy) and ``obs["privileged_state"]`` (critic), term order in
+``pmx.sim.observations``. ``state.info`` keys:
+  rng, frame (motion frame index t), start_frame, step, last_action, joint_offset, push_countdown,
+  o_robot (o_R), o_ref (value used at this step), foot_contact (robot, (2,) bool), truncation,
+  failed (the episode that ended at this step fell), done_frame (its last frame),
+  episode_return (running), completed_return (return of the episode that ended at this step),
+  nan_reset (1 when this world was reset because its physics went non-finite).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from brax.envs.base import State
+from mujoco import mjx
+
+from pmx import rotations as R
+from pmx.sim import g1_constants as g1
+from pmx.sim import g1_scene, observations, rewards, terminations
+from pmx.sim.commands import (MotionRef, TaskParams, frame_at, initial_task_params,
+                              motion_ref_from_motion, sample_start_frame)
+from pmx.sim.config import EnvConfig
+from pmx.sim.quantities import SceneIndex, relative_reference, robot_pressure, robot_view
+from pmx.sim.randomize import randomize_model
+
+
+class TrackingEnv:
+    """One-world G1 tracking environment over a fixed reference motion."""
+
+    def __init__(self, motion, cfg: EnvConfig = EnvConfig(), mj_model: mujoco.MjModel | None = None):
+        fps = float(motion.fps)
+        if abs(fps * cfg.ctrl_dt - 1.0) > 1e-6:
+            src = getattr(motion, "metadata", {}).get("source", "the motion")
+            raise ValueError(f"{src}: motion is at {fps:g} fps but the control rate is {1 / cfg.ctrl_dt:g} Hz; "
+                             f"resample it with `python -m pmx.motion convert IN --out OUT.npz --fps {1 / cfg.ctrl_dt:g}`")
+        if tuple(motion.joint_names) != g1.JOINT_NAMES:
+            raise ValueError("motion joints are not the G1 joints in model order (load it with pmx.motion)")
+        if tuple(motion.body_names) != g1.BODY_NAMES:
+            raise ValueError("motion bodies are not the G1 bodies in model order (load it with pmx.motion)")
+        if motion.joint_pos.shape[0] < 2:
+            raise ValueError("motion has fewer than 2 frames")
+        self.cfg = cfg
+        self.fps = fps
+        self.mj_model = mj_model if mj_model is not None else g1_scene.load_model("train", cfg.scene)
+        self.mjx_model = mjx.put_model(self.mj_model)
+        template = mjx.make_data(self.mjx_model)
+        self.idx = SceneIndex.from_model(self.mj_model, np.asarray(template._impl.contact.efc_address))
+        self.ref: MotionRef = motion_ref_from_motion(motion)
+        self.num_frames = self.ref.num_frames
+        self.n_substeps = cfg.n_substeps
+        self.max_episode_steps = int(round(cfg.terminations.episode_length_s / cfg.ctrl_dt))
+        self.default_joint_pos = jnp.asarray([g1.DEFAULT_JOINT_POS[j] for j in g1.JOINT_NAMES], jnp.float32)
+        self.action_scale = jnp.asarray([g1.action_scale(j) for j in g1.JOINT_NAMES], jnp.float32)
+        lo, hi = self.idx.jnt_range[:, 0], self.idx.jnt_range[:, 1]
+        mid, half = (lo + hi) / 2, (hi - lo) / 2 * cfg.rewards.soft_joint_limit_factor
+        self.jnt_soft_range = jnp.asarray(np.stack([mid - half, mid + half], -1), jnp.float32)
+        self.policy_terms = (observations.POLICY_TERMS if cfg.state_estimation
+                             else observations.POLICY_TERMS_NO_STATE_ESTIMATION)
+        self.critic_terms = observations.CRITIC_TERMS
+        self._torso_body = self.mj_model.body(g1.ANCHOR_BODY).id
+
+    # ----------------------------------------------------------------------------------- helpers
+    @property
+    def action_size(self) -> int:
+        return g1.NUM_JOINTS
+
+    def initial_params(self) -> TaskParams:
+        return initial_task_params(self.ref, self.fps, self.cfg.sampling)
+
+    def _reference_state(self, model, rng, params: TaskParams, frame=None):
+        """Reference-state initialisation with noise at a sampled (or given) start frame."""
+        c = self.cfg.reset
+        k_frame, k_pos, k_rot, k_vel, k_joint = jax.random.split(rng, 5)
+        if frame is None:
+            frame = sample_start_frame(k_frame, params.bin_failed, self.num_frames, self.fps, self.cfg.sampling)
+        f = frame_at(self.ref, frame)
+        u = lambda k, half: jax.random.uniform(k, (len(half),), minval=-jnp.asarray(half), maxval=jnp.asarray(half))  # noqa: E731
+        pos = f.root_pos_w + u(k_pos, [c.pos_xy, c.pos_xy, c.pos_z])
+        rpy = u(k_rot, [c.roll_pitch, c.roll_pitch, c.yaw])
+        ex = jnp.eye(3)
+        dq = R.quat_mul(R.axis_angle_to_quat(ex[2] * rpy[2]),
+                        R.quat_mul(R.axis_angle_to_quat(ex[1] * rpy[1]), R.axis_angle_to_quat(ex[0] * rpy[0])))
+        quat = R.quat_normalize(R.quat_mul(dq, f.root_quat_w))
+        kv1, kv2, kj = jax.random.split(k_vel, 3)
+        lin = f.root_lin_vel_w + u(kv1, [c.lin_vel_xy, c.lin_vel_xy, c.lin_vel_z])
+        ang_w = f.root_ang_vel_w + u(kv2, [c.ang_vel_roll_pitch, c.ang_vel_roll_pitch, c.ang_vel_yaw])
+        joint = f.joint_pos + u(k_joint, [c.joint_pos] * g1.NUM_JOINTS)
+        joint = jnp.clip(joint, self.jnt_soft_range[:, 0], self.jnt_soft_range[:, 1])
+        qpos = jnp.concatenate([pos, quat, joint])
+        qvel = jnp.concatenate([lin, R.quat_rotate_inv(quat, ang_w), f.joint_vel])
+        del kj
+        return frame, qpos, qvel
+
+    def _obs(self, view, frame, joint_default, last_action, o_ref, o_robot, rng):
+        f = frame_at(self.ref, frame)
+        ctx = observations.ObsContext(robot=view, ref=f, anchor=self.idx.anchor,
+                                      tracked=tuple(int(i) for i in self.idx.tracked),
+                                      default_joint_pos=joint_default, last_action=last_action,
+                                      o_ref=o_ref, o_robot=o_robot)
+        return {"state": observations.build(ctx, self.policy_terms, self.cfg.noise, rng),
+                "privileged_state": observations.build(ctx, self.critic_terms)}
+
+    def _push_interval(self, rng):
+        lo, hi = self.cfg.randomization.push_interval_s
+        return jax.random.randint(rng, (), int(lo / self.cfg.ctrl_dt), int(hi / self.cfg.ctrl_dt) + 1)
+
+    def _fresh(self, model, rng, params: TaskParams, frame=None):
+        """Data, obs and per-episode info of a newly initialised world (no physics step)."""
+        k_init, k_off, k_push, k_obs, k_next = jax.random.split(rng, 5)
+        frame, qpos, qvel = self._reference_state(model, k_init, params, frame)
+        rc = self.cfg.randomization
+        offset = (jax.random.uniform(k_off, (g1.NUM_JOINTS,), minval=-rc.joint_default_offset,
+                                     maxval=rc.joint_default_offset) if rc.enabled else jnp.zeros(g1.NUM_JOINTS))
+        joint_default = self.default_joint_pos + offset
+        data = mjx.make_data(model)
+        data = data.replace(qpos=qpos, qvel=qvel, ctrl=frame_at(self.ref, frame).joint_pos)
+        data = mjx.kinematics(model, data)
+        data = mjx.com_pos(model, data)
+        view = robot_view(data, self.idx, self.cfg.rewards.undesired_contact_force)
+        o_ref = params.o_ref[frame]
+        zeros = jnp.zeros(g1.NUM_JOINTS)
+        obs = self._obs(view, frame, joint_default, zeros, o_ref, o_ref, k_obs)
+        info = {
+            "rng": k_next, "frame": jnp.asarray(frame, jnp.int32), "start_frame": jnp.asarray(frame, jnp.int32),
+            "step": jnp.zeros((), jnp.int32), "last_action": zeros, "joint_offset": offset,
+            "push_countdown": self._push_interval(k_push), "o_robot": o_ref, "o_ref": o_ref,
+            "foot_contact": frame_at(self.ref, frame).foot_contact,
+            "episode_return": jnp.zeros(()),
+        }
+        return data, obs, info
+
+    # --------------------------------------------------------------------------------- interface
+    def reset(self, model, rng: jax.Array, params: TaskParams, frame=None) -> State:
+        data, obs, info = self._fresh(model, rng, params, frame)
+        info.update({"truncation": jnp.zeros(()), "failed": jnp.zeros((), bool),
+                     "done_frame": info["frame"], "completed_return": jnp.zeros(()),
+                     "nan_reset": jnp.zeros(())})
+        metrics = self._zero_metrics()
+        return State(pipeline_state=data, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()),
+                     metrics=metrics, info=info)
+
+    def _zero_metrics(self):
+        m = {f"reward/{k}": jnp.zeros(()) for k, w in self.cfg.rewards.weights.items() if w != 0.0}
+        m.update({f"termination/{k}": jnp.zeros(()) for k in terminations.FALL_FNS})
+        m.update({"termination/time_out": jnp.zeros(()), "termination/nan": jnp.zeros(()),
+                  "pressure/o_robot": jnp.zeros(()), "pressure/o_ref": jnp.zeros(()),
+                  "pressure/abs_error": jnp.zeros(())})
+        return m
+
+    def step(self, model, state: State, action: jax.Array, params: TaskParams) -> State:
+        info = state.info
+        cfg = self.cfg
+        rng, k_push, k_push_t, k_obs, k_reset = jax.random.split(info["rng"], 5)
+        data = state.pipeline_state
+        joint_default = self.default_joint_pos + info["joint_offset"]
+        ctrl = joint_default + self.action_scale * action
+
+        # pushes (root velocity kicks every 1-3 s)
+        rc = cfg.randomization
+        countdown = info["push_countdown"] - 1
+        if rc.enabled:
+            push = jnp.concatenate([
+                jax.random.uniform(k_push, (3,), minval=-jnp.asarray(rc.push_lin_vel), maxval=jnp.asarray(rc.push_lin_vel)),
+                jax.random.uniform(jax.random.fold_in(k_push, 1), (3,), minval=-jnp.asarray(rc.push_ang_vel),
+                                   maxval=jnp.asarray(rc.push_ang_vel))])
+            do_push = countdown <= 0
+            qvel = data.qvel.at[:6].add(jnp.where(do_push, push, 0.0))
+            data = data.replace(qvel=qvel)
+            countdown = jnp.where(do_push, self._push_interval(k_push_t), countdown)
+
+        data = data.replace(ctrl=ctrl)
+        data = jax.lax.fori_loop(0, self.n_substeps, lambda _, d: mjx.step(model, d), data)
+
+        frame = info["frame"] + 1
+        step = info["step"] + 1
+        ref = frame_at(self.ref, frame)
+        view = robot_view(data, self.idx, cfg.rewards.undesired_contact_force)
+        rel = relative_reference(view, ref, self.idx.anchor)
+        o_robot, contact = robot_pressure(view.foot_force, cfg.pressure.contact_force, cfg.pressure.k)
+        o_ref = params.o_ref[jnp.clip(frame, 0, self.num_frames - 1)]
+        tracked = tuple(int(i) for i in self.idx.tracked)
+        rctx = rewards.RewardContext(robot=view, ref=ref, rel=rel, anchor=self.idx.anchor, tracked=tracked,
+                                     action=action, last_action=info["last_action"],
+                                     jnt_soft_range=self.jnt_soft_range, o_robot=o_robot, o_ref=o_ref)
+        reward, reward_terms = rewards.compute_rewards(rctx, cfg.rewards, cfg.ctrl_dt)
+        fell, term_flags = terminations.compute_falls(view, ref, rel, self.idx.anchor,
+                                                      tuple(int(i) for i in self.idx.end_effectors),
+                                                      cfg.terminations)
+        finite = terminations.physics_ok(data) & jnp.isfinite(reward)
+        time_out = (frame >= self.num_frames - 1) | (step >= self.max_episode_steps)
+        failed = fell | ~finite
+        done = failed | time_out
+        reward = jnp.where(finite, reward, 0.0)
+        episode_return = info["episode_return"] + reward
+
+        obs = self._obs(view, frame, joint_default, action, o_ref, o_robot, k_obs)
+        new_info = dict(info, rng=rng, frame=frame, step=step, last_action=action,
+                        push_countdown=countdown, o_robot=o_robot, o_ref=o_ref, foot_contact=contact,
+                        episode_return=episode_return)
+
+        # auto-reset: a fresh reference-state initialisation replaces finished worlds
+        r_data, r_obs, r_info = self._fresh(model, k_reset, params)
+        pick = lambda a, b: jax.tree_util.tree_map(lambda x, y: jnp.where(done, x, y), a, b)  # noqa: E731
+        data = pick(r_data, data)
+        obs = pick(r_obs, obs)
+        new_info = pick(dict(r_info, rng=rng), {k: new_info[k] for k in r_info})
+        new_info.update({
+            "truncation": (time_out & ~failed).astype(jnp.float32),
+            "failed": failed, "done_frame": frame, "completed_return": jnp.where(done, episode_return, 0.0),
+            "nan_reset": (~finite).astype(jnp.float32),
+        })
+        metrics = dict(reward_terms)
+        metrics.update(term_flags)
+        metrics.update({"termination/time_out": (time_out & ~failed).astype(jnp.float32),
+                        "termination/nan": (~finite).astype(jnp.float32),
+                        "pressure/o_robot": o_robot, "pressure/o_ref": o_ref,
+                        "pressure/abs_error": jnp.abs(o_robot - o_ref)})
+        metrics = {k: jnp.where(finite, v, 0.0) if k != "termination/nan" else v for k, v in metrics.items()}
+        return State(pipeline_state=data, obs=obs, reward=reward, done=done.astype(jnp.float32),
+                     metrics=metrics, info=new_info)
+
+
+class VecTrackingEnv:
+    """N worlds of a ``TrackingEnv`` under ``vmap``; each world may have its own randomised model.
+    ``reset(rng, params)`` / ``step(state, action, params)`` act on the batch; jit them once."""
+
+    def __init__(self, env: TrackingEnv, num_envs: int, rng: jax.Array | None = None):
+        self.env = env
+        self.num_envs = num_envs
+        rc = env.cfg.randomization
+        if rc.enabled:
+            rng = jax.random.PRNGKey(0) if rng is None else rng
+            self.model, self.model_axes = randomize_model(env.mjx_model, rng, num_envs, rc, env._torso_body)
+        else:
+            self.model, self.model_axes = env.mjx_model, None
+
+    def reset(self, rng: jax.Array, params: TaskParams) -> State:
+        keys = jax.random.split(rng, self.num_envs)
+        return jax.vmap(self.env.reset, in_axes=(self.model_axes, 0, None))(self.model, keys, params)
+
+    def step(self, state: State, action: jax.Array, params: TaskParams) -> State:
+        return jax.vmap(self.env.step, in_axes=(self.model_axes, 0, 0, None))(self.model, state, action, params)
+
+    def bind(self, params: TaskParams) -> "BoundEnv":
+        return BoundEnv(self, params)
+
+
+class BoundEnv:
+    """``step(state, action)`` with the task parameters fixed (what Brax's acting helpers call)."""
+
+    def __init__(self, venv: VecTrackingEnv, params: TaskParams):
+        self.venv, self.params = venv, params
+
+    def reset(self, rng):
+        return self.venv.reset(rng, self.params)
+
+    def step(self, state, action):
+        return self.venv.step(state, action, self.params)
