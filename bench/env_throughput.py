@@ -15,6 +15,7 @@ jit compile time of each program.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import platform
 import time
@@ -79,11 +80,19 @@ def main(argv=None):
     p.add_argument("--motion", help="motion file (default: pmx's bundled synthetic motion)")
     p.add_argument("--policy", choices=["psp", "beyondmimic"], default="psp")
     p.add_argument("--skip-raw", action="store_true")
+    p.add_argument("--iterations", type=int, help="solver iterations (default: the scene's)")
+    p.add_argument("--ls-iterations", type=int, help="line-search iterations (default: the scene's)")
     p.add_argument("--json", help="write the results here")
     args = p.parse_args(argv)
 
     motion = load_motion(args.motion, target_fps=50) if args.motion else default_motion()
     cfg = env_config.psp() if args.policy == "psp" else env_config.beyondmimic()
+    scene = cfg.scene
+    if args.iterations:
+        scene = dataclasses.replace(scene, iterations=args.iterations)
+    if args.ls_iterations:
+        scene = dataclasses.replace(scene, ls_iterations=args.ls_iterations)
+    cfg = dataclasses.replace(cfg, scene=scene)
     env = TrackingEnv(motion, cfg)
     dev = jax.devices()[0]
     print(f"device: {dev.device_kind} ({dev.platform}), jax {jax.__version__}, host {platform.node()}")

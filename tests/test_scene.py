@@ -205,7 +205,7 @@ def test_default_keyframe(model):
 
 def test_options(model):
     assert model.opt.timestep == pytest.approx(0.005)
-    assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
     assert model.opt.solver == mujoco.mjtSolver.mjSOL_NEWTON
     assert CONTROL_DT == pytest.approx(SUBSTEPS * model.opt.timestep)
 

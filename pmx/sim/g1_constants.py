@@ -119,8 +119,9 @@ SOLE_Z = -0.025          # centre height of the sole spheres in the ankle_roll f
 SOLE_RADIUS = 0.01       # so the sole touches the floor at z = -0.035 in the link frame
 SOLE_X = (-0.05, 0.12)   # heel, toe
 SOLE_Y = (-0.025, 0.025)
-# Bodies whose floor contact counts as undesired (BeyondMimic: all but ankle_roll and wrist_yaw).
+# Geoms whose floor contact the undesired-contact penalty counts (BeyondMimic counts all bodies but
+# ankle_roll and wrist_yaw; pmx keeps the ones that touch the floor first when the robot goes down -
+# pelvis, shins (knees), torso - since every pair costs contact slots in MJX's solver).
 UNDESIRED_CONTACT_GEOMS: tuple[str, ...] = (
-    "pelvis_collision", "left_shin", "right_shin", "left_thigh", "right_thigh",
-    "torso_collision3", "left_elbow_yaw_collision", "right_elbow_yaw_collision",
+    "pelvis_collision", "left_shin", "right_shin", "torso_collision3",
 )

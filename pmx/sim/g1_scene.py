@@ -10,10 +10,10 @@ What the builder changes relative to the upstream file (all values from ``g1_con
     joint armature; no joint friction loss (as mjlab);
   * collision: every geom's automatic collision is off; contacts come only from explicit pairs:
     4 sole spheres per foot against the floor, plus the geoms whose floor contact the
-    undesired-contact penalty reads (pelvis, thighs, shins, torso, elbows);
+    undesired-contact penalty reads (pelvis, shins, torso);
   * sensing: a sole-sized box site and a ``touch`` sensor on each foot (the robot's pressure),
     gyro / velocimeter / frame orientation on the pelvis IMU;
-  * a floor, a light, solver options for MJX (Newton, few iterations, implicitfast, 5 ms) and the
+  * a floor, a light, solver options for MJX (Newton, 3/5 iterations, semi-implicit Euler, 5 ms) and the
     knees-bent keyframe ``default``.
 The result is written to ``assets/g1/generated/`` (ignored by git) with the builder's fingerprint,
 and rebuilt when the builder settings change.
@@ -41,8 +41,8 @@ BUILDER_VERSION = 1
 @dataclasses.dataclass(frozen=True)
 class SceneConfig:
     timestep: float = 0.005
-    iterations: int = 2
-    ls_iterations: int = 4
+    iterations: int = 3      # 2/4 chatters at floor friction < 0.8 in MJX (float32); 3/5 is stable
+    ls_iterations: int = 5
     floor_friction: float = 1.0
     undesired_contacts: bool = True     # pairs for the undesired-contact penalty
     sole_site_margin: float = 0.01      # touch site extends this far beyond the sole spheres
@@ -161,7 +161,10 @@ def build_spec(variant: str = "train", cfg: SceneConfig = SceneConfig()) -> mujo
     opt.timestep = cfg.timestep
     opt.iterations = cfg.iterations
     opt.ls_iterations = cfg.ls_iterations
-    opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    # Semi-implicit Euler, not implicitfast: with these position actuators (Kd dt / armature = 1.26)
+    # and force limits, implicitfast at 5 ms made standing feet chatter below friction ~0.7 and a
+    # falling robot reach |qvel| ~ 1e8; Euler stands still at friction 0.3-1.6 even with 1 iteration.
+    opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
     opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
     opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
     opt.jacobian = mujoco.mjtJacobian.mjJAC_DENSE

@@ -1,0 +1,308 @@
+"""The MJX G1 tracking environment: shapes, determinism, rewards, terminations, pressure, NaN guard,
+adaptive sampling and MJX-vs-MuJoCo agreement. One vmapped reset and one vmapped step are compiled
+for the whole module (a handful of worlds on the CPU)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from pmx import rotations as R
+from pmx.motion import default_motion
+from pmx.sim import commands, config, observations, rewards, terminations
+from pmx.sim import g1_constants as g1
+from pmx.sim.quantities import RobotView, relative_reference, robot_pressure
+from pmx.sim.tracking_env import TrackingEnv, VecTrackingEnv
+
+N = 4
+
+
+@pytest.fixture(scope="module")
+def motion():
+    return default_motion(duration=4.0)
+
+
+@pytest.fixture(scope="module")
+def env(motion):
+    return TrackingEnv(motion, config.psp())
+
+
+@pytest.fixture(scope="module")
+def venv(env):
+    return VecTrackingEnv(env, N, jax.random.PRNGKey(7))
+
+
+@pytest.fixture(scope="module")
+def fns(venv):
+    return jax.jit(venv.reset), jax.jit(venv.step)
+
+
+def _standing_params(env):
+    """Task params whose sampling puts every start in the first bin (both feet planted there)."""
+    p = env.initial_params()
+    return p.replace(bin_failed=p.bin_failed.at[0].set(1e6))
+
+
+def _ref_action(env, frames):
+    f = jnp.clip(frames + 1, 0, env.num_frames - 1)
+    return (env.ref.joint_pos[f] - env.default_joint_pos) / env.action_scale
+
+
+def _exact_start(env, s):
+    """The reset state with the reference-state noise removed (root pose, joints and velocities
+    exactly those of the reference at each world's start frame)."""
+    f = s.info["frame"]
+    ref = env.ref
+    qpos = jnp.concatenate([ref.root_pos_w[f], ref.root_quat_w[f], ref.joint_pos[f]], axis=-1)
+    ang_b = R.quat_rotate_inv(ref.root_quat_w[f], ref.root_ang_vel_w[f])
+    qvel = jnp.concatenate([ref.root_lin_vel_w[f], ang_b, ref.joint_vel[f]], axis=-1)
+    return s.replace(pipeline_state=s.pipeline_state.replace(qpos=qpos, qvel=qvel))
+
+
+@pytest.fixture(scope="module")
+def rollout(env, fns):
+    """10 control steps of every world following the reference joint targets from an exact
+    reference start in the standing phase of the default motion."""
+    reset, step = fns
+    params = _standing_params(env)
+    s0 = _exact_start(env, reset(jax.random.PRNGKey(0), params))
+    states = [s0]
+    s = s0
+    for _ in range(10):
+        s = step(s, _ref_action(env, s.info["frame"]), params)
+        states.append(s)
+    return params, states
+
+
+# ------------------------------------------------------------------------------ shapes, determinism
+def test_reset_and_step_shapes(env, rollout):
+    _, states = rollout
+    s0, s1 = states[0], states[1]
+    n_policy = 29 * 2 + 3 + 6 + 3 + 3 + 29 * 3
+    n_critic = 29 * 2 + 3 + 6 + 14 * 3 + 14 * 6 + 3 + 3 + 29 * 3 + 2
+    assert s0.obs["state"].shape == (N, n_policy)
+    assert s0.obs["privileged_state"].shape == (N, n_critic)
+    assert s1.reward.shape == (N,) and s1.done.shape == (N,)
+    assert s1.pipeline_state.qpos.shape == (N, env.mj_model.nq)
+    for s in states:
+        for leaf in jax.tree_util.tree_leaves((s.obs, s.reward, s.metrics)):
+            assert np.isfinite(np.asarray(leaf)).all()
+    assert np.all(np.asarray(states[-1].info["step"]) >= 1)
+
+
+def test_determinism_under_seed(env, fns, rollout):
+    reset, step = fns
+    params, states = rollout
+    again = _exact_start(env, reset(jax.random.PRNGKey(0), params))
+    np.testing.assert_array_equal(np.asarray(again.obs["state"]), np.asarray(states[0].obs["state"]))
+    s = step(again, _ref_action(env, again.info["frame"]), params)
+    np.testing.assert_array_equal(np.asarray(s.pipeline_state.qpos), np.asarray(states[1].pipeline_state.qpos))
+    noisy_a = reset(jax.random.PRNGKey(0), params)
+    noisy_b = reset(jax.random.PRNGKey(0), params)
+    np.testing.assert_array_equal(np.asarray(noisy_a.pipeline_state.qpos), np.asarray(noisy_b.pipeline_state.qpos))
+    other = reset(jax.random.PRNGKey(1), params)
+    assert not np.allclose(np.asarray(other.pipeline_state.qpos), np.asarray(noisy_a.pipeline_state.qpos))
+
+
+def test_frames_advance_and_reference_tracked(env, rollout):
+    _, states = rollout
+    start = np.asarray(states[0].info["frame"])
+    end = np.asarray(states[-1].info["frame"])
+    done_any = np.stack([np.asarray(s.done) for s in states[1:]]).any(0)
+    np.testing.assert_array_equal(end[~done_any], start[~done_any] + 10)
+    # following the reference joint targets from a reference start keeps the robot upright
+    assert not done_any.any()
+    assert np.all(np.asarray(states[-1].metrics["reward/motion_body_pos"]) > 0.5 * 1.0 * env.cfg.ctrl_dt)
+
+
+def test_standing_pressure_offset_in_unit_interval(rollout):
+    _, states = rollout
+    o = np.stack([np.asarray(s.info["o_robot"]) for s in states[3:]])
+    contact = np.stack([np.asarray(s.info["foot_contact"]) for s in states[3:]])
+    assert contact.all(), "both feet should be loaded in the standing phase of the default motion"
+    assert np.all((o > 0.0) & (o < 1.0)), o
+
+
+def test_nan_guard_terminates_and_resets(env, fns, rollout):
+    _, step = fns
+    params, states = rollout
+    s = states[-1]
+    bad = s.pipeline_state.replace(qvel=s.pipeline_state.qvel.at[1, 0].set(jnp.nan))
+    s = step(s.replace(pipeline_state=bad), jnp.zeros((N, 29)), params)
+    assert float(s.done[1]) == 1.0 and bool(s.info["failed"][1])
+    assert float(s.info["nan_reset"][1]) == 1.0 and float(s.info["nan_reset"][0]) == 0.0
+    assert float(s.metrics["termination/nan"][1]) == 1.0
+    assert np.isfinite(np.asarray(s.pipeline_state.qpos)).all()
+    assert np.isfinite(np.asarray(s.reward)).all()
+    assert int(s.info["step"][1]) == 0
+
+
+# ------------------------------------------------------------------------------------ rewards
+def _view_from_ref(env, t):
+    f = commands.frame_at(env.ref, t)
+    return f, RobotView(
+        body_pos_w=f.body_pos_w, body_quat_w=f.body_quat_w, body_lin_vel_w=f.body_lin_vel_w,
+        body_ang_vel_w=f.body_ang_vel_w, joint_pos=f.joint_pos, joint_vel=f.joint_vel,
+        base_lin_vel_b=R.quat_rotate_inv(f.root_quat_w, f.root_lin_vel_w),
+        base_ang_vel_b=R.quat_rotate_inv(f.root_quat_w, f.root_ang_vel_w),
+        foot_force=jnp.array([160.0, 160.0]), undesired_force=jnp.zeros(()), undesired_count=jnp.zeros(()))
+
+
+def _ctx(env, view, f, o_ref, action=None):
+    rel = relative_reference(view, f, env.idx.anchor)
+    o_robot, _ = robot_pressure(view.foot_force, env.cfg.pressure.contact_force, env.cfg.pressure.k)
+    a = jnp.zeros(29) if action is None else action
+    return rewards.RewardContext(robot=view, ref=f, rel=rel, anchor=env.idx.anchor,
+                                 tracked=tuple(int(i) for i in env.idx.tracked), action=a,
+                                 last_action=jnp.zeros(29), jnt_soft_range=env.jnt_soft_range,
+                                 o_robot=o_robot, o_ref=o_ref)
+
+
+def test_reward_is_maximal_on_the_reference(env):
+    cfg = env.cfg.rewards
+    f, view = _view_from_ref(env, 40)
+    total, terms = rewards.compute_rewards(_ctx(env, view, f, o_ref=jnp.asarray(0.5)), cfg, env.cfg.ctrl_dt)
+    positive = sum(w for w in cfg.weights.values() if w > 0) * env.cfg.ctrl_dt
+    np.testing.assert_allclose(float(total), positive, rtol=1e-5)
+    for name, w in cfg.weights.items():
+        if w > 0:
+            np.testing.assert_allclose(float(terms[f"reward/{name}"]), w * env.cfg.ctrl_dt, rtol=1e-5)
+    # any deviation lowers it: shift the robot, rotate it, or unbalance its feet
+    shifted = view.replace(body_pos_w=view.body_pos_w + jnp.array([0.1, 0.0, 0.05]))
+    lower, _ = rewards.compute_rewards(_ctx(env, shifted, f, jnp.asarray(0.5)), cfg, env.cfg.ctrl_dt)
+    assert float(lower) < float(total)
+    q = R.axis_angle_to_quat(jnp.array([0.0, 0.3, 0.0]))
+    tilted = view.replace(body_quat_w=R.quat_mul(jnp.broadcast_to(q, view.body_quat_w.shape), view.body_quat_w))
+    lower, _ = rewards.compute_rewards(_ctx(env, tilted, f, jnp.asarray(0.5)), cfg, env.cfg.ctrl_dt)
+    assert float(lower) < float(total)
+    one_foot = view.replace(foot_force=jnp.array([320.0, 0.0]))
+    _, t2 = rewards.compute_rewards(_ctx(env, one_foot, f, jnp.asarray(0.5)), cfg, env.cfg.ctrl_dt)
+    std = cfg.stds["foot_pressure_offset"]
+    expected = cfg.weights["foot_pressure_offset"] * np.exp(-0.25 / std**2) * env.cfg.ctrl_dt
+    np.testing.assert_allclose(float(t2["reward/foot_pressure_offset"]), expected, rtol=1e-4)
+
+
+def test_relative_reference_reanchors_to_robot_xy_and_yaw(env):
+    f, view = _view_from_ref(env, 10)
+    yaw = R.axis_angle_to_quat(jnp.array([0.0, 0.0, 0.7]))
+    moved = view.replace(
+        body_pos_w=R.quat_rotate(jnp.broadcast_to(yaw, view.body_pos_w.shape[:-1] + (4,)), view.body_pos_w)
+        + jnp.array([1.0, -2.0, 0.0]),
+        body_quat_w=R.quat_mul(jnp.broadcast_to(yaw, view.body_quat_w.shape), view.body_quat_w))
+    rel = relative_reference(moved, f, env.idx.anchor)
+    # the moved robot IS the re-anchored reference: body-relative errors vanish
+    np.testing.assert_allclose(np.asarray(rel.body_pos_w), np.asarray(moved.body_pos_w), atol=1e-5)
+    ang = R.quat_error_angle(rel.body_quat_w, moved.body_quat_w)
+    assert float(jnp.max(ang)) < 1e-3
+
+
+def test_beyondmimic_has_no_pressure_term(env):
+    cfg = config.beyondmimic().rewards
+    f, view = _view_from_ref(env, 5)
+    _, terms = rewards.compute_rewards(_ctx(env, view, f, jnp.asarray(0.5)), cfg, 0.02)
+    assert "reward/foot_pressure_offset" not in terms
+    bad = dataclasses.replace(cfg, weights=dict(cfg.weights, nonsense=1.0))
+    with pytest.raises(KeyError, match="nonsense"):
+        rewards.compute_rewards(_ctx(env, view, f, jnp.asarray(0.5)), bad, 0.02)
+
+
+def test_costs(env):
+    f, view = _view_from_ref(env, 5)
+    c = _ctx(env, view, f, jnp.asarray(0.5), action=jnp.ones(29))
+    assert float(rewards.action_rate_l2(c, env.cfg.rewards)) == pytest.approx(29.0)
+    hi = env.jnt_soft_range[:, 1]
+    over = view.replace(joint_pos=view.joint_pos.at[3].set(hi[3] + 0.2))
+    c = _ctx(env, over, f, jnp.asarray(0.5))
+    assert float(rewards.joint_limit(c, env.cfg.rewards)) == pytest.approx(0.2, abs=1e-5)
+
+
+# ------------------------------------------------------------------------------- terminations
+def test_each_termination_fires_when_forced(env):
+    cfg = env.cfg.terminations
+    f, view = _view_from_ref(env, 20)
+    a, ee = env.idx.anchor, tuple(int(i) for i in env.idx.end_effectors)
+    rel = relative_reference(view, f, a)
+    fell, flags = terminations.compute_falls(view, f, rel, a, ee, cfg)
+    assert not bool(fell) and all(float(v) == 0.0 for v in flags.values())
+
+    low = view.replace(body_pos_w=view.body_pos_w.at[:, 2].add(-0.3))
+    rel_low = relative_reference(low, f, a)
+    assert bool(terminations.anchor_height(low, f, rel_low, a, ee, cfg))
+
+    q = R.axis_angle_to_quat(jnp.array([1.4, 0.0, 0.0]))
+    tipped = view.replace(body_quat_w=view.body_quat_w.at[a].set(R.quat_mul(q, view.body_quat_w[a])))
+    assert bool(terminations.anchor_orientation(tipped, f, relative_reference(tipped, f, a), a, ee, cfg))
+    assert not bool(terminations.anchor_height(tipped, f, relative_reference(tipped, f, a), a, ee, cfg))
+
+    foot = ee[0]
+    raised = view.replace(body_pos_w=view.body_pos_w.at[foot, 2].add(0.3))
+    rr = relative_reference(raised, f, a)
+    assert bool(terminations.end_effector_height(raised, f, rr, a, ee, cfg))
+    assert not bool(terminations.anchor_height(raised, f, rr, a, ee, cfg))
+
+
+# ------------------------------------------------------------------------------- sampling
+def test_adaptive_sampling_matches_numpy():
+    cfg = config.SamplingConfig(ema_alpha=0.1, kernel_size=3)
+    rng = np.random.default_rng(0)
+    prev = rng.random(6).astype(np.float32)
+    failed = rng.random(50) < 0.3
+    frame = rng.integers(0, 300, 50)
+    got = commands.update_bin_failures(jnp.asarray(prev), jnp.asarray(failed), jnp.asarray(frame), 50.0, cfg)
+    counts = np.zeros(6)
+    for f_, fr in zip(failed, frame):
+        counts[min(fr // 50, 5)] += f_
+    np.testing.assert_allclose(np.asarray(got), 0.1 * counts + 0.9 * prev, rtol=1e-6)
+
+    probs = np.asarray(commands.sampling_probabilities(jnp.asarray([0.0, 0.0, 1.0, 0.0]), cfg))
+    assert probs.sum() == pytest.approx(1.0)
+    # a failure in bin 2 makes bin 2 and the bins just before it likelier than the one after
+    assert probs[2] > probs[3] and probs[1] > probs[3] and probs[0] < probs[1]
+
+
+def test_start_frames_stay_in_their_bin():
+    cfg = config.SamplingConfig()
+    bins = jnp.asarray([0.0, 0.0, 50.0, 0.0])
+    keys = jax.random.split(jax.random.PRNGKey(3), 200)
+    frames = np.asarray(jax.vmap(lambda k: commands.sample_start_frame(k, bins, 200, 50.0, cfg))(keys))
+    assert frames.min() >= 0 and frames.max() <= 198
+    assert np.mean((frames >= 100) & (frames < 150)) > 0.9
+
+
+def test_motion_at_wrong_rate_is_refused(motion):
+    import pmx.motion as pm
+    slow = pm.resample_motion(motion, 30.0)
+    with pytest.raises(ValueError, match="fps"):
+        TrackingEnv(slow, config.default())
+
+
+# ------------------------------------------------------------------------------- MJX vs MuJoCo
+def test_mjx_agrees_with_cpu_mujoco_for_the_first_steps(env, venv, rollout):
+    """World 0 (its own randomised friction and torso CoM) re-simulated in CPU MuJoCo from the
+    same initial state with the same PD targets: positions agree within 2 mm over 0.2 s."""
+    _, states = rollout
+    m = mujoco.MjModel.from_xml_path(str(__import__("pmx.sim.g1_scene", fromlist=["x"]).scene_path("train")))
+    if venv.model_axes is not None:
+        m.pair_friction[:] = np.asarray(venv.model.pair_friction[0])
+        m.body_ipos[:] = np.asarray(venv.model.body_ipos[0])
+    d = mujoco.MjData(m)
+    s0 = states[0]
+    d.qpos[:] = np.asarray(s0.pipeline_state.qpos[0])
+    d.qvel[:] = np.asarray(s0.pipeline_state.qvel[0])
+    offset = np.asarray(s0.info["joint_offset"][0])
+    default = np.asarray(env.default_joint_pos) + offset
+    err = []
+    for k in range(1, len(states)):
+        frame = int(states[k - 1].info["frame"][0])
+        action = np.asarray(_ref_action(env, jnp.asarray(frame)))
+        d.ctrl[:] = default + np.asarray(env.action_scale) * action
+        for _ in range(env.n_substeps):
+            mujoco.mj_step(m, d)
+        err.append(np.abs(d.qpos[:3] - np.asarray(states[k].pipeline_state.qpos[0, :3])).max())
+        np.testing.assert_allclose(d.qpos[7:], np.asarray(states[k].pipeline_state.qpos[0, 7:]), atol=2e-2)
+    assert max(err) < 2e-3, err
