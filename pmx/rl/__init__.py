@@ -1,0 +1,1 @@
+"""Training-side pieces (PPO trainer, pressure curriculum)."""
