@@ -5,7 +5,7 @@ PYTHON  := $(VENV)/bin/python
 STAMP   := $(VENV)/.pmx-installed
 export PYTHONUNBUFFERED := 1
 
-.PHONY: setup test test-fast bench bench-gpu train-policy train-estimator assets clean-venv
+.PHONY: setup test test-fast bench train-policy assets clean-venv
 
 $(STAMP): pyproject.toml
 	@test -x $(PYTHON) || $(PY) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -20,7 +20,7 @@ assets: $(STAMP)
 	$(PYTHON) -m pmx.sim.assets build
 
 test: $(STAMP)
-	$(PYTHON) -m pytest -q --timeout=900 tests
+	$(PYTHON) -m pytest -q tests
 
 test-fast: $(STAMP)
 	$(PYTHON) -m pytest -q -m "not slow" tests
@@ -29,10 +29,8 @@ bench: $(STAMP)
 	$(PYTHON) -m bench.env_throughput --envs 16 64 --steps 20
 
 train-policy: $(STAMP)
-	$(PYTHON) -m pmx.train_policy --policy psp --num-envs 64 --iterations 20 --out runs/default_psp
-
-train-estimator: $(STAMP)
-	$(PYTHON) -m pmx.estimator.train --out runs/default_estimator
+	$(PYTHON) -m pmx.train_policy --policy psp --num-envs 64 --iterations 20 --checkpoint-every 10 \
+		--out runs/default_psp_$$(date +%Y%m%d_%H%M%S)
 
 clean-venv:
 	rm -rf $(VENV)

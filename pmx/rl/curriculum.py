@@ -70,7 +70,7 @@ class CurriculumConfig:
     switch_metric: str = "step_reward"   # "step_reward" | "episode_return" (see module docstring)
     switch_threshold: float = 0.06   # stage 2 once the metric is strictly above this
     top_percentile: float = 20.0     # n: keep the best n % of the episodes finished in a call
-    kappa: float = 0.1               # EMA factor toward o*
+    kappa: float = 0.01              # EMA factor toward o* per step with finished episodes (see above)
     min_episodes: int = 1            # fewer kept episodes than this: no o_ref update in that call
 
     def __post_init__(self):

@@ -163,7 +163,8 @@ def build_spec(variant: str = "train", cfg: SceneConfig = SceneConfig()) -> mujo
     opt.ls_iterations = cfg.ls_iterations
     # Semi-implicit Euler, not implicitfast: with these position actuators (Kd dt / armature = 1.26)
     # and force limits, implicitfast at 5 ms made standing feet chatter below friction ~0.7 and a
-    # falling robot reach |qvel| ~ 1e8; Euler stands still at friction 0.3-1.6 even with 1 iteration.
+    # falling robot reach |qvel| ~ 1e8; with Euler, CPU MuJoCo stands still at friction 0.3-1.6 even
+    # with 1 iteration (MJX's float32 solver needs 3/5 iterations and friction >= ~0.5: config.py).
     opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
     opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
     opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL

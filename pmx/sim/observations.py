@@ -10,6 +10,7 @@ from flax import struct
 from pmx import rotations as R
 from pmx.sim.commands import Frame
 from pmx.sim.config import NoiseConfig
+from pmx.sim import g1_constants as g1
 from pmx.sim.quantities import RobotView
 
 
@@ -93,6 +94,12 @@ CRITIC_TERMS = ("command", "motion_anchor_pos_b", "motion_anchor_ori_b", "body_p
                 "pressure_reference")
 
 
+_J, _B = g1.NUM_JOINTS, len(g1.TRACKED_BODIES)
+TERM_SIZES = {"command": 2 * _J, "motion_anchor_pos_b": 3, "motion_anchor_ori_b": 6, "base_lin_vel": 3,
+              "base_ang_vel": 3, "joint_pos_rel": _J, "joint_vel_rel": _J, "actions": _J,
+              "body_pos_b": 3 * _B, "body_ori_b": 6 * _B, "pressure_reference": 2}
+
+
 def build(c: ObsContext, terms, noise: NoiseConfig | None = None, rng: jax.Array | None = None):
     """Concatenate ``terms`` in order; with ``noise`` enabled add uniform noise per term."""
     parts = []
@@ -106,7 +113,7 @@ def build(c: ObsContext, terms, noise: NoiseConfig | None = None, rng: jax.Array
     return jnp.concatenate(parts)
 
 
-def layout(terms, sizes: dict) -> list[tuple[str, int, int]]:
+def layout(terms, sizes: dict = TERM_SIZES) -> list[tuple[str, int, int]]:
     """(name, start, stop) of each term in the concatenated vector."""
     out, i = [], 0
     for name in terms:

@@ -1,4 +1,5 @@
-"""Domain randomisation of the MJX model, one draw per environment (BeyondMimic's ranges):
+"""Domain randomisation of the MJX model, one draw per environment (ranges in
+``RandomizationConfig``; BeyondMimic's, except friction, see its comment):
 floor friction of every contact pair and the torso's centre-of-mass offset. Per-episode draws
 (default joint offsets, pushes) live in the environment's reset and step."""
 

@@ -1,6 +1,6 @@
 """Termination terms (booleans), BeyondMimic's definitions. Fall detection in pmx IS this set:
 a fall is any of ``anchor_height``, ``anchor_orientation``, ``end_effector_height`` (and a
-non-finite physics state); ``pmx.eval`` uses the same functions. ``time_out`` is a truncation,
+non-finite physics state); the CPU evaluation (planned ``pmx.eval``) is to use the same functions. ``time_out`` is a truncation,
 not a failure."""
 
 from __future__ import annotations
@@ -44,6 +44,10 @@ def compute_falls(robot, ref, rel, anchor, ee, cfg: TerminationConfig) -> tuple[
     return fell, {f"termination/{k}": v.astype(jnp.float32) for k, v in terms.items()}
 
 
+MAX_ABS_QVEL = 200.0   # rad/s or m/s: far beyond anything the G1 reaches; above it the step diverged
+
+
 def physics_ok(data) -> jax.Array:
-    """False when the physics state went non-finite (the NaN guard)."""
-    return jnp.isfinite(data.qpos).all() & jnp.isfinite(data.qvel).all()
+    """False when the physics state went non-finite or diverged (the NaN guard)."""
+    finite = jnp.isfinite(data.qpos).all() & jnp.isfinite(data.qvel).all()
+    return finite & (jnp.max(jnp.abs(data.qvel)) < MAX_ABS_QVEL)

@@ -12,7 +12,8 @@ Observations: ``obs["state"]`` (policy) and ``obs["privileged_state"]`` (critic)
   rng, frame (motion frame index t), start_frame, step, last_action, joint_offset, push_countdown,
   o_robot (o_R), o_ref (value used at this step), foot_contact (robot, (2,) bool), truncation,
   failed (the episode that ended at this step fell), done_frame (its last frame),
-  episode_return (running), completed_return (return of the episode that ended at this step),
+  episode_return (running), completed_return / completed_length (return and length in steps of the
+  episode that ended at this step, 0 elsewhere),
   nan_reset (1 when this world was reset because its physics went non-finite).
 """
 
@@ -145,6 +146,7 @@ class TrackingEnv:
         data, obs, info = self._fresh(model, rng, params, frame)
         info.update({"truncation": jnp.zeros(()), "failed": jnp.zeros((), bool),
                      "done_frame": info["frame"], "completed_return": jnp.zeros(()),
+                     "completed_length": jnp.zeros((), jnp.int32),
                      "nan_reset": jnp.zeros(())})
         metrics = self._zero_metrics()
         return State(pipeline_state=data, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()),
@@ -218,6 +220,7 @@ class TrackingEnv:
         new_info.update({
             "truncation": (time_out & ~failed).astype(jnp.float32),
             "failed": failed, "done_frame": frame, "completed_return": jnp.where(done, episode_return, 0.0),
+            "completed_length": jnp.where(done, step, 0),
             "nan_reset": (~finite).astype(jnp.float32),
         })
         metrics = dict(reward_terms)

@@ -1,0 +1,70 @@
+"""Orbax checkpoints of the whole ``TrainingState`` (params, optimiser, normaliser, curriculum, task
+parameters, environment state, RNG, iteration), written synchronously and atomically (orbax
+finalises a step only once it is complete), so an interrupted run keeps every finished checkpoint
+and ``--resume`` continues bit-for-bit."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax
+import numpy as np
+import orbax.checkpoint as ocp
+
+
+class CheckpointError(RuntimeError):
+    pass
+
+
+class Checkpointer:
+    def __init__(self, directory: Path, max_to_keep: int = 3):
+        self.directory = Path(directory).absolute()
+        self.manager = ocp.CheckpointManager(
+            self.directory,
+            options=ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True,
+                                                 enable_async_checkpointing=False))
+
+    def latest_step(self) -> int | None:
+        return self.manager.latest_step()
+
+    @staticmethod
+    def _flat(state) -> dict:
+        """Leaves keyed by their pytree path; orbax cannot store empty arrays, so those (e.g. the
+        activations of a model without activation states) are left to the template on restore."""
+        leaves, _ = jax.tree_util.tree_flatten_with_path(state)
+        return {jax.tree_util.keystr(path): np.asarray(leaf) for path, leaf in leaves if np.size(leaf) > 0}
+
+    def save(self, step: int, state) -> None:
+        self.manager.save(step, args=ocp.args.StandardSave(self._flat(state)), force=True)
+        self.manager.wait_until_finished()
+
+    def restore(self, template, step: int | None = None):
+        step = self.latest_step() if step is None else step
+        if step is None:
+            raise CheckpointError(f"{self.directory}: no checkpoint to resume from")
+        flat_template = self._flat(template)
+        abstract = {k: np.zeros(v.shape, v.dtype) for k, v in flat_template.items()}
+        try:
+            restored = self.manager.restore(step, args=ocp.args.StandardRestore(abstract))
+        except Exception as e:  # orbax raises several types for truncated / foreign files
+            raise CheckpointError(f"{self.directory / str(step)}: cannot restore checkpoint "
+                                  f"({type(e).__name__}: {str(e)[:300]})") from e
+        missing = set(abstract) - set(restored)
+        if missing:
+            raise CheckpointError(f"{self.directory / str(step)}: checkpoint lacks {sorted(missing)[:5]}")
+        leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
+        out = []
+        for path, leaf in leaves:
+            key = jax.tree_util.keystr(path)
+            if key in restored:
+                value = np.asarray(restored[key])
+                if value.shape != np.shape(leaf):
+                    raise CheckpointError(f"{self.directory / str(step)}: {key} has shape {value.shape}, "
+                                          f"the run expects {np.shape(leaf)} (different --num-envs or motion?)")
+                out.append(jax.numpy.asarray(value, dtype=np.asarray(leaf).dtype))
+            else:
+                out.append(leaf)
+        return jax.tree_util.tree_unflatten(treedef, out), step
+
+    def close(self):
+        self.manager.close()

@@ -1,0 +1,104 @@
+"""Run logs: a progress line per iteration, ``metrics.jsonl``, TensorBoard events, and PNG plots
+(learning curves; o_ref human vs current over the motion) written into the run directory."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+class RunLogger:
+    def __init__(self, run_dir: Path, append: bool):
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.jsonl = open(self.run_dir / "metrics.jsonl", "a" if append else "w")
+        try:
+            from tensorboardX import SummaryWriter
+            self.tb = SummaryWriter(str(self.run_dir / "tb"))
+        except Exception:  # tensorboardX missing: jsonl and plots still written
+            self.tb = None
+        self.t_last = time.perf_counter()
+
+    def log(self, iteration: int, env_steps: int, steps_this_iter: int, metrics: dict, stage_msg: str = ""):
+        now = time.perf_counter()
+        dt, self.t_last = now - self.t_last, now
+        row = {"iteration": iteration, "env_steps": env_steps, "env_steps_per_s": steps_this_iter / max(dt, 1e-9),
+               "wall_time": time.time()}
+        row.update({k: float(v) for k, v in metrics.items()})
+        self.jsonl.write(json.dumps(row) + "\n")
+        self.jsonl.flush()
+        if self.tb is not None:
+            for k, v in row.items():
+                if k not in ("iteration", "wall_time") and isinstance(v, float) and math.isfinite(v):
+                    self.tb.add_scalar(k, v, env_steps)
+        terms = "  ".join(f"{k.split('/', 1)[1]}={row[k]:.4f}" for k in sorted(row)
+                          if k.startswith("reward/") and k != "reward/step_mean")
+        print(f"[it {iteration:5d}] steps {env_steps:>11,}  {row['env_steps_per_s']:>9,.0f} st/s  "
+              f"ret {row.get('episode/return', float('nan')):7.3f}  len {row.get('episode/length', float('nan')):6.1f}  "
+              f"stage {int(row.get('curriculum/stage', 1))}  |o_R-o_ref| {row.get('pressure/abs_error', float('nan')):.3f}  "
+              f"kl {row.get('ppo/approx_kl', float('nan')):.4f} lr {row.get('ppo/learning_rate', float('nan')):.1e}"
+              f"{'  ' + stage_msg if stage_msg else ''}\n    {terms}", flush=True)
+        return row
+
+    def close(self):
+        self.jsonl.close()
+        if self.tb is not None:
+            self.tb.close()
+
+
+def read_metrics(run_dir: Path) -> list[dict]:
+    path = Path(run_dir) / "metrics.jsonl"
+    if not path.is_file():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def write_plots(run_dir: Path, o_human: np.ndarray, o_ref: np.ndarray, fps: float) -> list[Path]:
+    try:
+        import matplotlib
+    except ImportError:
+        print("[pmx] matplotlib is not installed: no PNG plots (metrics.jsonl and tb/ hold the data)")
+        return []
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run_dir = Path(run_dir)
+    rows = read_metrics(run_dir)
+    out = []
+    if rows:
+        steps = np.array([r["env_steps"] for r in rows])
+        fig, axes = plt.subplots(2, 2, figsize=(11, 7))
+        for ax, key, label in [(axes[0, 0], "episode/return", "mean episode return"),
+                               (axes[0, 1], "episode/length", "mean episode length (steps)"),
+                               (axes[1, 0], "pressure/abs_error", "|o_R - o_ref|"),
+                               (axes[1, 1], "reward/step_mean", "mean reward per step")]:
+            ax.plot(steps, [r.get(key, np.nan) for r in rows])
+            ax.set_xlabel("env steps")
+            ax.set_title(label)
+            ax.grid(alpha=0.3)
+        switch = [r["env_steps"] for r in rows if r.get("curriculum/switched", 0) > 0]
+        for ax in axes.flat:
+            for s in switch:
+                ax.axvline(s, color="r", ls="--", lw=1)
+        fig.tight_layout()
+        fig.savefig(run_dir / "learning_curves.png", dpi=110)
+        plt.close(fig)
+        out.append(run_dir / "learning_curves.png")
+    t = np.arange(len(o_human)) / fps
+    fig, ax = plt.subplots(figsize=(11, 3.5))
+    ax.plot(t, o_human, label="human o_ref (motion file)", lw=1.5)
+    ax.plot(t, o_ref, label="current o_ref (curriculum)", lw=1.5)
+    ax.axhline(1.0, color="k", lw=0.5)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("pressure offset")
+    ax.set_title("pressure reference: 0 = left foot, 1 = right foot, (0,1) both, 2 = airborne")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(run_dir / "o_ref.png", dpi=110)
+    plt.close(fig)
+    out.append(run_dir / "o_ref.png")
+    return out

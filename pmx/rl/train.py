@@ -1,0 +1,196 @@
+"""The PSP / BeyondMimic PPO loop: one jitted training iteration (rollout under ``scan``, the pressure
+curriculum and adaptive-sampling updates, observation statistics, PPO epochs over minibatches with
+a KL-adaptive learning rate). Brax provides the networks, the PPO loss with GAE, the running
+statistics and the acting step; the loop is ours because the curriculum acts between iterations.
+The host only logs and checkpoints."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import optax
+from brax.training import acting
+from brax.training.agents.ppo import losses as ppo_losses
+from brax.training.agents.ppo import networks as ppo_networks
+from brax.training.acme import running_statistics
+from brax.envs.base import State
+from flax import struct
+
+from pmx.rl import curriculum as cur
+from pmx.rl.networks import init_normalizer, make_networks
+from pmx.rl.ppo_config import PPOConfig
+from pmx.sim import commands
+from pmx.sim.tracking_env import BoundEnv, TrackingEnv, VecTrackingEnv
+
+NORMALIZER_STD_MIN = 1e-2   # as rsl_rl's eps: an observation that barely varies is not blown up 1e6-fold
+EXTRA_FIELDS = ("truncation", "done_frame", "completed_return", "completed_length", "failed", "nan_reset")
+
+
+@struct.dataclass
+class TrainingState:
+    params: ppo_losses.PPONetworkParams
+    opt_state: optax.OptState
+    normalizer: running_statistics.RunningStatisticsState
+    env_state: State
+    task: commands.TaskParams
+    curriculum: cur.CurriculumState
+    rng: jax.Array
+    iteration: jax.Array
+    learning_rate: jax.Array
+
+
+def make_optimizer(cfg: PPOConfig):
+    return optax.inject_hyperparams(
+        lambda learning_rate: optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm),
+                                          optax.adam(learning_rate)))(learning_rate=cfg.learning_rate)
+
+
+class Trainer:
+    """Builds the networks, the optimiser and the jitted iteration for one env and one config."""
+
+    def __init__(self, env: TrackingEnv, ppo: PPOConfig, curriculum_cfg: cur.CurriculumConfig):
+        self.env = env
+        self.cfg = ppo
+        self.curriculum_cfg = curriculum_cfg
+        self.venv = VecTrackingEnv(env, ppo.num_envs, jax.random.PRNGKey(ppo.seed + 1))
+        obs = jax.eval_shape(lambda k: env.reset(env.mjx_model, k, env.initial_params()), jax.random.PRNGKey(0)).obs
+        self.obs_sizes = {k: int(v.shape[-1]) for k, v in obs.items()}
+        self.networks = make_networks(self.obs_sizes, env.action_size, ppo)
+        self.make_policy = ppo_networks.make_inference_fn(self.networks, compute_value=True)
+        self.optimizer = make_optimizer(ppo)
+        self.iteration = jax.jit(self._iteration)
+
+    # ------------------------------------------------------------------------------------ state
+    def init(self, seed: int | None = None) -> TrainingState:
+        key = jax.random.PRNGKey(self.cfg.seed if seed is None else seed)
+        k_pol, k_val, k_env, k_run = jax.random.split(key, 4)
+        params = ppo_losses.PPONetworkParams(policy=self.networks.policy_network.init(k_pol),
+                                             value=self.networks.value_network.init(k_val))
+        task = self.env.initial_params()
+        env_state = jax.jit(self.venv.reset)(k_env, task)
+        normalizer = init_normalizer(self.obs_sizes)
+        return TrainingState(
+            params=params, opt_state=self.optimizer.init(params), normalizer=normalizer,
+            env_state=env_state, task=task,
+            curriculum=cur.init(task.o_ref, self.cfg.num_envs),
+            rng=k_run, iteration=jnp.zeros((), jnp.int32),
+            learning_rate=jnp.asarray(self.cfg.learning_rate, jnp.float32))
+
+    # -------------------------------------------------------------------------------- iteration
+    def _rollout(self, ts: TrainingState, key):
+        policy = self.make_policy((ts.normalizer, ts.params.policy, ts.params.value))
+        env = BoundEnv(self.venv, ts.task)
+
+        def body(carry, _):
+            state, k = carry
+            k, k_step = jax.random.split(k)
+            nstate, transition = acting.actor_step(env, state, policy, k_step, extra_fields=EXTRA_FIELDS)
+            return (nstate, k), (transition, nstate.metrics)
+
+        (final, _), (data, metrics) = jax.lax.scan(body, (ts.env_state, key), None, length=self.cfg.unroll_length)
+        return final, data, metrics
+
+    def _loss(self, params, normalizer, batch, key):
+        return ppo_losses.compute_ppo_loss(
+            params, normalizer, batch, key, self.networks, entropy_cost=self.cfg.entropy_cost,
+            discounting=self.cfg.discounting, reward_scaling=self.cfg.reward_scaling,
+            gae_lambda=self.cfg.gae_lambda, clipping_epsilon=self.cfg.clipping_epsilon,
+            normalize_advantage=self.cfg.normalize_advantage, vf_coefficient=self.cfg.vf_coefficient,
+            clipping_epsilon_value=self.cfg.clipping_epsilon_value)
+
+    def _approx_kl(self, params, normalizer, batch):
+        """KL(old || current) estimated from log-probs of the rollout actions (k3 estimator)."""
+        dist = self.networks.parametric_action_distribution
+        logits = self.networks.policy_network.apply(normalizer, params.policy, batch.observation)
+        logp = dist.log_prob(logits, batch.extras["policy_extras"]["raw_action"])
+        log_ratio = logp - batch.extras["policy_extras"]["log_prob"]
+        return jnp.mean(jnp.expm1(log_ratio) - log_ratio)
+
+    def _sgd(self, ts: TrainingState, data, key):
+        cfg = self.cfg
+        # [T, N, ...] -> [N, T, ...]: minibatches are sets of whole env trajectories
+        data = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), data)
+        grad_fn = jax.value_and_grad(self._loss, has_aux=True)
+
+        def minibatch(carry, batch):
+            params, opt_state, lr, k = carry
+            k, k_loss = jax.random.split(k)
+            kl = self._approx_kl(params, ts.normalizer, batch)
+            lo, hi = cfg.lr_bounds
+            lr = jnp.where(kl > 2.0 * cfg.desired_kl, jnp.maximum(lr / 1.5, lo),
+                           jnp.where(kl < 0.5 * cfg.desired_kl, jnp.minimum(lr * 1.5, hi), lr))
+            opt_state.hyperparams["learning_rate"] = lr
+            (loss, metrics), grads = grad_fn(params, ts.normalizer, batch, k_loss)
+            updates, opt_state = self.optimizer.update(grads, opt_state, params)
+            params = optax.apply_updates(params, updates)
+            metrics = dict(metrics, loss=loss, approx_kl=kl, learning_rate=lr)
+            return (params, opt_state, lr, k), metrics
+
+        def epoch(carry, k):
+            k_perm, k_mb = jax.random.split(k)
+            perm = jax.random.permutation(k_perm, cfg.num_envs)
+            shuffled = jax.tree_util.tree_map(
+                lambda x: x[perm].reshape((cfg.num_minibatches, -1) + x.shape[1:]), data)
+            carry, metrics = jax.lax.scan(minibatch, (*carry, k_mb), shuffled)
+            return carry[:3], metrics
+
+        carry = (ts.params, ts.opt_state, ts.learning_rate)
+        (params, opt_state, lr), metrics = jax.lax.scan(epoch, carry, jax.random.split(key, cfg.num_epochs))
+        return params, opt_state, lr, jax.tree_util.tree_map(jnp.mean, metrics)
+
+    def _iteration(self, ts: TrainingState):
+        key, k_roll, k_sgd = jax.random.split(ts.rng, 3)
+        env_state, data, step_metrics = self._rollout(ts, k_roll)
+        ex = data.extras["state_extras"]
+        done = data.discount < 0.5            # an episode ended at this step (fall or time-out) [T, N]
+
+        # pressure curriculum: record o_R per motion frame, update o_ref at episode ends (stage 2).
+        # A transition's frame is info["done_frame"] and its o_R metrics["pressure/o_robot"] (on a done
+        # step info["frame"] / info["o_robot"] already belong to the reset world).
+        def cur_step(c, x):
+            return cur.step_update(c, x["frame"], x["o_robot"], x["done"], x["completed_return"],
+                                   self.curriculum_cfg, valid=x["valid"]), None
+
+        xs = {"frame": ex["done_frame"], "o_robot": step_metrics["pressure/o_robot"], "done": done,
+              "completed_return": ex["completed_return"], "valid": ex["nan_reset"] < 0.5}
+        curriculum, _ = jax.lax.scan(cur_step, ts.curriculum, xs)
+
+        # adaptive start sampling: failures per 1-s bin, one reduction over all steps and worlds
+        bin_failed = commands.update_bin_failures(
+            ts.task.bin_failed, ex["failed"].reshape(-1) & done.reshape(-1), ex["done_frame"].reshape(-1),
+            self.env.fps, self.env.cfg.sampling)
+
+        # PPO epochs with the normaliser the rollout acted with (so the log-prob ratios and the KL
+        # compare like with like), then fold this rollout's observations into the statistics.
+        params, opt_state, lr, sgd_metrics = self._sgd(ts, data, k_sgd)
+        normalizer = running_statistics.update(ts.normalizer, data.observation, std_min_value=NORMALIZER_STD_MIN) \
+            if self.cfg.normalize_observations else ts.normalizer
+
+        n_done = jnp.sum(done)
+        safe = jnp.maximum(n_done, 1)
+        ep_return = jnp.sum(ex["completed_return"]) / safe
+        ep_length = jnp.sum(ex["completed_length"]) / safe
+        step_reward = jnp.mean(data.reward)
+        switch_metric = cur.mean_metric(curriculum, self.curriculum_cfg)
+        curriculum, switched = cur.maybe_switch(curriculum, switch_metric, ts.iteration + 1, self.curriculum_cfg)
+        curriculum = cur.reset_stats(curriculum)
+        task = ts.task.replace(o_ref=curriculum.o_ref, bin_failed=bin_failed)
+
+        metrics = {k: jnp.mean(v) for k, v in step_metrics.items()}
+        metrics.update({f"ppo/{k}": v for k, v in sgd_metrics.items()})
+        metrics.update({
+            "episode/return": ep_return, "episode/length": ep_length, "episode/count": n_done.astype(jnp.float32),
+            "episode/fall_fraction": jnp.sum(ex["failed"] & done) / safe,
+            "reward/step_mean": step_reward, "curriculum/stage": curriculum.stage.astype(jnp.float32),
+            "curriculum/switched": switched.astype(jnp.float32), "curriculum/switch_metric": switch_metric,
+            "curriculum/o_ref_minus_human": jnp.mean(jnp.abs(curriculum.o_ref - curriculum.o_human)),
+        })
+        new = ts.replace(params=params, opt_state=opt_state, normalizer=normalizer, env_state=env_state,
+                         task=task, curriculum=curriculum, rng=key, iteration=ts.iteration + 1,
+                         learning_rate=lr)
+        return new, metrics
+
+
+def env_steps_per_iteration(cfg: PPOConfig) -> int:
+    return cfg.num_envs * cfg.unroll_length
+

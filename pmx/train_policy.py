@@ -1,0 +1,183 @@
+"""``python -m pmx.train_policy``: train a PSP or BeyondMimic tracking policy for the G1 in MJX.
+
+    python -m pmx.train_policy --motion clip.npz --policy psp --num-envs 4096 --iterations 2000 --out runs/clip_psp
+    python -m pmx.train_policy ... --resume          # continue bit-for-bit from the last checkpoint
+
+Without ``--motion`` it trains on pmx's bundled synthetic default motion (``pmx.motion.default_motion``).
+The run directory receives ``config.json``, ``metrics.jsonl``, TensorBoard events (``tb/``), orbax
+checkpoints (``checkpoints/``), the exported policy bundle (``policy/``) and PNG plots.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from pmx.motion import MotionFileError, default_motion, load_motion
+from pmx.rl import curriculum as cur
+from pmx.rl.bundle import save_bundle
+from pmx.rl.checkpoint import Checkpointer, CheckpointError
+from pmx.rl.logging import RunLogger, write_plots
+from pmx.rl.ppo_config import PPOConfig
+from pmx.rl.train import Trainer, env_steps_per_iteration
+from pmx.sim import config as env_config
+from pmx.sim import g1_constants as g1
+from pmx.sim import observations
+from pmx.sim.tracking_env import TrackingEnv
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(prog="python -m pmx.train_policy", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--motion", help="motion file (.npz pmx/BeyondMimic or Unitree .csv); default: bundled synthetic motion")
+    p.add_argument("--input-fps", type=float, help="frame rate of a .csv motion")
+    p.add_argument("--policy", choices=["psp", "beyondmimic"], default="psp")
+    p.add_argument("--num-envs", type=int, default=4096)
+    p.add_argument("--iterations", type=int, default=1000)
+    p.add_argument("--out", required=True, help="run directory")
+    p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
+    p.add_argument("--checkpoint-every", type=int, default=50)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--unroll-length", type=int, default=24)
+    p.add_argument("--num-minibatches", type=int, default=4)
+    p.add_argument("--num-epochs", type=int, default=5)
+    p.add_argument("--pressure-weight", type=float, default=0.5, help="PSP reward weight w")
+    p.add_argument("--pressure-std", type=float, default=0.4, help="PSP reward std")
+    p.add_argument("--switch-threshold", type=float, default=cur.CurriculumConfig.switch_threshold,
+                   help="mean per-step reward that starts curriculum stage 2")
+    p.add_argument("--top-percentile", type=float, default=cur.CurriculumConfig.top_percentile)
+    p.add_argument("--kappa", type=float, default=cur.CurriculumConfig.kappa)
+    return p.parse_args(argv)
+
+
+def build(args):
+    if args.motion:
+        motion = load_motion(args.motion, fps=args.input_fps, target_fps=50.0)
+        motion_src = str(Path(args.motion).resolve())
+    else:
+        motion = default_motion()
+        motion_src = "pmx.motion.default_motion()"
+    env_cfg = (env_config.psp(args.pressure_weight, args.pressure_std) if args.policy == "psp"
+               else env_config.beyondmimic())
+    env = TrackingEnv(motion, env_cfg)
+    ppo = PPOConfig(num_envs=args.num_envs, unroll_length=args.unroll_length, num_epochs=args.num_epochs,
+                    num_minibatches=args.num_minibatches, seed=args.seed)
+    ccfg = cur.CurriculumConfig(enabled=args.policy == "psp", switch_threshold=args.switch_threshold,
+                                top_percentile=args.top_percentile, kappa=args.kappa)
+    return motion, motion_src, env, ppo, ccfg
+
+
+def run_config(args, motion_src, env, ppo, ccfg) -> dict:
+    return {"motion": motion_src, "policy": args.policy, "num_frames": env.num_frames, "fps": env.fps,
+            "ppo": dataclasses.asdict(ppo), "curriculum": dataclasses.asdict(ccfg),
+            "rewards": {"weights": env.cfg.rewards.weights, "stds": env.cfg.rewards.stds},
+            "scene": dataclasses.asdict(env.cfg.scene), "friction": list(env.cfg.randomization.friction)}
+
+
+def bundle_metadata(env: TrackingEnv, ppo: PPOConfig, policy: str, motion_src: str) -> dict:
+    return {
+        "robot": "unitree_g1_29dof", "policy": policy, "motion": motion_src,
+        "joint_names": list(g1.JOINT_NAMES), "body_names": list(g1.BODY_NAMES),
+        "default_joint_pos": [float(x) for x in np.asarray(env.default_joint_pos)],
+        "action_scale": [float(x) for x in np.asarray(env.action_scale)],
+        "kp": [g1.kp(j) for j in g1.JOINT_NAMES], "kd": [g1.kd(j) for j in g1.JOINT_NAMES],
+        "effort_limit": [g1.effort_limit(j) for j in g1.JOINT_NAMES],
+        "ctrl_dt": env.cfg.ctrl_dt, "sim_dt": env.cfg.scene.timestep, "n_substeps": env.n_substeps,
+        "observation_terms": list(env.policy_terms),
+        "observation_layout": observations.layout(env.policy_terms),
+        "state_estimation": env.cfg.state_estimation,
+        "activation": ppo.activation, "policy_hidden": list(ppo.policy_hidden),
+        "pressure": dataclasses.asdict(env.cfg.pressure), "scene": dataclasses.asdict(env.cfg.scene),
+    }
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    run_dir = Path(args.out)
+    try:
+        motion, motion_src, env, ppo, ccfg = build(args)
+    except (MotionFileError, ValueError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    cfg_dict = run_config(args, motion_src, env, ppo, ccfg)
+    cfg_file = run_dir / "config.json"
+    if args.resume:
+        if not cfg_file.is_file():
+            print(f"error: {cfg_file}: no run to resume", file=sys.stderr)
+            return 2
+        old = json.loads(cfg_file.read_text())
+        for key in ("motion", "policy", "num_frames", "ppo", "curriculum", "rewards", "scene"):
+            if json.dumps(old.get(key), sort_keys=True) != json.dumps(json.loads(json.dumps(cfg_dict[key])), sort_keys=True):
+                print(f"error: {cfg_file}: --resume with a different {key!r} than the run was started with", file=sys.stderr)
+                return 2
+    elif cfg_file.is_file() and (run_dir / "checkpoints").exists():
+        print(f"error: {run_dir} already holds a run; pass --resume to continue it or choose another --out",
+              file=sys.stderr)
+        return 2
+    run_dir.mkdir(parents=True, exist_ok=True)
+    cfg_file.write_text(json.dumps(cfg_dict, indent=1, default=str))
+
+    dev = jax.devices()[0]
+    print(f"[pmx] {args.policy} on {motion_src}: {env.num_frames} frames at {env.fps:g} fps, "
+          f"{ppo.num_envs} envs on {dev.device_kind}; compiling the training iteration ...", flush=True)
+    t0 = time.perf_counter()
+    trainer = Trainer(env, ppo, ccfg)
+    ts = trainer.init()
+    ckpt = Checkpointer(run_dir / "checkpoints")
+    start = 0
+    if args.resume:
+        try:
+            ts, start = ckpt.restore(ts)
+        except CheckpointError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        print(f"[pmx] resumed from iteration {start}", flush=True)
+    logger = RunLogger(run_dir, append=args.resume)
+
+    def _terminate(signum, frame):  # `kill` behaves like Ctrl-C: finish cleanly, keep checkpoints
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, _terminate)
+    per_iter = env_steps_per_iteration(ppo)
+    it = start
+    try:
+        while it < args.iterations:
+            ts, metrics = trainer.iteration(ts)
+            metrics = jax.device_get(metrics)
+            it += 1
+            if it == start + 1:
+                print(f"[pmx] first iteration (compile + run) took {time.perf_counter() - t0:.1f} s", flush=True)
+            msg = ""
+            if metrics["curriculum/switched"] > 0:
+                msg = (f"curriculum: stage 2 from iteration {it} ({ccfg.switch_metric} "
+                       f"{metrics['curriculum/switch_metric']:.4f} > {ccfg.switch_threshold})")
+            logger.log(it, it * per_iter, per_iter, metrics, msg)
+            if it % args.checkpoint_every == 0 or it == args.iterations:
+                ckpt.save(it, ts)
+    except KeyboardInterrupt:
+        latest = ckpt.latest_step()
+        if it > (latest or 0):
+            ckpt.save(it, ts)   # the state after the last completed iteration is consistent
+        print(f"\n[pmx] interrupted after iteration {it}; checkpoint {ckpt.latest_step()} is intact. "
+              f"Continue with --resume.", file=sys.stderr)
+        logger.close()
+        return 130
+    logger.close()
+    ckpt.close()
+    cur_state = jax.device_get(ts.curriculum)
+    save_bundle(run_dir / "policy", jax.device_get(ts.params.policy), jax.device_get(ts.normalizer),
+                bundle_metadata(env, ppo, args.policy, motion_src), cur_state.o_human, cur_state.o_ref)
+    plots = write_plots(run_dir, np.asarray(cur_state.o_human), np.asarray(cur_state.o_ref), env.fps)
+    print(f"[pmx] done: {it} iterations, policy bundle {run_dir / 'policy'}, plots {', '.join(p.name for p in plots)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

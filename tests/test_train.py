@@ -1,0 +1,122 @@
+"""PSP / BeyondMimic PPO trainer on a few CPU worlds: one iteration learns, a resumed run equals an
+uninterrupted one bit for bit, the curriculum's stage 2 moves o_ref, the policy bundle reproduces
+the Brax policy, checkpoints fail loudly. One training iteration is compiled for the module."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from pmx.motion import default_motion
+from pmx.rl import curriculum as cur
+from pmx.rl.bundle import load_bundle, save_bundle
+from pmx.rl.checkpoint import Checkpointer, CheckpointError
+from pmx.rl.ppo_config import PPOConfig
+from pmx.rl.train import Trainer
+from pmx.sim import config
+from pmx.sim.tracking_env import TrackingEnv
+
+
+@pytest.fixture(scope="module")
+def trainer():
+    env = TrackingEnv(default_motion(duration=3.0), config.psp())
+    ppo = PPOConfig(num_envs=8, unroll_length=8, num_minibatches=2, num_epochs=2,
+                    policy_hidden=(32, 32), value_hidden=(32, 32))
+    # a threshold every policy passes: stage 2 starts after the first iteration
+    return Trainer(env, ppo, cur.CurriculumConfig(switch_threshold=-1e9, kappa=0.2))
+
+
+@pytest.fixture(scope="module")
+def history(trainer):
+    ts0 = trainer.init()
+    ts1, m1 = trainer.iteration(ts0)
+    ts2, m2 = trainer.iteration(ts1)
+    ts3, m3 = trainer.iteration(ts2)
+    return [ts0, ts1, ts2, ts3], [m1, m2, m3]
+
+
+def _leaves_equal(a, b):
+    la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
+    assert len(la) == len(lb)
+    return all(np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True) for x, y in zip(la, lb))
+
+
+def test_iteration_changes_parameters_and_logs_finite_metrics(history):
+    states, metrics = history
+    p0, p1 = states[0].params, states[1].params
+    diffs = [float(jnp.max(jnp.abs(a - b))) for a, b in zip(jax.tree_util.tree_leaves(p0), jax.tree_util.tree_leaves(p1))]
+    assert max(diffs) > 0
+    for m in metrics:
+        for k, v in m.items():
+            if k != "curriculum/switch_metric":
+                assert np.isfinite(float(v)), k
+    assert int(states[-1].iteration) == 3
+    assert float(metrics[0]["episode/count"]) >= 0
+    assert "reward/foot_pressure_offset" in metrics[0]
+
+
+def test_curriculum_switches_and_stage_two_moves_o_ref(history):
+    states, metrics = history
+    assert float(metrics[0]["curriculum/switched"]) == 1.0
+    assert int(states[1].curriculum.stage) == 2 and int(states[1].curriculum.switched_at) == 1
+    np.testing.assert_array_equal(np.asarray(states[1].curriculum.o_ref), np.asarray(states[0].curriculum.o_human))
+    moved = np.abs(np.asarray(states[3].curriculum.o_ref) - np.asarray(states[3].curriculum.o_human))
+    # episodes ended in iterations 2-3, so some covered frames moved; the env reads the same table
+    assert moved.max() > 0
+    np.testing.assert_array_equal(np.asarray(states[3].task.o_ref), np.asarray(states[3].curriculum.o_ref))
+
+
+def test_resume_equals_uninterrupted(trainer, history, tmp_path):
+    states, _ = history
+    ck = Checkpointer(tmp_path / "ck")
+    ck.save(1, states[1])
+    restored, step = Checkpointer(tmp_path / "ck").restore(states[0])
+    assert step == 1 and _leaves_equal(restored, states[1])
+    again, _ = trainer.iteration(restored)
+    again, _ = trainer.iteration(again)
+    assert _leaves_equal(again, states[3])
+
+
+def test_corrupt_checkpoint_is_a_clear_error(history, tmp_path):
+    states, _ = history
+    ck = Checkpointer(tmp_path / "ck")
+    ck.save(2, states[2])
+    for f in (tmp_path / "ck" / "2").rglob("*"):
+        if f.is_file() and f.stat().st_size > 0 and "metadata" not in f.name:
+            f.write_bytes(b"\0garbage")
+    with pytest.raises(CheckpointError, match=str(tmp_path / "ck")):
+        Checkpointer(tmp_path / "ck").restore(states[0])
+    with pytest.raises(CheckpointError, match="no checkpoint"):
+        Checkpointer(tmp_path / "empty").restore(states[0])
+
+
+def test_bundle_reproduces_the_brax_policy(trainer, history, tmp_path):
+    states, _ = history
+    ts = states[-1]
+    save_bundle(tmp_path / "policy", jax.device_get(ts.params.policy), jax.device_get(ts.normalizer),
+                {"activation": "elu", "joint_names": ["j"]}, ts.curriculum.o_human, ts.curriculum.o_ref)
+    bundle = load_bundle(tmp_path)
+    obs = ts.env_state.obs
+    brax_action, _ = trainer.make_policy((ts.normalizer, ts.params.policy, ts.params.value), deterministic=True)(
+        obs, jax.random.PRNGKey(0))
+    np.testing.assert_allclose(bundle.act(np.asarray(obs["state"])), np.asarray(brax_action), rtol=1e-4, atol=1e-4)
+    (tmp_path / "policy" / "policy.npz").write_bytes(b"not an npz")
+    with pytest.raises(ValueError, match="policy bundle"):
+        load_bundle(tmp_path)
+
+
+def test_cli_refuses_resume_without_a_run(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "pmx.train_policy", "--out", str(tmp_path / "none"), "--resume",
+                           "--num-envs", "8", "--iterations", "1"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and "no run to resume" in proc.stderr
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "config.json").write_text(json.dumps({"motion": "elsewhere.npz"}))
+    proc = subprocess.run([sys.executable, "-m", "pmx.train_policy", "--out", str(tmp_path / "run"), "--resume",
+                           "--num-envs", "8", "--iterations", "1"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and "different 'motion'" in proc.stderr
