@@ -126,8 +126,9 @@ def main(argv=None) -> int:
     cfg_file.write_text(json.dumps(cfg_dict, indent=1, default=str))
 
     dev = jax.devices()[0]
+    n_dev = len(jax.local_devices())
     print(f"[pmx] {args.policy} on {motion_src}: {env.num_frames} frames at {env.fps:g} fps, "
-          f"{ppo.num_envs} envs on {dev.device_kind}; compiling the training iteration ...", flush=True)
+          f"{ppo.num_envs} envs on {n_dev} x {dev.device_kind}; compiling the training iteration ...", flush=True)
     t0 = time.perf_counter()
     trainer = Trainer(env, ppo, ccfg)
     ts = trainer.init()
@@ -136,6 +137,7 @@ def main(argv=None) -> int:
     if args.resume:
         try:
             ts, start = ckpt.restore(ts)
+            ts = trainer.place(ts)
         except CheckpointError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2

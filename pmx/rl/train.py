@@ -19,6 +19,7 @@ from flax import struct
 from pmx.rl import curriculum as cur
 from pmx.rl.networks import init_normalizer, make_networks
 from pmx.rl.ppo_config import PPOConfig
+from pmx.rl.sharding import env_mesh, replicated, state_shardings
 from pmx.sim import commands
 from pmx.sim.tracking_env import BoundEnv, TrackingEnv, VecTrackingEnv
 
@@ -58,7 +59,30 @@ class Trainer:
         self.networks = make_networks(self.obs_sizes, env.action_size, ppo)
         self.make_policy = ppo_networks.make_inference_fn(self.networks, compute_value=True)
         self.optimizer = make_optimizer(ppo)
-        self.iteration = jax.jit(self._iteration)
+        self.devices = jax.local_devices()
+        self.mesh = env_mesh(self.devices) if len(self.devices) > 1 else None
+        self._jit_iteration = None
+        self._shardings = None
+
+    def place(self, ts: TrainingState) -> TrainingState:
+        """Put a state on the devices: environments split over all local devices when there are
+        several (see ``pmx.rl.sharding``), otherwise unchanged."""
+        if self.mesh is None:
+            return ts
+        if self._shardings is None:
+            self._shardings = state_shardings(ts, self.cfg.num_envs, self.mesh)
+        return jax.device_put(ts, self._shardings)
+
+    def iteration(self, ts: TrainingState):
+        """One training iteration, jitted once (with the env-axis shardings when multi-device)."""
+        if self._jit_iteration is None:
+            if self.mesh is None:
+                self._jit_iteration = jax.jit(self._iteration)
+            else:
+                self.place(ts)
+                self._jit_iteration = jax.jit(self._iteration, in_shardings=(self._shardings,),
+                                              out_shardings=(self._shardings, replicated(self.mesh)))
+        return self._jit_iteration(ts)
 
     # ------------------------------------------------------------------------------------ state
     def init(self, seed: int | None = None) -> TrainingState:
@@ -69,12 +93,12 @@ class Trainer:
         task = self.env.initial_params()
         env_state = jax.jit(self.venv.reset)(k_env, task)
         normalizer = init_normalizer(self.obs_sizes)
-        return TrainingState(
+        return self.place(TrainingState(
             params=params, opt_state=self.optimizer.init(params), normalizer=normalizer,
             env_state=env_state, task=task,
             curriculum=cur.init(task.o_ref, self.cfg.num_envs),
             rng=k_run, iteration=jnp.zeros((), jnp.int32),
-            learning_rate=jnp.asarray(self.cfg.learning_rate, jnp.float32))
+            learning_rate=jnp.asarray(self.cfg.learning_rate, jnp.float32)))
 
     # -------------------------------------------------------------------------------- iteration
     def _rollout(self, ts: TrainingState, key):
