@@ -33,7 +33,5 @@ def make_networks(obs_sizes: dict, action_size: int, cfg: PPOConfig) -> ppo_netw
 
 
 def init_normalizer(obs_sizes: dict):
-    import jax.numpy as jnp
-    from brax.training import types as _t  # noqa: F401
-    spec = {k: jax.ShapeDtypeStruct((v,), jnp.float32) for k, v in obs_sizes.items()}
+    spec = {k: jax.ShapeDtypeStruct((v,), jax.numpy.float32) for k, v in obs_sizes.items()}
     return running_statistics.init_state(spec)

@@ -8,14 +8,12 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from pmx.sim import g1_constants as g1
 from pmx.sim.config import RandomizationConfig
 
 
 def randomize_model(mjx_model, rng: jax.Array, num_envs: int, cfg: RandomizationConfig, torso_body: int):
     """Returns (batched model, in_axes) for ``jax.vmap`` over environments."""
     k_f, k_c = jax.random.split(rng)
-    n_pair = mjx_model.pair_friction.shape[0]
 
     def one(key_f, key_c):
         mu = jax.random.uniform(key_f, (), minval=cfg.friction[0], maxval=cfg.friction[1])
@@ -26,11 +24,8 @@ def randomize_model(mjx_model, rng: jax.Array, num_envs: int, cfg: Randomization
         return friction, ipos
 
     friction, ipos = jax.vmap(one)(jax.random.split(k_f, num_envs), jax.random.split(k_c, num_envs))
-    del n_pair
     model = mjx_model.tree_replace({"pair_friction": friction, "body_ipos": ipos})
     in_axes = jax.tree_util.tree_map(lambda _: None, mjx_model)
     in_axes = in_axes.tree_replace({"pair_friction": 0, "body_ipos": 0})
     return model, in_axes
 
-
-__all__ = ["randomize_model", "g1"]

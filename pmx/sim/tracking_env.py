@@ -93,14 +93,13 @@ class TrackingEnv:
         dq = R.quat_mul(R.axis_angle_to_quat(ex[2] * rpy[2]),
                         R.quat_mul(R.axis_angle_to_quat(ex[1] * rpy[1]), R.axis_angle_to_quat(ex[0] * rpy[0])))
         quat = R.quat_normalize(R.quat_mul(dq, f.root_quat_w))
-        kv1, kv2, kj = jax.random.split(k_vel, 3)
+        kv1, kv2 = jax.random.split(k_vel)
         lin = f.root_lin_vel_w + u(kv1, [c.lin_vel_xy, c.lin_vel_xy, c.lin_vel_z])
         ang_w = f.root_ang_vel_w + u(kv2, [c.ang_vel_roll_pitch, c.ang_vel_roll_pitch, c.ang_vel_yaw])
         joint = f.joint_pos + u(k_joint, [c.joint_pos] * g1.NUM_JOINTS)
         joint = jnp.clip(joint, self.jnt_soft_range[:, 0], self.jnt_soft_range[:, 1])
         qpos = jnp.concatenate([pos, quat, joint])
         qvel = jnp.concatenate([lin, R.quat_rotate_inv(quat, ang_w), f.joint_vel])
-        del kj
         return frame, qpos, qvel
 
     def _obs(self, view, frame, joint_default, last_action, o_ref, o_robot, rng):
