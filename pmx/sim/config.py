@@ -72,7 +72,7 @@ class RandomizationConfig:
     enabled: bool = True
     # BeyondMimic draws 0.3-1.6. In MJX (float32 Newton, 3/5 iterations) pyramidal point contacts
     # below ~0.5 make standing feet chatter (CPU MuJoCo is fine); 0.6 keeps a margin. For the full
-    # range use SceneConfig(iterations=6, ls_iterations=10) (measured stable at 0.3, ~2x solver cost).
+    # range use SceneConfig(iterations=6, ls_iterations=10) (measured stable at 0.3; speed not measured).
     friction: tuple = (0.6, 1.6)
     joint_default_offset: float = 0.01
     torso_com_offset: tuple = (0.025, 0.05, 0.05)   # x, y, z half-widths
