@@ -27,6 +27,7 @@ test-fast: $(STAMP)
 
 bench: $(STAMP)
 	$(PYTHON) -m bench.env_throughput --envs 16 64 --steps 20
+	$(PYTHON) -m bench.eval_speed --trials 20 --seconds 10
 
 train-policy: $(STAMP)
 	$(PYTHON) -m pmx.train_policy --policy psp --num-envs 64 --iterations 20 --checkpoint-every 10 \

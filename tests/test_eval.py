@@ -1,0 +1,121 @@
+"""CPU MuJoCo evaluation of a policy bundle: the rollout, its checks and its agreement with MJX.
+
+The policy used is built by hand: an ELU network whose output is exactly the reference joint
+position target (obs ``command`` slice -> action = (q_ref - default) / scale), i.e. open-loop PD
+tracking of the reference, so what it does is known without training."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from pmx.motion import default_motion
+from pmx.rl.bundle import load_bundle, save_bundle
+from pmx.sim import config
+from pmx.sim import g1_constants as g1
+from pmx.sim import observations
+from pmx.sim.tracking_env import TrackingEnv
+
+
+def _reference_following_bundle(directory, joint_names=g1.JOINT_NAMES):
+    default = np.array([g1.DEFAULT_JOINT_POS[j] for j in g1.JOINT_NAMES], np.float32)
+    scale = np.array([g1.action_scale(j) for j in g1.JOINT_NAMES], np.float32)
+    n_obs = sum(observations.TERM_SIZES[t] for t in observations.POLICY_TERMS)
+    k0 = np.zeros((n_obs, 29), np.float32)
+    k0[np.arange(29), np.arange(29)] = 1.0          # the command's reference joint positions come first
+    b0 = np.full(29, 10.0, np.float32)               # keeps the ELU in its linear part
+    k1 = np.diag(1.0 / scale).astype(np.float32)
+    b1 = ((-10.0 - default) / scale).astype(np.float32)
+    params = {"params": {"MLP_0": {"hidden_0": {"kernel": k0, "bias": b0}},
+                         "Dense_0": {"kernel": k1, "bias": b1}, "std_param": {"value": np.ones(29, np.float32)}}}
+
+    class Norm:
+        mean = {"state": np.zeros(n_obs, np.float32)}
+        std = {"state": np.ones(n_obs, np.float32)}
+
+    meta = {"robot": "unitree_g1_29dof", "policy": "reference-following", "joint_names": list(joint_names),
+            "default_joint_pos": default.tolist(), "action_scale": scale.tolist(), "ctrl_dt": 0.02,
+            "observation_terms": list(observations.POLICY_TERMS), "state_estimation": True, "activation": "elu"}
+    motion = default_motion(duration=3.0)
+    save_bundle(directory, params, Norm(), meta, motion.pressure_offset, motion.pressure_offset)
+    return load_bundle(directory), motion
+
+
+@pytest.fixture(scope="module")
+def bundle_and_motion(tmp_path_factory):
+    return _reference_following_bundle(tmp_path_factory.mktemp("bundle") / "policy")
+
+
+@pytest.fixture(scope="module")
+def evaluator(bundle_and_motion):
+    from pmx.eval.rollout import CpuEvaluator, EvalSettings
+    bundle, motion = bundle_and_motion
+    return CpuEvaluator(bundle, motion, EvalSettings(trials=2, init_noise=False, obs_noise=False))
+
+
+def test_bundle_outputs_the_reference_targets(bundle_and_motion, evaluator):
+    bundle, _ = bundle_and_motion
+    obs = np.zeros(bundle.obs_mean.shape[0], np.float32)
+    q_ref = np.linspace(-0.3, 0.3, 29).astype(np.float32)
+    obs[:29] = q_ref
+    target = evaluator.default + evaluator.scale * bundle.act(obs)
+    np.testing.assert_allclose(target, q_ref, atol=1e-5)
+
+
+def test_reference_following_trial_tracks_the_start_and_reports_metrics(evaluator):
+    robot, fell = evaluator.run_trial(0)
+    ref = evaluator.reference()
+    n = min(10, robot["body_pos_w"].shape[0])   # PD tracking sags ~2 mm per step (no feedback)
+    root_err = np.linalg.norm(robot["body_pos_w"][:n, 0] - ref["body_pos_w"][:n, 0], axis=-1)
+    assert root_err.max() < 0.03, root_err
+    # low-gain joints droop under gravity without feedback (e.g. the elbows ~0.1-0.15 rad)
+    assert np.abs(robot["joint_pos"][1:n] - ref["joint_pos"][1:n]).max() < 0.25
+    out = evaluator.evaluate(progress=False)
+    s = out["summary"]
+    assert 0.0 < s["MC"] <= 1.0 and 0.0 <= s["SR"] <= 1.0
+    assert s["FCA"] is not None and 0.0 <= s["FCA"] <= 1.0
+    for k in ("RPE", "RVE", "WMPJPE", "MJAE", "PMPJPE"):
+        assert np.isfinite(s[k]) and s[k] >= s[k + "_raw"] - 1e-12
+    # deterministic settings: both trials are the same
+    a, b = out["trials"]
+    assert a["n_completed"] == b["n_completed"] and a["RPE_raw"] == pytest.approx(b["RPE_raw"])
+
+
+def test_cpu_rollout_agrees_with_mjx(bundle_and_motion, evaluator):
+    """The same bundle and initial state in MJX (the training env) and in CPU MuJoCo: root positions
+    agree within 5 mm over the first 0.3 s."""
+    bundle, motion = bundle_and_motion
+    env = TrackingEnv(motion, config.deterministic(config.default()))
+    params = env.initial_params()
+    step = jax.jit(lambda s, a: env.step(env.mjx_model, s, a, params))
+    s = env.reset(env.mjx_model, jax.random.PRNGKey(0), params, frame=0)
+    mjx_root = [np.asarray(s.pipeline_state.qpos[:3])]
+    for _ in range(15):
+        a = bundle.act(np.asarray(s.obs["state"]))
+        s = step(s, jnp.asarray(a))
+        mjx_root.append(np.asarray(s.pipeline_state.qpos[:3]))
+    robot, _ = evaluator.run_trial(0)
+    cpu_root = robot["body_pos_w"][:16, 0]
+    err = np.abs(cpu_root - np.stack(mjx_root)[: cpu_root.shape[0]]).max()
+    assert err < 5e-3, err
+
+
+def test_bundle_for_another_robot_is_refused(tmp_path):
+    from pmx.eval.rollout import CpuEvaluator
+    names = list(g1.JOINT_NAMES)
+    names[0] = "hip_joint_of_another_robot"
+    bundle, motion = _reference_following_bundle(tmp_path / "policy", names)
+    with pytest.raises(ValueError, match="another robot"):
+        CpuEvaluator(bundle, motion)
+
+
+def test_cli_reports_a_missing_bundle(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "pmx.eval", "policy", "--run", str(tmp_path), "--motion", "x.npz"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and "policy bundle file missing" in proc.stderr
