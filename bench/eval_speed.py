@@ -1,5 +1,5 @@
 """Speed of the CPU evaluation (a benchmark, not a test): N trials of a motion of D seconds with the
-hand-built reference-following bundle of tests/test_eval.py, every trial run to the end of the
+hand-built reference-following bundle (pmx.eval.reference_bundle), every trial run to the end of the
 motion (no stop at falls), observation and initial-state noise on.
 
     python -m bench.eval_speed [--trials 20] [--seconds 10]
@@ -8,12 +8,9 @@ motion (no stop at falls), observation and initial-state noise on.
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
 import time
 from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 
 def main(argv=None):
@@ -21,11 +18,11 @@ def main(argv=None):
     p.add_argument("--trials", type=int, default=20)
     p.add_argument("--seconds", type=float, default=10.0)
     args = p.parse_args(argv)
-    from test_eval import _reference_following_bundle
+    from pmx.eval.reference_bundle import reference_following_bundle
     from pmx.eval.rollout import CpuEvaluator, EvalSettings
     from pmx.motion import default_motion
     with tempfile.TemporaryDirectory() as tmp:
-        bundle, _ = _reference_following_bundle(Path(tmp) / "policy")
+        bundle, _ = reference_following_bundle(Path(tmp) / "policy")
     motion = default_motion(duration=args.seconds)
     t0 = time.perf_counter()
     ev = CpuEvaluator(bundle, motion, EvalSettings(trials=args.trials, stop_on_fall=False))
