@@ -1,0 +1,1 @@
+"""Human-side data: containers, MotionPRO / AMASS / BVH readers, contact labels, mat pressure, synthesis."""
