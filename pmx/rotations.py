@@ -192,3 +192,64 @@ def wxyz_to_xyzw(q):
 def angular_velocity_from_quats(q0, q1, dt):
     """World-frame angular velocity that takes ``q0`` to ``q1`` in ``dt`` seconds."""
     return quat_to_axis_angle(quat_mul(q1, quat_conj(q0))) / dt
+
+
+def rotation_between_vectors(a, b):
+    """Smallest rotation matrix (..., 3, 3) taking the direction of ``a`` onto that of ``b`` (..., 3).
+
+    Antiparallel inputs get a half turn about an axis perpendicular to ``a``; zero vectors give the
+    identity.
+    """
+    xp = xp_of(a, b)
+    a = a / xp.maximum(xp.linalg.norm(a, axis=-1, keepdims=True), _EPS)
+    b = b / xp.maximum(xp.linalg.norm(b, axis=-1, keepdims=True), _EPS)
+    axis = xp.cross(a, b)
+    s = xp.linalg.norm(axis, axis=-1, keepdims=True)
+    c = xp.sum(a * b, axis=-1, keepdims=True)
+    # A perpendicular of a for the antiparallel case: cross with the least-aligned basis vector.
+    ex = xp.zeros_like(a) + xp.asarray([1.0, 0.0, 0.0], dtype=a.dtype)
+    ey = xp.zeros_like(a) + xp.asarray([0.0, 1.0, 0.0], dtype=a.dtype)
+    helper = xp.where(xp.abs(a[..., :1]) < 0.9, ex, ey)
+    perp = xp.cross(a, helper)
+    perp = perp / xp.maximum(xp.linalg.norm(perp, axis=-1, keepdims=True), _EPS)
+    anti = (s < 1e-9) & (c < 0)
+    unit_axis = xp.where(anti, perp, axis / xp.maximum(s, _EPS))
+    angle = xp.arctan2(s, c)
+    angle = xp.where(anti, xp.pi, angle)
+    return axis_angle_to_mat(unit_axis * angle)
+
+
+def rotation_fit(src, dst, weights=None):
+    """Rotation (..., 3, 3) best mapping point sets ``src`` onto ``dst`` (..., N, 3) (Kabsch, no reflection).
+
+    Minimises ``sum_n w_n |R src_n - dst_n|^2`` about the origin (centre the points first if needed).
+    """
+    xp = xp_of(src, dst)
+    if weights is not None:
+        src = src * xp.asarray(weights)[..., None]
+    h = xp.swapaxes(src, -1, -2) @ dst                  # (..., 3, 3) = sum_n src_n dst_n^T
+    u, _, vt = xp.linalg.svd(h)
+    v = xp.swapaxes(vt, -1, -2)
+    d = xp.sign(xp.linalg.det(v @ xp.swapaxes(u, -1, -2)))
+    d = xp.where(d == 0, 1.0, d)
+    ones = xp.ones_like(d)
+    fix = xp.stack([ones, ones, d], axis=-1)
+    return (v * fix[..., None, :]) @ xp.swapaxes(u, -1, -2)
+
+
+def euler_to_mat(angles, order: str):
+    """Intrinsic Euler angles (..., 3) in radians, applied in ``order`` (e.g. "ZXY" = Rz @ Rx @ Ry).
+
+    This is the BVH convention: the channel list ``Zrotation Xrotation Yrotation`` gives
+    ``R = Rz(a0) @ Rx(a1) @ Ry(a2)``.
+    """
+    xp = xp_of(angles)
+    order = order.upper()
+    if len(order) != 3 or not set(order) <= set("XYZ"):
+        raise ValueError(f"Euler order {order!r} must be three of X, Y, Z")
+    basis = {"X": [1.0, 0.0, 0.0], "Y": [0.0, 1.0, 0.0], "Z": [0.0, 0.0, 1.0]}
+    out = None
+    for k, ax in enumerate(order):
+        m = axis_angle_to_mat(angles[..., k:k + 1] * xp.asarray(basis[ax], dtype=angles.dtype))
+        out = m if out is None else out @ m
+    return out

@@ -463,3 +463,39 @@ def test_jit_and_vmap():
         assert isinstance(got, jax.Array)
         assert got.shape == want.shape
         np.testing.assert_allclose(np.asarray(got), want, atol=5e-5)
+
+
+def test_rotation_between_vectors_maps_direction_parallel_and_antiparallel():
+    rng = _rng(31)
+    a = rng.normal(size=(50, 3))
+    b = rng.normal(size=(50, 3))
+    b[0] = -3.0 * a[0]          # antiparallel
+    b[1] = 2.0 * a[1]           # parallel
+    m = R.rotation_between_vectors(a, b)
+    assert_orthonormal(m, atol=1e-10)
+    got = np.einsum("nij,nj->ni", m, a / np.linalg.norm(a, axis=-1, keepdims=True))
+    np.testing.assert_allclose(got, b / np.linalg.norm(b, axis=-1, keepdims=True), atol=1e-10)
+    np.testing.assert_allclose(m[1], np.eye(3), atol=1e-10)
+    # Smallest rotation: its angle equals the angle between the vectors.
+    cosang = np.sum(a * b, -1) / np.linalg.norm(a, axis=-1) / np.linalg.norm(b, axis=-1)
+    np.testing.assert_allclose((np.trace(m, axis1=-2, axis2=-1) - 1) / 2, cosang, atol=1e-9)
+
+
+def test_rotation_fit_recovers_a_known_rotation_without_reflection():
+    rng = _rng(32)
+    truth = rodrigues(random_axis_angles(rng, 6))
+    src = rng.normal(size=(6, 7, 3))
+    dst = np.einsum("bij,bnj->bni", truth, src)
+    np.testing.assert_allclose(R.rotation_fit(src, dst), truth, atol=1e-10)
+    # A mirrored target must still give a proper rotation (det +1).
+    fit = R.rotation_fit(src, dst * np.array([1.0, 1.0, -1.0]))
+    np.testing.assert_allclose(np.linalg.det(fit), 1.0, atol=1e-10)
+
+
+def test_euler_to_mat_is_intrinsic_in_channel_order():
+    a = np.array([0.3, -0.7, 1.1])
+    rx = rodrigues(np.array([a[1], 0, 0]))
+    ry = rodrigues(np.array([0, a[2], 0]))
+    rz = rodrigues(np.array([0, 0, a[0]]))
+    np.testing.assert_allclose(R.euler_to_mat(a, "ZXY"), rz @ rx @ ry, atol=1e-12)
+    np.testing.assert_allclose(R.euler_to_mat(a[[2, 1, 0]], "YXZ"), ry @ rx @ rz, atol=1e-12)
