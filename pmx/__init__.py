@@ -1,0 +1,10 @@
+"""pmx: PressMimic in JAX/MJX (FRAPPE++, placo retargeting, PSP training, CPU MuJoCo evaluation)."""
+
+import os as _os
+import sys as _sys
+
+# Offscreen rendering (videos, synthetic RGB) on a headless Linux machine: MuJoCo picks its OpenGL
+# backend from MUJOCO_GL when it is first imported; without a display, EGL (Mesa's software driver
+# where there is no GPU) is the one that works. An explicit MUJOCO_GL is left alone.
+if _sys.platform.startswith("linux") and not _os.environ.get("DISPLAY"):
+    _os.environ.setdefault("MUJOCO_GL", "egl")

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+import pmx  # noqa: F401  (sets MUJOCO_GL for headless rendering before mujoco is imported)
+
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = Path(os.environ.get("PMX_SHARED_DATA", REPO.parent / "shared" / "data"))
 

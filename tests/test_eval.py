@@ -52,7 +52,9 @@ def test_reference_following_trial_tracks_the_start_and_reports_metrics(evaluato
     out = evaluator.evaluate(progress=False)
     s = out["summary"]
     assert 0.0 < s["MC"] <= 1.0 and 0.0 <= s["SR"] <= 1.0
-    assert s["FCA"] is not None and 0.0 <= s["FCA"] <= 1.0
+    # the default motion's contact labels come from the robot reference's foot geometry, not from a
+    # human demonstration: FCA is unavailable (the paper's definition), not invented
+    assert s["FCA"] is None and s["contact_labels"].startswith("unavailable")
     for k in ("RPE", "RVE", "WMPJPE", "MJAE", "PMPJPE"):
         assert np.isfinite(s[k]) and s[k] >= s[k + "_raw"] - 1e-12
     # deterministic settings: both trials are the same
@@ -92,3 +94,33 @@ def test_cli_reports_a_missing_bundle(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "pmx.eval", "policy", "--run", str(tmp_path), "--motion", "x.npz"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and "policy bundle file missing" in proc.stderr
+
+
+def test_fca_against_geometry_labels_when_asked(bundle_and_motion):
+    from pmx.eval.rollout import CpuEvaluator, EvalSettings
+    bundle, motion = bundle_and_motion
+    ev = CpuEvaluator(bundle, motion, EvalSettings(trials=1, init_noise=False, obs_noise=False, fca_labels="any"))
+    out = ev.evaluate(progress=False, keep_trial=0)
+    assert out["summary"]["contact_labels"] == "geometry"
+    assert 0.0 <= out["summary"]["FCA"] <= 1.0
+    roll = out["rollout"]
+    assert roll["qpos"].shape == (roll["body_pos_w"].shape[0], 36)
+    np.testing.assert_allclose(roll["qpos"][:, :3], roll["body_pos_w"][:, 0], atol=1e-9)
+    # a motion whose labels came from the human side counts for FCA by default
+    human = motion.replace(metadata=dict(motion.metadata, pressure_source="human"))
+    assert CpuEvaluator(bundle, human, EvalSettings(trials=1)).fca_available
+
+
+def test_video_of_a_trial_is_written(bundle_and_motion, evaluator, tmp_path):
+    from PIL import Image
+
+    from pmx.eval.video import render_frames, write_video
+    robot, _ = evaluator.run_trial(0)
+    frames = render_frames(robot["qpos"][:3], evaluator.reference_qpos()[:3], width=64, height=48)
+    assert frames.shape == (3, 48, 128, 3) and frames.dtype == np.uint8
+    assert frames.std() > 1.0   # something was drawn
+    path = write_video(frames, tmp_path / "trial.gif", fps=50.0)
+    with Image.open(path) as img:
+        assert img.n_frames == 3 and img.size == (128, 48)
+    with pytest.raises(ValueError, match="mp4 or .gif"):
+        write_video(frames, tmp_path / "trial.avi", fps=50.0)

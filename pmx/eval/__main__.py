@@ -1,8 +1,15 @@
-"""``python -m pmx.eval policy``: run a policy bundle in CPU MuJoCo on motions and report the paper's
-imitation metrics (SR, MC, FCA, RPE, RVE, WMPJPE, MJAE, PMPJPE; errors divided by MC, raw beside).
+"""``python -m pmx.eval``: evaluation on the CPU.
 
     python -m pmx.eval policy --run runs/clip_psp --motion clip.npz [--motion other.npz] --trials 20 \\
-        [--seed 0] [--pushes] [--no-obs-noise] [--no-init-noise] [--json out.json]
+        [--seed 0] [--pushes] [--no-obs-noise] [--no-init-noise] [--reference-label "Optical MoCap"] \\
+        [--fca-labels human|any] [--json out.json] [--video trial0.mp4|.gif]
+    python -m pmx.eval table --runs runs/a runs/b (or result JSON files) [--motions clip ...] \\
+        [--format text|markdown|latex] [--group reference|policy|none]
+
+``policy`` runs a policy bundle in CPU MuJoCo (the C engine, not MJX) on motions and reports the
+paper's imitation metrics (SR, MC, FCA, RPE, RVE, WMPJPE, MJAE, PMPJPE; errors divided by MC, the
+raw values beside them in the JSON). Its JSON goes to ``--json`` or, for a run folder, to
+``RUN/eval/<reference-label>.json``, where ``table`` finds it.
 """
 
 from __future__ import annotations
@@ -10,7 +17,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
+from pathlib import Path
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")   # evaluation runs on the CPU
 
@@ -24,44 +33,84 @@ def _fmt(v):
     return "  n/a " if v is None else f"{v:6.4f}"
 
 
+def _default_json(run: str, label: str) -> Path | None:
+    run = Path(run)
+    if not (run / "policy").is_dir():
+        return None
+    slug = re.sub(r"[^A-Za-z0-9_.+-]+", "_", label).strip("_") or "reference"
+    return run / "eval" / f"{slug}.json"
+
+
 def cmd_policy(args) -> int:
     from pmx.eval.rollout import CpuEvaluator, EvalSettings
+    if args.video:
+        from pmx.eval.video import check_video_path
+        try:
+            check_video_path(args.video)
+        except ValueError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
     try:
         bundle = load_bundle(args.run)
     except (FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     settings = EvalSettings(trials=args.trials, seed=args.seed, init_noise=not args.no_init_noise,
-                            obs_noise=not args.no_obs_noise, pushes=args.pushes)
+                            obs_noise=not args.no_obs_noise, pushes=args.pushes, fca_labels=args.fca_labels)
     print(f"[pmx.eval] {args.run}: policy {bundle.meta.get('policy')}, {settings.trials} trials per motion, "
           f"seed {settings.seed}, init noise {settings.init_noise}, obs noise {settings.obs_noise}, "
-          f"pushes {settings.pushes}", flush=True)
-    results = {"run": str(args.run), "settings": vars(args), "motions": {}}
+          f"pushes {settings.pushes}, FCA labels {settings.fca_labels}", flush=True)
+    results = {"run": str(args.run), "policy": bundle.meta.get("policy"), "reference": args.reference_label,
+               "settings": {k: v for k, v in vars(args).items() if k != "func"}, "motions": {}}
     rows = []
-    for path in args.motion:
+    for i, path in enumerate(args.motion):
         try:
             motion = load_motion(path, fps=args.input_fps, target_fps=50.0)
             ev = CpuEvaluator(bundle, motion, settings)
         except (MotionFileError, ValueError, FileNotFoundError) as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
-        src = motion.metadata.get("pressure_source", "file")
-        print(f"[pmx.eval] {path}: {motion.num_frames} frames; contact labels from {src}", flush=True)
-        out = ev.evaluate(progress=not args.quiet)
-        out["summary"]["contact_labels"] = src
+        print(f"[pmx.eval] {path}: {motion.num_frames} frames; contact labels "
+              f"{'from ' + ev.label_source if ev.fca_available else 'unavailable for FCA (' + ev.label_source + '-derived)'}",
+              flush=True)
+        out = ev.evaluate(progress=not args.quiet, keep_trial=0 if (args.video and i == 0) else None)
+        if "rollout" in out:
+            from pmx.eval.video import render_frames, write_video
+            roll = out.pop("rollout")
+            contact = roll["foot_contact"]
+            frames = render_frames(roll["qpos"], ev.reference_qpos(), width=args.video_width,
+                                   height=args.video_height,
+                                   caption=lambda t: f"t {t * 0.02:5.2f} s   contact L{int(contact[t][0])} R{int(contact[t][1])}")
+            write_video(frames, args.video, fps=50.0)
+            print(f"[pmx.eval] video of trial 0 ({'fell' if roll['fell'] else 'completed'}, "
+                  f"{frames.shape[0]} frames) -> {args.video}", flush=True)
         results["motions"][str(path)] = out
         rows.append((str(path), out["summary"]))
     print("\n" + f"{'motion':40s} " + " ".join(f"{c:>7s}" for c in COLUMNS))
     for name, s in rows:
         print(f"{os.path.basename(name)[:40]:40s} " + " ".join(f"{_fmt(s.get(c)):>7s}" for c in COLUMNS))
     print("(errors divided by MC as in the paper; raw values in the JSON as <name>_raw)")
-    if args.json:
-        with open(args.json, "w") as f:
+    dest = Path(args.json) if args.json else _default_json(args.run, args.reference_label)
+    if dest is not None:
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        with open(dest, "w") as f:
             json.dump(results, f, indent=1, default=lambda o: o.item() if hasattr(o, "item") else str(o))
+        print(f"[pmx.eval] results -> {dest}")
     return 0
 
 
-def main(argv=None) -> int:
+def cmd_table(args) -> int:
+    from pmx.eval import table
+    try:
+        rows = table.build_rows(args.runs, args.motions)
+    except (FileNotFoundError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(table.format_table(rows, args.format, args.group))
+    return 0
+
+
+def make_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m pmx.eval", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
@@ -74,10 +123,37 @@ def main(argv=None) -> int:
     pp.add_argument("--pushes", action="store_true")
     pp.add_argument("--no-obs-noise", action="store_true")
     pp.add_argument("--no-init-noise", action="store_true")
-    pp.add_argument("--json")
+    pp.add_argument("--fca-labels", choices=("human", "any"), default="human",
+                    help="human: FCA only against labels from the human demonstration (the paper); "
+                         "any: also against labels pmx derived from the reference's foot geometry")
+    pp.add_argument("--reference-label", default="reference",
+                    help="name of the reference source in tables (e.g. 'Optical MoCap', 'FRAPPE++')")
+    pp.add_argument("--json", help="result file (default RUN/eval/<reference-label>.json for a run folder)")
+    pp.add_argument("--video", help="render trial 0 of the first motion, policy beside reference (.mp4 or .gif)")
+    pp.add_argument("--video-width", type=int, default=480)
+    pp.add_argument("--video-height", type=int, default=360)
     pp.add_argument("--quiet", action="store_true")
-    args = p.parse_args(argv)
-    return cmd_policy(args)
+    pp.set_defaults(func=cmd_policy)
+    pt = sub.add_parser("table", help="the paper's Reference x Control Policy table from saved results")
+    pt.add_argument("--runs", nargs="+", required=True, help="run folders (their eval/*.json) or result JSON files")
+    pt.add_argument("--motions", nargs="*", help="only these motions (path, file name or stem)")
+    pt.add_argument("--format", choices=("text", "markdown", "latex"), default="text")
+    pt.add_argument("--group", choices=("reference", "policy", "none"), default="reference",
+                    help="rows compared within (best/second marks): same reference, same policy, or all")
+    pt.set_defaults(func=cmd_table)
+    try:
+        from pmx.eval import mocap
+    except ImportError:
+        mocap = None
+    if mocap is not None and hasattr(mocap, "add_parser"):
+        mocap.add_parser(sub)
+        sub.choices["mocap"].set_defaults(func=mocap.run)
+    return p
+
+
+def main(argv=None) -> int:
+    args = make_parser().parse_args(argv)
+    return args.func(args)
 
 
 if __name__ == "__main__":

@@ -42,6 +42,22 @@ class EvalSettings:
     push_interval_s: tuple = (1.0, 3.0)
     push_lin_vel: tuple = (0.5, 0.5, 0.2)
     stop_on_fall: bool = True   # False (benchmarks) runs every trial to the end of the motion
+    # FCA compares the robot's foot contacts with the reference labels "derived from pressure
+    # measurements recorded during human demonstration" (the paper). "human" computes it only for
+    # motions whose labels came from a human source (metadata pressure_source "human", e.g. a
+    # retargeted mat recording) and reports it unavailable otherwise; "any" also accepts labels that
+    # pmx derived from the robot reference's foot geometry (then marked as such in the output).
+    fca_labels: str = "human"
+
+
+HUMAN_LABEL_SOURCES = ("human", "mat", "file")
+
+
+def contact_label_source(motion) -> str:
+    """Where the motion's foot-contact labels come from: "human" (pressure or labels of the human
+    demonstration) or "geometry" (derived by pmx from the robot reference's foot heights)."""
+    src = str(motion.metadata.get("pressure_source", "unknown"))
+    return "human" if src in HUMAN_LABEL_SOURCES else src
 
 
 def check_bundle(bundle: PolicyBundle, source: str) -> None:
@@ -58,8 +74,12 @@ class CpuEvaluator:
 
     def __init__(self, bundle: PolicyBundle, motion, settings: EvalSettings = EvalSettings()):
         check_bundle(bundle, bundle.meta.get("motion", "bundle"))
+        if settings.fca_labels not in ("human", "any"):
+            raise ValueError(f"fca_labels must be 'human' or 'any', got {settings.fca_labels!r}")
         self.bundle = bundle
         self.settings = settings
+        self.label_source = contact_label_source(motion)
+        self.fca_available = self.label_source == "human" or settings.fca_labels == "any"
         cfg = env_config.default()
         if not settings.obs_noise:
             cfg = dataclasses.replace(cfg, noise=dataclasses.replace(cfg.noise, enabled=False))
@@ -109,12 +129,13 @@ class CpuEvaluator:
         next_push = rng.integers(int(s.push_interval_s[0] / 0.02), int(s.push_interval_s[1] / 0.02) + 1)
         T = env.num_frames
         last = np.zeros(g1.NUM_JOINTS, np.float32)
-        pos, quat, jpos, rootv, contact = [], [], [], [], []
+        pos, quat, jpos, rootv, contact, qpos_log = [], [], [], [], [], []
         o_prev = float(self.params.o_ref[0])
         fell = False
         view = self._view()
         for t in range(T):
             pos.append(view.body_pos_w)
+            qpos_log.append(d.qpos.copy())
             quat.append(view.body_quat_w)
             jpos.append(view.joint_pos)
             rootv.append(d.qvel[:3].copy())
@@ -144,21 +165,34 @@ class CpuEvaluator:
                 break   # a diverged state cannot be continued
             view = self._view()
         robot = {"body_pos_w": np.stack(pos), "body_quat_w": np.stack(quat), "joint_pos": np.stack(jpos),
-                 "root_lin_vel": np.stack(rootv), "foot_contact": np.stack(contact), "fps": env.fps}
+                 "root_lin_vel": np.stack(rootv), "foot_contact": np.stack(contact), "fps": env.fps,
+                 "qpos": np.stack(qpos_log)}
         return robot, fell
 
     def reference(self) -> dict:
         ref = self.env.ref
         return {"body_pos_w": np.asarray(ref.body_pos_w), "joint_pos": np.asarray(ref.joint_pos),
-                "root_lin_vel": np.asarray(ref.root_lin_vel_w), "foot_contact": np.asarray(ref.foot_contact),
+                "root_lin_vel": np.asarray(ref.root_lin_vel_w),
+                "foot_contact": np.asarray(ref.foot_contact) if self.fca_available else None,
                 "fps": self.env.fps}
 
-    def evaluate(self, progress: bool = True) -> dict:
+    def reference_qpos(self) -> np.ndarray:
+        """(T, nq) generalized positions of the reference motion (root pose and joint angles)."""
+        ref = self.env.ref
+        return np.concatenate([np.asarray(ref.body_pos_w)[:, 0], np.asarray(ref.body_quat_w)[:, 0],
+                               np.asarray(ref.joint_pos)], axis=-1)
+
+    def evaluate(self, progress: bool = True, keep_trial: int | None = None) -> dict:
+        """Metrics of every trial and their summary; ``keep_trial`` also returns that trial's
+        rollout (``out["rollout"]``, with ``qpos`` for videos)."""
         ref = self.reference()
         trials = []
+        kept = None
         t0 = time.perf_counter()
         for i in range(self.settings.trials):
             robot, fell = self.run_trial(i)
+            if i == keep_trial:
+                kept = dict(robot, fell=fell)
             trials.append(M.trial_metrics(robot, ref, fell, n_reference=self.env.num_frames))
             if progress:
                 tm = trials[-1]
@@ -166,4 +200,9 @@ class CpuEvaluator:
                       f"MC {tm['MC']:.3f} RPE {tm['RPE_raw']:.3f} m  ({time.perf_counter() - t0:.1f} s)", flush=True)
         summary = M.aggregate(trials)
         summary["seconds"] = time.perf_counter() - t0
-        return {"summary": summary, "trials": trials}
+        summary["contact_labels"] = (self.label_source if self.fca_available
+                                     else f"unavailable ({self.label_source}-derived labels; see --fca-labels)")
+        out = {"summary": summary, "trials": trials}
+        if kept is not None:
+            out["rollout"] = kept
+        return out

@@ -1,0 +1,91 @@
+"""Offscreen videos of evaluation trials: the robot (left) beside its reference motion (right).
+
+Rendering uses MuJoCo's own offscreen renderer on the ``render`` scene (the training bodies plus the
+upstream visual meshes). On a headless machine set ``MUJOCO_GL=egl``: with Mesa installed (the
+``libegl1``/``libgl1-mesa-dri`` packages of most Linux images) EGL falls back to the ``swrast``
+software driver, so no GPU or X server is needed (importing ``pmx`` sets ``MUJOCO_GL=egl`` when
+it is unset and there is no display). ``.gif`` is written with Pillow, ``.mp4`` (H.264) with the ffmpeg binary that the
+``imageio-ffmpeg`` package ships; both are installed by ``make setup``.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+VIDEO_SUFFIXES = (".mp4", ".gif")
+
+
+def check_video_path(path) -> Path:
+    path = Path(path)
+    if path.suffix.lower() not in VIDEO_SUFFIXES:
+        raise ValueError(f"{path}: video must end in .mp4 or .gif")
+    if not path.parent.exists():
+        raise ValueError(f"{path}: folder {path.parent} does not exist")
+    return path
+
+
+def _label(frame: np.ndarray, text: str) -> np.ndarray:
+    from PIL import Image, ImageDraw
+    img = Image.fromarray(frame)
+    ImageDraw.Draw(img).text((8, 6), text, fill=(255, 255, 255))
+    return np.asarray(img)
+
+
+def render_frames(qpos: np.ndarray, ref_qpos: np.ndarray | None = None, width: int = 480, height: int = 360,
+                  labels: tuple[str, str] = ("policy", "reference"), caption=None, stride: int = 1) -> np.ndarray:
+    """RGB frames (N, height, width or 2*width, 3) uint8 of ``qpos`` (T, nq), beside ``ref_qpos``.
+
+    Both sides use the ``track`` camera of the render scene (it follows the centre of mass).
+    ``caption(t) -> str`` adds a per-frame line (e.g. time and contact state) to the left side.
+    """
+    import mujoco
+
+    from pmx.sim import g1_scene
+    if os.environ.get("MUJOCO_GL", "glfw").lower() in ("glfw", "") and not os.environ.get("DISPLAY"):
+        raise RuntimeError("offscreen rendering needs MUJOCO_GL=egl (or osmesa) on a machine without a "
+                           "display, set before mujoco is first imported (importing pmx first does it)")
+    model = g1_scene.load_model("render")
+    if qpos.ndim != 2 or qpos.shape[1] != model.nq:
+        raise ValueError(f"qpos has shape {qpos.shape}; the render scene needs (T, {model.nq})")
+    data = mujoco.MjData(model)
+    renderer = mujoco.Renderer(model, height=height, width=width)
+    cam = model.camera("track").id
+    frames = []
+    try:
+        for t in range(0, qpos.shape[0], stride):
+            sides = []
+            for k, seq in enumerate((qpos, ref_qpos)):
+                if seq is None:
+                    continue
+                data.qpos[:] = seq[min(t, seq.shape[0] - 1)]
+                mujoco.mj_forward(model, data)
+                renderer.update_scene(data, camera=cam)
+                img = renderer.render().copy()
+                text = labels[k] + (f"  {caption(t)}" if (caption is not None and k == 0) else "")
+                sides.append(_label(img, text))
+            frames.append(np.concatenate(sides, axis=1))
+    finally:
+        renderer.close()
+    return np.stack(frames)
+
+
+def write_video(frames: np.ndarray, path, fps: float) -> Path:
+    """Write frames (N, H, W, 3) uint8 as .gif (Pillow) or .mp4 (imageio-ffmpeg)."""
+    path = check_video_path(path)
+    if path.suffix.lower() == ".gif":
+        from PIL import Image
+        imgs = [Image.fromarray(f) for f in frames]
+        imgs[0].save(path, save_all=True, append_images=imgs[1:], duration=int(round(1000.0 / fps)), loop=0)
+    else:
+        import imageio_ffmpeg
+        h, w = frames.shape[1:3]
+        writer = imageio_ffmpeg.write_frames(str(path), (w, h), fps=fps, codec="libx264",
+                                             pix_fmt_out="yuv420p", macro_block_size=8, quality=7)
+        writer.send(None)
+        for f in frames:
+            writer.send(np.ascontiguousarray(f))
+        writer.close()
+    return path
