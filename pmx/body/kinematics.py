@@ -19,6 +19,7 @@ class Posed(NamedTuple):
     joints: object        # (..., 24, 3) world joint positions
     rotations: object     # (..., 24, 3, 3) world (global) joint rotations
     transforms: object    # (..., 24, 4, 4) rest-to-posed transforms G_i (for skinning)
+    vertices: object = None  # (..., V, 3) skinned mesh vertices when a model file is loaded
 
 
 def pose_to_mats(global_orient, body_pose):
@@ -64,3 +65,41 @@ def forward_kinematics_mats(local_rots, rest, transl=None) -> Posed:
 def forward_kinematics(global_orient, body_pose, transl, rest) -> Posed:
     """SMPL FK from axis-angle parameters; ``rest`` from ``skeleton.rest_joints`` or a model file."""
     return forward_kinematics_mats(pose_to_mats(global_orient, body_pose), rest, transl)
+
+
+def rest_from_posed(joints, rotations, transl):
+    """The rest joints (24, 3) that produced posed ``joints`` (T, 24, 3) / ``rotations`` (T, 24, 3, 3).
+
+    Inverts FK: ``rest_i - rest_parent = R_parent^T (J_i - J_parent)`` and ``rest_0 = J_0 - transl``,
+    averaged over frames (exact for a rigid skeleton). Lets a motion be re-posed (resampling, edits)
+    with its own bone lengths when the body model that made it is not at hand.
+    """
+    import numpy as np
+
+    J = np.asarray(joints, dtype=np.float64).reshape(-1, NUM_JOINTS, 3)
+    R = np.asarray(rotations, dtype=np.float64).reshape(-1, NUM_JOINTS, 3, 3)
+    tr = np.asarray(transl, dtype=np.float64).reshape(-1, 3)
+    rest = np.zeros((NUM_JOINTS, 3))
+    rest[0] = np.mean(J[:, 0] - tr, axis=0)
+    for i, p in enumerate(PARENTS):
+        if p >= 0:
+            bone = np.einsum("tji,tj->ti", R[:, p], J[:, i] - J[:, p])
+            rest[i] = rest[p] + bone.mean(axis=0)
+    return rest
+
+
+def change_world(global_orient, transl, pelvis_rest, rotation, translation=None):
+    """Re-express SMPL root parameters in another world frame: ``x_new = rotation @ x + translation``.
+
+    ``global_orient`` (..., 3) axis-angle, ``transl`` (..., 3) m, ``pelvis_rest`` (3,) the rest pelvis
+    joint of the body model (SMPL rotates about it, so the translation changes with the rotation).
+    Returns ``(global_orient_new, transl_new)``; FK of the new parameters equals the old FK mapped by
+    the transform, joints and vertices alike.
+    """
+    xp = xp_of(global_orient, transl)
+    Rw = xp.asarray(rotation, dtype=transl.dtype)
+    t = xp.zeros(3, dtype=transl.dtype) if translation is None else xp.asarray(translation, dtype=transl.dtype)
+    go = rot.mat_to_axis_angle(Rw @ rot.axis_angle_to_mat(global_orient))
+    p = xp.asarray(pelvis_rest, dtype=transl.dtype)
+    tr = ((p + transl) @ Rw.T) + t - p
+    return go, tr
