@@ -69,7 +69,7 @@ class _ChumpyShim:
 
 
 class _ModelUnpickler(pickle.Unpickler):
-    _ALLOWED_PREFIXES = ("numpy", "scipy.sparse", "copy_reg", "copyreg", "__builtin__", "builtins",
+    _ALLOWED_PREFIXES = ("numpy", "scipy.sparse", "copy_reg", "copyreg", "__builtin__", "builtins", "_codecs",
                          "collections")
 
     def find_class(self, module, name):
