@@ -86,7 +86,7 @@ class RetargetConfig:
     velocity_limit: float = 20.0              # rad/s for every joint (G1 motors: 20-37 rad/s)
     joint_limit_margin: float = 0.0           # rad kept inside the MJCF ranges
     # Ground: feet in contact are pinned (flat, sole on z = 0, still) with these weights.
-    contact_pos_weight: float = 1000.0
+    contact_pos_weight: float = 10000.0
     contact_rot_weight: float = 100.0
     min_contact_frames: int = 2               # shorter contact runs are treated as swing
     # Smoothing of the joint trajectories (Savitzky-Golay, zero phase).

@@ -84,11 +84,14 @@ def ground_shift(pos, rot, foot_contact) -> float:
 
 
 def plan_feet(pos, rot, foot_contact, blend_frames: int):
-    """Ankle targets (T, 2, 3) and (T, 2, 3, 3) with planted feet fixed (steps 2 and 3 above)."""
+    """Ankle targets (T, 2, 3) and (T, 2, 3, 3) with planted feet fixed (steps 2 and 3 above), and
+    the planting weight (T, 2): 1 in contact, the blend weight on swing frames near a run, else 0
+    (the pipeline raises the IK weights of a foot with it, so a landing foot does not lag)."""
     pos = np.array(pos, dtype=np.float64)
     rot = np.array(rot, dtype=np.float64)
     c = np.asarray(foot_contact, dtype=bool)
     T = pos.shape[0]
+    planting = c.astype(np.float64)
     for f in range(2):
         runs = contact_runs(c[:, f])
         planted_p = np.empty((len(runs), 3))
@@ -116,6 +119,7 @@ def plan_feet(pos, rot, foot_contact, blend_frames: int):
             swing = ~c[:, f] & (w > 0)
             if swing.any():
                 w_s = w[swing]
+                planting[swing, f] = w_s
                 blend_p[swing] = (1 - w_s)[:, None] * pos[swing, f] + w_s[:, None] * planted_p[near[swing]]
                 q0 = rotations.mat_to_quat(rot[swing, f])
                 q1 = rotations.mat_to_quat(planted_r[near[swing]])
@@ -125,7 +129,7 @@ def plan_feet(pos, rot, foot_contact, blend_frames: int):
     # Step 3: no corner below the floor.
     lowest = sole_points(pos, rot)[..., 2].min(-1)          # (T, 2)
     pos[..., 2] += np.maximum(0.0, -lowest)
-    return pos, rot
+    return pos, rot, planting
 
 
 def place_on_ground(root_pos, sole_bottom) -> tuple[np.ndarray, np.ndarray]:

@@ -5,7 +5,9 @@ with the position-heavy weights, then with the orientation-heavy ones; each pass
 QP (one ``solve(True)`` integrates one step) until the task error improves by less than
 ``cfg.min_improvement`` or ``cfg.max_iterations`` steps were taken. Joint limits are hard
 constraints of the QP, and so is a joint velocity limit (``cfg.velocity_limit`` rad/s over the frame
-period ``1 / fps``) for every frame after the first (the first converges from the rest pose without it).
+period ``1 / fps``) on each QP step of every frame after the first (the first converges from the
+rest pose without it); as a frame may take several steps, the frame-to-frame change is bounded by
+``velocity_limit / fps`` afterwards as well.
 A small regularisation task keeps the QP well posed.
 
 The task error of a frame is the norm of all position errors (m) and orientation errors (rad,
@@ -146,12 +148,20 @@ def solve_trajectory(robot: G1Robot, cfg: RetargetConfig, fps: float, pos, rot, 
     pe = np.empty((T, F))
     re = np.empty((T, F))
     its = np.empty(T, dtype=np.int64)
+    max_step = float(cfg.velocity_limit) / float(fps)
     for i in range(T):
         first = i == 0
         ik.solver.enable_velocity_limits(not first)
         pe[i], re[i], its[i] = ik.solve_frame(pos[i], rot[i], w_pos[i], w_rot[i],
                                               FIRST_FRAME_ITERATIONS if first else cfg.max_iterations)
         out_rp[i], out_rq[i], out_q[i] = robot.configuration()
+        if not first:
+            # placo bounds each QP step by velocity_limit * dt; a frame may take several steps, so
+            # bound the frame-to-frame change itself (and continue from the bounded state).
+            dq = out_q[i] - out_q[i - 1]
+            if np.any(np.abs(dq) > max_step):
+                out_q[i] = out_q[i - 1] + np.clip(dq, -max_step, max_step)
+                robot.set_configuration(out_rp[i], out_rq[i], out_q[i])
         if progress is not None:
             progress(i + 1, T)
     ik.solver.enable_velocity_limits(True)

@@ -74,18 +74,20 @@ def retarget(human: HumanMotion, cfg: RetargetConfig = RetargetConfig(), robot: 
     fc = ground.debounce(fc_raw, cfg.min_contact_frames)
     dz = ground.ground_shift(pos[:, feet], rot[:, feet], fc)
     pos[..., 2] += dz
-    pos[:, feet], rot[:, feet] = ground.plan_feet(pos[:, feet], rot[:, feet], fc,
-                                                  blend_frames=int(round(BLEND_S * fps)))
+    pos[:, feet], rot[:, feet], planting = ground.plan_feet(pos[:, feet], rot[:, feet], fc,
+                                                            blend_frames=int(round(BLEND_S * fps)))
     w_pos, w_rot = ik.task_weights(cfg, T)
     for f, k in enumerate(feet):
-        w_pos[fc[:, f], :, k] = cfg.contact_pos_weight
-        w_rot[fc[:, f], :, k] = cfg.contact_rot_weight
+        a = planting[:, f, None]
+        w_pos[:, :, k] = (1 - a) * w_pos[:, :, k] + a * cfg.contact_pos_weight
+        w_rot[:, :, k] = (1 - a) * w_rot[:, :, k] + a * cfg.contact_rot_weight
     t_ik = time.perf_counter()
     res = ik.solve_trajectory(robot, cfg, fps, pos, rot, w_pos, w_rot, progress=progress)
     ik_seconds = time.perf_counter() - t_ik
 
     rp, rq, jp = smooth.smooth_trajectory(res.root_pos, res.root_quat, res.joint_pos, fps,
-                                          cfg.smooth_window_s, cfg.smooth_order, robot.lower, robot.upper)
+                                          cfg.smooth_window_s, cfg.smooth_order, robot.lower, robot.upper,
+                                          cfg.velocity_limit)
     kin = kinematics.forward_kinematics(kinematics.make_qpos(rp, rq, jp))
     rp, shift = ground.place_on_ground(rp, kinematics.sole_bottom_height(kin.sole_pos_w))
 

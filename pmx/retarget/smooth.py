@@ -3,7 +3,7 @@
 A Savitzky-Golay filter (``scipy.signal.savgol_filter``: a local polynomial of ``order`` fitted
 over ``window`` frames, applied forwards so it has no lag) runs along time on the joint angles,
 the root position and the root quaternion (made sign-continuous first, renormalised after); the
-joint limits are re-applied afterwards. A planted foot is constant over its contact run in the IK
+joint limits and the velocity limit are re-applied afterwards. A planted foot is constant over its contact run in the IK
 output, so the filter leaves it in place except within half a window of the run's ends; the
 quality report measures what is left (``pmx.retarget.quality``).
 """
@@ -41,11 +41,27 @@ def continuous_quats(q) -> np.ndarray:
     return q * sign[:, None]
 
 
+def limit_velocity(joint_pos, max_speed: float, fps: float) -> np.ndarray:
+    """Joint trajectory (T, J) whose frame-to-frame change never exceeds ``max_speed / fps``
+    (a forward pass that lets each frame trail the previous one by at most that much)."""
+    q = np.array(joint_pos, dtype=np.float64)
+    step = float(max_speed) / float(fps)
+    dq = np.diff(q, axis=0)
+    if q.shape[0] < 2 or np.abs(dq).max() <= step:
+        return q
+    for i in range(1, q.shape[0]):
+        q[i] = q[i - 1] + np.clip(q[i] - q[i - 1], -step, step)
+    return q
+
+
 def smooth_trajectory(root_pos, root_quat, joint_pos, fps: float, window_s: float, order: int,
-                      lower, upper):
-    """Smoothed (root_pos, root_quat, joint_pos) with joints clipped to [lower, upper]."""
+                      lower, upper, max_speed: float | None = None):
+    """Smoothed (root_pos, root_quat, joint_pos); joints then clipped to [lower, upper] and, when
+    ``max_speed`` (rad/s) is given, to that speed."""
     n = window_frames(window_s, fps, order)
     rp = savgol(root_pos, n, order)
     rq = rotations.quat_normalize(savgol(continuous_quats(root_quat), n, order))
     jp = np.clip(savgol(joint_pos, n, order), lower, upper)
+    if max_speed is not None:
+        jp = np.clip(limit_velocity(jp, max_speed, fps), lower, upper)
     return rp, rq, jp

@@ -1,0 +1,103 @@
+"""``python -m pmx.retarget SRC --out OUT.npz``: retarget a human motion to the G1 with placo.
+
+SRC is anything ``pmx.data.load.load_human`` reads (a pmx human npz / FRAPPE++ estimate, an AMASS
+npz, a BVH file such as CMU's, a MotionPRO sequence folder). The output is a pmx motion npz
+(``pmx.motion.format``) that ``pmx.motion.load``, the tracking environment and the evaluation read;
+the quality report is printed and stored in its metadata (``retarget_quality``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pmx.retarget import quality
+from pmx.retarget.config import RetargetConfig
+from pmx.retarget.retarget import retarget
+
+FORMATS = ("auto", "smpl", "amass", "bvh", "motionpro", "estimate")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m pmx.retarget", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("src", help="human motion file or MotionPRO folder")
+    p.add_argument("--out", required=True, help="output G1 motion .npz")
+    p.add_argument("--format", default="auto", choices=FORMATS, help="input format (default: from the path)")
+    p.add_argument("--fps", type=float, default=50.0, help="IK and output frame rate (default 50)")
+    p.add_argument("--height", type=float, default=None, help="human height in m (default: the reader's)")
+    p.add_argument("--start", type=float, default=0.0, help="first second of the clip to use")
+    p.add_argument("--duration", type=float, default=None, help="seconds to use (default: to the end)")
+    p.add_argument("--scale-mode", default="auto", choices=("auto", "gmr"),
+                   help="auto: robot/human segment lengths; gmr: GMR's 0.9/0.8 x height/1.8")
+    p.add_argument("--velocity-limit", type=float, default=RetargetConfig.velocity_limit, help="rad/s")
+    p.add_argument("--smooth", type=float, default=RetargetConfig.smooth_window_s,
+                   help="Savitzky-Golay window in s (0: off)")
+    p.add_argument("--report-json", default=None, help="also write the quality report here")
+    return p
+
+
+def slice_human(human, start_s: float, duration_s: float | None):
+    """Frames of ``human`` from ``start_s`` for ``duration_s`` seconds (all per-frame arrays)."""
+    T = human.num_frames
+    a = int(round(max(start_s, 0.0) * human.fps))
+    b = T if duration_s is None else min(T, a + int(round(duration_s * human.fps)))
+    if a >= T or b - a < 2:
+        raise ValueError(f"{human.source}: --start {start_s} / --duration {duration_s} leave "
+                         f"{max(0, b - a)} of {T} frames ({T / human.fps:.2f} s at {human.fps:g} fps)")
+    if a == 0 and b == T:
+        return human
+    per_frame = ("global_orient", "body_pose", "transl", "joints", "joint_rot", "contact", "foot_load",
+                 "pressure_offset", "pressure")
+    return human.replace(**{k: None if getattr(human, k) is None else np.asarray(getattr(human, k))[a:b]
+                            for k in per_frame})
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        from pmx.data.load import load_human
+    except ImportError as exc:  # pragma: no cover - the readers are part of pmx
+        print(f"error: the human-motion readers (pmx.data.load) are unavailable: {exc}", file=sys.stderr)
+        return 2
+    src = Path(args.src)
+    if not src.exists():
+        print(f"error: {src}: no such file or folder", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    try:
+        human = load_human(src, format=args.format, height=args.height)
+        human = slice_human(human, args.start, args.duration)
+        cfg = RetargetConfig(fps=args.fps, scale_mode=args.scale_mode, velocity_limit=args.velocity_limit,
+                             smooth_window_s=args.smooth).validate()
+    except (ValueError, KeyError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"[pmx.retarget] {src}: {human.num_frames} frames at {human.fps:g} fps "
+          f"({human.duration:.1f} s), height {human.height:.2f} m, contacts from {human.contact_source}, "
+          f"read in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+    step = [0]
+
+    def progress(i, n):
+        if i == n or i * 10 // n > step[0]:
+            step[0] = i * 10 // n
+            print(f"\r[pmx.retarget] IK {i}/{n} frames", end="\n" if i == n else "", file=sys.stderr,
+                  flush=True)
+
+    motion, rep = retarget(human, cfg, progress=progress)
+    out = motion.save(args.out)
+    print(quality.format_report(rep))
+    print(f"IK {rep['ik_frames_per_s']:.0f} frames/s, total {rep['total_seconds']:.1f} s; "
+          f"wrote {out} ({motion.num_frames} frames at {motion.fps:g} fps)")
+    if args.report_json:
+        Path(args.report_json).write_text(json.dumps(rep, indent=2, sort_keys=True))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
