@@ -10,7 +10,8 @@ frame and units.
 Mapping (``bvh_to_human``): named BVH joints (or midpoints of two) give SMPL joint positions; they are
 scaled to metres (``units``: "auto", "m", "cm", "inch", "cmu" = (1/0.45) * 2.54 / 100 m per unit,
 or a number), turned from BVH's y up to pmx's z up (``SMPL_TO_ZUP``: BVH z forward -> x, x -> y,
-y up -> z), and stood on the floor (the lowest sole point over the clip at z = 0). The body is the
+y up -> z), and stood on the floor (``contacts.ground_height``, the 5th percentile over frames of
+the lowest sole point, moved to z = 0). The body is the
 built-in skeleton at the height fitted to the BVH bone lengths (least squares; or ``height``).
 SMPL world rotations: per frame, joints with one mapped child turn the built-in rest bone onto the
 observed bone direction by the smallest rotation applied after the BVH joint's own global rotation
@@ -32,6 +33,7 @@ from pmx import rotations as rot
 from pmx.body import feet, kinematics
 from pmx.body import skeleton as _skeleton
 from pmx.body.smpl_tree import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS, SMPL_TO_ZUP, children
+from pmx.data.contacts import ground_height
 from pmx.data.human import HumanMotion
 
 CMU_UNIT_M = (1.0 / 0.45) * 2.54 / 100.0
@@ -376,7 +378,7 @@ def bvh_to_human(clip: BvhClip, skeleton: str = "auto", height: float | None = N
     aa = rot.mat_to_axis_angle(local)
     transl = P[:, 0] - rest_s[0]
     posed = kinematics.forward_kinematics(aa[:, 0], aa[:, 1:], transl, rest_s)
-    floor = float(feet.sole_points(posed.joints, posed.rotations, H)[..., 2].min())
+    floor = ground_height(posed.joints, posed.rotations, H)
     transl = transl - np.array([0.0, 0.0, floor])
     joints = posed.joints - np.array([0.0, 0.0, floor])
     P = P - np.array([0.0, 0.0, floor])

@@ -12,8 +12,9 @@ outer for the ankle; ball and toe for the toe-base joint): in contact when the l
 most ``margin`` above the ground and its horizontal speed is at most ``speed``. Knees, hips and
 wrists use the joint centre: at most ``margin`` above the height that joint has when that body part
 rests on the floor (``REST_ON_FLOOR``, fractions of body height), and slower than ``speed``. The
-ground is z = 0, or with ``ground="clip"`` the lowest sole point over the clip (as
-``pmx.motion.contacts`` does for the robot, robust to clips a few cm off the floor).
+ground is z = 0, or with ``ground="clip"`` (default) the 5th percentile over frames of the lowest
+sole point (like ``pmx.motion.contacts`` does for the robot with the minimum; the percentile keeps a
+few frames of toes dipping through the floor from setting it), robust to clips a few cm off the floor.
 """
 
 from __future__ import annotations
@@ -75,9 +76,15 @@ def contact_labels(joints, pressure, mat: MatGeometry = MatGeometry(), tau2: flo
     return out
 
 
-def ground_height(joints, joint_rot, height: float = skeleton.DEFAULT_HEIGHT_M) -> float:
-    """Lowest sole point over the clip (m)."""
-    return float(feet.sole_points(np.asarray(joints, float), np.asarray(joint_rot, float), height)[..., 2].min())
+GROUND_PERCENTILE = 5.0
+
+
+def ground_height(joints, joint_rot, height: float = skeleton.DEFAULT_HEIGHT_M,
+                  percentile: float = GROUND_PERCENTILE) -> float:
+    """Ground height of a clip (m): the ``percentile``-th percentile over frames of the lowest sole
+    point (robust to a few frames of a toe dipping through the floor; 0 gives the plain minimum)."""
+    sp = feet.sole_points(np.asarray(joints, float), np.asarray(joint_rot, float), height)
+    return float(np.percentile(sp[..., 2].reshape(sp.shape[0], -1).min(-1), percentile))
 
 
 def geometric_contacts(joints, joint_rot, fps: float, height: float = skeleton.DEFAULT_HEIGHT_M,

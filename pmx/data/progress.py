@@ -4,7 +4,7 @@
         ...
 
 On a terminal it redraws one line (count, percent, rate, ETA); otherwise (logs, CI) it prints a line
-at every 10 %. ``PMX_PROGRESS=0`` silences it, ``PMX_PROGRESS=1`` forces the terminal form.
+after the first item and at every 10 %. ``PMX_PROGRESS=0`` silences it, ``PMX_PROGRESS=1`` forces the terminal form.
 """
 
 from __future__ import annotations
