@@ -273,8 +273,10 @@ def keypoints_2d(joints, cam: CameraTrack, events: list[dict] | None = None) -> 
     the image and not under an occluder rectangle."""
     uv, z = project(joints, cam)
     vis = (z > 0) & (uv[..., 0] >= 0) & (uv[..., 0] < cam.width) & (uv[..., 1] >= 0) & (uv[..., 1] < cam.height)
+    # a joint is under an occluder when the centre of the pixel it falls in is (as in occlusion_mask)
+    pc = np.floor(uv) + 0.5
     for e in events or []:
-        inside = (uv[..., 0] >= e["x1"]) & (uv[..., 0] < e["x2"]) & (uv[..., 1] >= e["y1"]) & (uv[..., 1] < e["y2"])
+        inside = (pc[..., 0] >= e["x1"]) & (pc[..., 0] < e["x2"]) & (pc[..., 1] >= e["y1"]) & (pc[..., 1] < e["y2"])
         span = np.zeros(uv.shape[0], dtype=bool)
         span[e["start"]:e["stop"]] = True
         vis &= ~(inside & span[:, None])

@@ -37,8 +37,7 @@ from pmx import pressure, rotations
 from pmx.body import feet
 from pmx.body.mass import center_of_mass
 from pmx.body.model import BodyModel
-from pmx.body.smpl_tree import (CONTACT_JOINTS, JOINT_INDEX, LEFT_FOOT_JOINTS, NUM_JOINTS,
-                                RIGHT_FOOT_JOINTS, SMPL_TO_ZUP)
+from pmx.body.smpl_tree import JOINT_INDEX, LEFT_FOOT_JOINTS, NUM_JOINTS, RIGHT_FOOT_JOINTS, SMPL_TO_ZUP
 from pmx.data.human import HumanMotion
 from pmx.data.pressure_synth import PressureSynthConfig, foot_loads
 
@@ -113,7 +112,7 @@ def _sway(p: _Program, rng, amp=0.012):
     t = p.t
     pitch = np.zeros_like(t)
     roll = np.zeros_like(t)
-    for k in range(3):
+    for _ in range(3):
         f = rng.uniform(0.1, 0.5)
         pitch += amp / 3 * np.sin(2 * np.pi * f * t + rng.uniform(0, 2 * np.pi))
         roll += 0.6 * amp / 3 * np.sin(2 * np.pi * rng.uniform(0.1, 0.5) * t + rng.uniform(0, 2 * np.pi))
@@ -269,7 +268,9 @@ def _hop(p, rng, s):
     flying = active & (tau >= prep + push) & (tau < prep + push + fly)
     tf = np.clip(tau - prep - push, 0, fly)
     p.flight = np.where(flying, 0.5 * GRAVITY * tf * (fly - tf), 0.0)
-    p.stance = np.where(flying, FLIGHT, BOTH)
+    # frames just after take-off / before landing whose toes are within the mat's contact height
+    # still touch it; the rest of the ballistic phase is flight
+    p.stance = np.where(p.flight > PressureSynthConfig().contact_height_m, FLIGHT, BOTH)
     p.rotate("left_shoulder", rx(-0.8 * kappa / k_max))
     p.rotate("right_shoulder", rx(-0.8 * kappa / k_max))
 
@@ -356,7 +357,6 @@ def simple_motion(name: str, fps: float = 30.0, num_frames: int | None = None, h
     contact = np.zeros((T, NUM_JOINTS), dtype=bool)
     for k, js in enumerate((LEFT_FOOT_JOINTS, RIGHT_FOOT_JOINTS)):
         contact[:, list(js)] = loads.foot_contact[:, k:k + 1]
-    assert set(LEFT_FOOT_JOINTS + RIGHT_FOOT_JOINTS) <= set(CONTACT_JOINTS)
     offset = pressure.pressure_offset(loads.foot_load[:, 0], loads.foot_load[:, 1])
     meta = {"generator": "pmx.data.simple_motions", "motion": name, "seed": int(seed),
             "amplitude": float(style["amp"]), "rate": float(style["rate"]),

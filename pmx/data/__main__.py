@@ -1,0 +1,206 @@
+"""Command line of pmx's human-side data (thin: parses arguments, calls library functions).
+
+    python -m pmx.data synth --motion squat --out DIR [--frames N] [--fps 30] [--occlusion P]
+                             [--camera-drift M] [--seed S] [--res 160x120] [--height 1.70]
+                             [--feature-dim 2048] [--no-rgb] [--jpg]
+    python -m pmx.data synth --motion path/to/clip.bvh|amass.npz|human.npz --out DIR ...
+    python -m pmx.data synth --default --out ROOT     # small bundled dataset, ROOT/<date>/<subject>/<motion>/
+    python -m pmx.data info PATH [--json]             # a sequence folder, a dataset root or a motion file
+
+A file that cannot be read prints ``error: <file>: <problem>`` and exits with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+# The bundled dataset: three subjects (heights in m), three motions each, 75 frames at 30 Hz.
+DEFAULT_DATE = "20260101"
+DEFAULT_SUBJECTS = (
+    ("S01", 1.58, ("stand", "squat", "hop")),
+    ("S02", 1.72, ("weight_shift", "walk_in_place", "single_leg_balance")),
+    ("S03", 1.86, ("step_forward", "step_turn", "arm_raise")),
+)
+DEFAULT_FRAMES = 75
+
+
+def _res(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--res must look like 160x120, got {text!r}") from None
+    return w, h
+
+
+def _motion(args, name_or_path: str, height: float | None, seed: int):
+    from pmx.data import simple_motions
+    if name_or_path in simple_motions.MOTIONS:
+        return simple_motions.simple_motion(name_or_path, fps=args.fps, num_frames=args.frames,
+                                            height=height or 1.70, seed=seed)
+    path = Path(name_or_path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such file, and not one of the simple motions "
+                                f"({', '.join(simple_motions.MOTIONS)})")
+    from pmx.data.load import load_human
+    from pmx.data.synth import head
+    m = load_human(path, fps=args.fps, height=height)
+    return head(m, args.frames) if args.frames else m
+
+
+def _config(args, seed: int):
+    from pmx.data.synth import SynthConfig
+    w, h = args.res
+    return SynthConfig(fps=args.fps, width=w, height=h, occlusion=args.occlusion,
+                       camera_drift_m=args.camera_drift, seed=seed, feature_dim=args.feature_dim,
+                       write_rgb=not args.no_rgb, image_format="jpg" if args.jpg else "png")
+
+
+def cmd_synth(args) -> int:
+    from pmx.data.synth import synthesize
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    t0 = time.perf_counter()
+    if args.default:
+        if args.motion:
+            raise ValueError("give either --default or --motion, not both")
+        n = 0
+        frames = args.frames or DEFAULT_FRAMES
+        args.frames = frames
+        for k, (subject, height, motions) in enumerate(DEFAULT_SUBJECTS):
+            for j, name in enumerate(motions):
+                seed = args.seed + 10 * k + j
+                folder = Path(args.out) / DEFAULT_DATE / subject / name
+                seq = synthesize(_motion(args, name, height, seed), _config(args, seed), folder)
+                n += seq.num_frames
+                print(f"wrote {folder}: {seq.num_frames} frames, subject {subject} ({height:.2f} m)")
+        dt = time.perf_counter() - t0
+        print(f"dataset {args.out}: 9 sequences, {n} frames in {dt:.1f} s ({n / dt:.1f} frames/s)")
+        return 0
+    if not args.motion:
+        raise ValueError("give --motion NAME|PATH (or --default)")
+    motion = _motion(args, args.motion, args.height, args.seed)
+    seq = synthesize(motion, _config(args, args.seed), args.out)
+    dt = time.perf_counter() - t0
+    print(f"wrote {args.out}: {seq.num_frames} frames at {seq.fps:g} fps from {motion.source} "
+          f"in {dt:.1f} s ({seq.num_frames / dt:.1f} frames/s)")
+    return 0
+
+
+def sequence_summary(folder) -> dict:
+    """What a MotionPRO-style sequence folder holds (streams, shapes, contact and offset statistics)."""
+    from pmx.data import mat as matmod
+    from pmx.data.motionpro import read_sequence
+    seq = read_sequence(folder)
+    T = seq.num_frames
+    s = {"folder": str(seq.folder), "frames": T, "fps": seq.fps, "duration_s": T / seq.fps,
+         "mat": seq.mat.to_dict(), "rgb_frames": len(seq.rgb_paths),
+         "streams": {"pressure": list(seq.pressure.shape),
+                     **{k: list(np.shape(v)) for k, v in seq.smpl.items()},
+                     "bbox": None if seq.bbox is None else list(seq.bbox.shape),
+                     "features": None if seq.features is None else list(seq.features.shape),
+                     "keypoints": None if seq.keypoints is None else list(seq.keypoints.shape),
+                     "contact": None if seq.contact is None else list(seq.contact.shape)},
+         "active_cells_mean": float((seq.pressure > 0).sum(axis=(1, 2)).mean()) if T else 0.0,
+         "empty_map_fraction": float((seq.pressure.reshape(T, -1).max(axis=1) == 0).mean()) if T else 0.0}
+    if seq.contact is not None:
+        s["contact_fraction"] = float(seq.contact.any(axis=1).mean())
+    if seq.keypoints is not None:
+        o = matmod.human_pressure_offset(seq.pressure, seq.keypoints, seq.mat)
+        s["pressure_offset"] = {"mean": float(o.mean()), "airborne_fraction": float((o >= 1.5).mean())}
+    synth = Path(folder) / "synth.json"
+    if synth.is_file():
+        info = json.loads(synth.read_text())
+        s["synthetic"] = {"source": info.get("source"), "subject_height_m": info.get("subject_height_m"),
+                          "camera_K": info["camera"]["K"], "camera_drift_m": info["camera"]["drift_m"],
+                          "occluded_frames": info["occlusion"]["occluded_frames"], **info.get("summary", {})}
+    return s
+
+
+def motion_summary(path) -> dict:
+    from pmx.data.load import load_human
+    m = load_human(path)
+    s = {"source": m.source, "frames": m.num_frames, "fps": m.fps, "duration_s": m.duration,
+         "height_m": m.height, "contact_source": m.contact_source,
+         "has_pressure": m.pressure is not None}
+    if m.pressure_offset is not None:
+        o = np.asarray(m.pressure_offset)
+        s["pressure_offset"] = {"mean": float(o.mean()), "airborne_fraction": float((o >= 1.5).mean())}
+    if m.contact is not None:
+        s["foot_contact_fraction"] = float(m.contact.any(axis=1).mean())
+    return s
+
+
+def cmd_info(args) -> int:
+    from pmx.data.motionpro import list_sequences
+    path = Path(args.path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such file or directory")
+    if path.is_dir() and not (path / "pressure.npz").is_file():
+        seqs = list_sequences(path)
+        if not seqs:
+            raise ValueError(f"{path}: no sequence folders (none holds pressure.npz)")
+        out = {"root": str(path), "sequences": [sequence_summary(p) for p in seqs]}
+        if args.json:
+            print(json.dumps(out, indent=1))
+        else:
+            for s in out["sequences"]:
+                print(f"{s['folder']}: {s['frames']} frames, {s['fps']:g} fps, {s['rgb_frames']} rgb, "
+                      f"features {s['streams']['features']}")
+            print(f"{len(seqs)} sequences, {sum(s['frames'] for s in out['sequences'])} frames")
+        return 0
+    s = sequence_summary(path) if path.is_dir() else motion_summary(path)
+    if args.json:
+        print(json.dumps(s, indent=1))
+    else:
+        for k, v in s.items():
+            if isinstance(v, dict):
+                print(f"{k}:")
+                for kk, vv in v.items():
+                    print(f"  {kk:22s} {vv}")
+            else:
+                print(f"{k:24s} {v}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m pmx.data", description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("synth", help="synthesize MotionPRO-style sequences (mat, RGB, keypoints, ...)")
+    s.add_argument("--motion", help="a simple motion name or a motion file (BVH, AMASS npz, pmx human npz)")
+    s.add_argument("--default", action="store_true", help="write the small bundled dataset")
+    s.add_argument("--out", required=True, help="sequence folder (or dataset root with --default)")
+    s.add_argument("--frames", type=int, default=None, help="number of frames (default: the motion's own)")
+    s.add_argument("--fps", type=float, default=30.0)
+    s.add_argument("--occlusion", type=float, default=0.0, help="fraction of frames with an occluder")
+    s.add_argument("--camera-drift", type=float, default=0.0, help="camera height change over the clip (m)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--res", type=_res, default=(160, 120), help="image size WxH (default 160x120)")
+    s.add_argument("--height", type=float, default=None, help="subject height (m)")
+    s.add_argument("--feature-dim", type=int, default=2048)
+    s.add_argument("--no-rgb", action="store_true", help="no color/ frames and no features (mat + labels only)")
+    s.add_argument("--jpg", action="store_true", help="write JPEG frames instead of PNG")
+    s.set_defaults(func=cmd_synth)
+    i = sub.add_parser("info", help="what a sequence folder, dataset root or motion file holds")
+    i.add_argument("path")
+    i.add_argument("--json", action="store_true")
+    i.set_defaults(func=cmd_info)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, FileNotFoundError, OSError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
