@@ -98,7 +98,7 @@ def test_known_retarget_is_recovered(robot):
         got = robot.trajectory_poses(res.root_pos, res.root_quat, res.joint_pos, list(g1.BODY_NAMES))
         want = robot.trajectory_poses(rp, rq, q, list(g1.BODY_NAMES))
         assert np.abs(got[..., :3, 3] - want[..., :3, 3]).max() < 5 * tol_max   # m
-        assert res.iterations.max() <= 2 * UNIT.max_iterations or res.iterations[0] > 0
+        assert res.iterations[1:].max() <= 2 * UNIT.max_iterations      # two passes per frame
 
 
 def test_pipeline_on_default_motion(robot, tmp_path):
