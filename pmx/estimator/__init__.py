@@ -1,0 +1,1 @@
+"""FRAPPE++ (PressMimic): RGB + pressure -> SMPL motion estimator in Flax. See docs/estimator.md."""

@@ -1,0 +1,107 @@
+"""``python -m pmx.estimator``: train FRAPPE++ and run it on sequences.
+
+    python -m pmx.estimator train --data DIR --out RUN [--config cpu|paper] [--ablation full|no_pressure|
+        no_spe|no_tcam|frappe_baseline] [--epochs E] [--batch-size B] [--lr LR] [--max-minutes M] [--resume]
+    python -m pmx.estimator infer --ckpt RUN --seq SEQ_DIR --out OUT.npz [--smpl SMPL.pkl]
+    python -m pmx.estimator infer --ckpt RUN --seq ROOT --out OUT_DIR      # every sequence under ROOT
+
+``DIR`` holds MotionPRO-layout sequences (``root/<date>/<subject>/<motion>/``, real or from
+``python -m pmx.data synth``). See docs/estimator.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+
+def cmd_train(args) -> int:
+    from pmx.estimator.config import ABLATIONS, get_config
+    from pmx.estimator.data import DatasetError
+    from pmx.estimator.train import train_and_evaluate
+    from pmx.rl.checkpoint import CheckpointError
+
+    if args.ablation not in ABLATIONS:
+        print(f"error: unknown ablation {args.ablation!r} ({', '.join(ABLATIONS)})", file=sys.stderr)
+        return 2
+    cfg = get_config(args.config, args.ablation)
+    o = {}
+    if args.batch_size:
+        o["batch_size"] = args.batch_size
+    if args.lr:
+        o["lr"] = args.lr
+    if args.epochs:
+        o["epochs"] = args.epochs
+    if o:
+        cfg = dataclasses.replace(cfg, optim=dataclasses.replace(cfg.optim, **o))
+    if args.seed is not None:
+        cfg = dataclasses.replace(cfg, data=dataclasses.replace(cfg.data, seed=args.seed))
+    body = None
+    if args.smpl:
+        from pmx.body.model import BodyModel
+        body = BodyModel.from_file(args.smpl)
+    try:
+        last = train_and_evaluate(cfg, args.data, args.out, epochs=args.epochs, resume=args.resume, body=body,
+                                  max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes)
+    except (DatasetError, CheckpointError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print("[pmx.estimator] done: " + ", ".join(f"{k} {v:.4g}" for k, v in sorted(last.items())
+                                               if k.startswith("val/") and v == v))
+    return 0
+
+
+def cmd_infer(args) -> int:
+    from pmx.estimator.data import DatasetError
+    from pmx.estimator.infer import infer_sequence, load_predictor
+    from pmx.rl.checkpoint import CheckpointError
+
+    try:
+        pr = load_predictor(args.ckpt)
+        seq = Path(args.seq)
+        if (seq / "pressure.npz").is_file():
+            jobs = [(seq, Path(args.out))]
+        else:
+            from pmx.data.motionpro import list_sequences
+            folders = list_sequences(seq)
+            if not folders:
+                raise DatasetError(f"{seq}: neither a sequence folder (pressure.npz) nor a root of sequences")
+            jobs = [(Path(f), Path(args.out) / (str(Path(f).relative_to(seq)) + ".npz")) for f in folders]
+        for f, out in jobs:
+            info = infer_sequence(args.ckpt, f, out, smpl_path=args.smpl, predictor=pr)
+            print(f"[pmx.estimator] {f} -> {out}: {info['frames']} frames, {info['fps']:.1f} frames/s", flush=True)
+    except (DatasetError, CheckpointError, FileNotFoundError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m pmx.estimator", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True)
+    t = sub.add_parser("train", help="train FRAPPE++ on MotionPRO-layout folders")
+    t.add_argument("--data", required=True)
+    t.add_argument("--out", required=True)
+    t.add_argument("--config", default="cpu", choices=("cpu", "paper", "tiny"))
+    t.add_argument("--ablation", default="full")
+    t.add_argument("--epochs", type=int)
+    t.add_argument("--batch-size", type=int)
+    t.add_argument("--lr", type=float)
+    t.add_argument("--seed", type=int)
+    t.add_argument("--max-minutes", type=float, help="stop after the epoch in which this budget runs out")
+    t.add_argument("--smpl", help="SMPL model file (.pkl/.npz); default the built-in skeleton")
+    t.add_argument("--resume", action="store_true")
+    i = sub.add_parser("infer", help="estimate SMPL motion of a sequence with a trained run")
+    i.add_argument("--ckpt", required=True, help="training run directory")
+    i.add_argument("--seq", required=True, help="sequence folder, or a root of sequences")
+    i.add_argument("--out", required=True, help="output .npz (or a folder for a root)")
+    i.add_argument("--smpl", help="SMPL model file, to also write vertices")
+    args = p.parse_args(argv)
+    return cmd_train(args) if args.command == "train" else cmd_infer(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

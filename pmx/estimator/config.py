@@ -1,0 +1,177 @@
+"""Configuration of FRAPPE++ (model, loss, optimiser, data), as frozen dataclasses.
+
+Defaults follow REFERENCE.md section 2 (FRAPPE, the predecessor, for calibration): window L = 20
+frames, image features D = 2048, loss weights pose 1 / translation 1 / 3D joints 10 / 2D 5 /
+contact 5, AdamW lr 5e-5 with weight decay 1e-3, batch 64, reduce-on-plateau x0.5. What the paper
+leaves open is chosen here and exposed: N = 1 neighbouring window per side, Hilbert order 8 (a
+256 x 256 curve covering the 160 x 120 mat), at most 256 active cells per frame.
+
+Presets: ``paper_config()`` (the sizes above, for a GPU and a MotionPRO copy) and ``cpu_config()``
+(small widths, fewer points, a larger learning rate; trains in minutes on a 2-core CPU).
+Ablations (the paper's table): ``full``, ``no_pressure``, ``no_spe``, ``no_tcam`` and
+``frappe_baseline`` -- see ``ModelConfig.ablation`` and ``with_ablation``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+
+ABLATIONS: tuple[str, ...] = ("full", "no_pressure", "no_spe", "no_tcam", "frappe_baseline")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Network sizes and switches.
+
+    ``image_input``: "features" (precomputed per-frame vectors of ``feature_dim``, e.g. MotionPRO's
+    2048-d CLIFF/HRNet features) or "crops" (raw RGB crops (H, W, 3) in [0, 1] of ``crop_size``
+    through the built-in convolutional encoder, trained with the rest).
+    ``ablation``: "full" (SPE + TCAM + FCAM), "no_pressure" (image branch only), "no_spe" (a plain
+    convolutional pressure encoder replaces SPE), "no_tcam" (per-frame MLP instead of TCAM),
+    "frappe_baseline" (conv pressure encoder, GRU-only temporal model, fusion by concatenation).
+    """
+
+    ablation: str = "full"
+    image_input: str = "features"
+    feature_dim: int = 2048          # D of precomputed image features
+    crop_size: tuple[int, int] = (64, 64)
+    width: int = 512                 # internal feature width of every branch
+    heads: int = 8
+    window: int = 20                 # L frames per window
+    neighbours: int = 1              # N neighbouring windows on each side (TCAM)
+    mat_rows: int = 160
+    mat_cols: int = 120
+    pressure_threshold: float = 0.02  # a cell is active above this normalised pressure
+    max_points: int = 256            # fixed SPE point budget per frame (masking pads to it)
+    hilbert_order: int = 8           # curve on a 2^order square grid covering the mat
+    fourier_freqs: int = 6           # sin/cos at 2^0..2^(F-1) * pi per coordinate
+    spe_layers: int = 2              # self-attention blocks among pressure points
+    regressor_iters: int = 3         # iterative refinement steps from the mean parameters
+    regressor_hidden: int = 1024
+    dropout: float = 0.0
+
+    def __post_init__(self):
+        if self.ablation not in ABLATIONS:
+            raise ValueError(f"unknown ablation {self.ablation!r}; choose one of {ABLATIONS}")
+        if self.image_input not in ("features", "crops"):
+            raise ValueError(f"image_input must be 'features' or 'crops', got {self.image_input!r}")
+        if self.width % self.heads:
+            raise ValueError(f"width {self.width} is not divisible by heads {self.heads}")
+        if (1 << self.hilbert_order) < max(self.mat_rows, self.mat_cols):
+            raise ValueError(f"Hilbert order {self.hilbert_order} covers {1 << self.hilbert_order} cells per "
+                             f"side, the mat is {self.mat_rows} x {self.mat_cols}")
+
+    @property
+    def uses_pressure(self) -> bool:
+        return self.ablation != "no_pressure"
+
+    @property
+    def context_frames(self) -> int:
+        """Frames of one model input: the window and its N neighbours on each side."""
+        return (2 * self.neighbours + 1) * self.window
+
+
+@dataclass(frozen=True)
+class LossConfig:
+    """Weights of the training objective (paper Eq. frappe_loss; REFERENCE section 2)."""
+
+    pose: float = 1.0
+    transl: float = 1.0
+    joints: float = 10.0
+    joints_2d: float = 5.0
+    contact: float = 5.0
+
+
+@dataclass(frozen=True)
+class OptimConfig:
+    """AdamW with linear warm-up and reduce-on-plateau (x ``plateau_factor`` after ``plateau_patience``
+    epochs without a validation-loss improvement of ``plateau_threshold`` relative)."""
+
+    lr: float = 5e-5
+    weight_decay: float = 1e-3
+    batch_size: int = 64
+    warmup_steps: int = 500
+    plateau_factor: float = 0.5
+    plateau_patience: int = 3
+    plateau_threshold: float = 1e-3
+    min_lr_scale: float = 1e-3
+    grad_clip: float = 1.0
+    epochs: int = 50
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """Windows and split. ``stride`` frames between training windows (L: the paper's non-overlapping
+    windows); validation always uses non-overlapping windows. ``val_fraction`` of the subjects (at
+    least one when there are two or more) go to validation, chosen by sorted subject name."""
+
+    stride: int = 20
+    val_fraction: float = 0.2
+    features_name: str = "features.npy"
+    fps: float = 30.0
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class Config:
+    model: ModelConfig = field(default_factory=ModelConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    preset: str = "paper"
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=1)
+
+    @staticmethod
+    def from_dict(d: dict) -> "Config":
+        m = dict(d["model"])
+        m["crop_size"] = tuple(m["crop_size"])
+        return Config(model=ModelConfig(**m), loss=LossConfig(**d["loss"]), optim=OptimConfig(**d["optim"]),
+                      data=DataConfig(**d["data"]), preset=d.get("preset", "custom"))
+
+
+def paper_config() -> Config:
+    return Config()
+
+
+def cpu_config() -> Config:
+    """Small widths for a 2-core CPU: width 64, 64 points, 2 heads, 1 SPE block, lr 1e-3, batch 16."""
+    return Config(
+        model=ModelConfig(width=64, heads=2, max_points=64, spe_layers=1, fourier_freqs=4,
+                          regressor_hidden=128, window=20, neighbours=1),
+        optim=OptimConfig(lr=1e-3, batch_size=16, warmup_steps=20, plateau_patience=2, epochs=20),
+        data=DataConfig(stride=10),
+        preset="cpu",
+    )
+
+
+def tiny_config() -> Config:
+    """Test-sized: width 16, window 4, 16 points, a 32 x 24 mat."""
+    return Config(
+        model=ModelConfig(feature_dim=12, width=16, heads=2, window=4, neighbours=1, mat_rows=32, mat_cols=24,
+                          max_points=16, hilbert_order=5, fourier_freqs=2, spe_layers=1, regressor_iters=2,
+                          regressor_hidden=32, crop_size=(16, 16)),
+        optim=OptimConfig(lr=3e-3, batch_size=4, warmup_steps=1, epochs=2),
+        data=DataConfig(stride=4),
+        preset="tiny",
+    )
+
+
+PRESETS = {"paper": paper_config, "cpu": cpu_config, "tiny": tiny_config}
+
+
+def get_config(preset: str = "paper", ablation: str = "full", **model_overrides) -> Config:
+    if preset not in PRESETS:
+        raise ValueError(f"unknown config preset {preset!r}; choose one of {sorted(PRESETS)}")
+    cfg = PRESETS[preset]()
+    return with_ablation(cfg, ablation, **model_overrides)
+
+
+def with_ablation(cfg: Config, ablation: str, **model_overrides) -> Config:
+    return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, ablation=ablation, **model_overrides))

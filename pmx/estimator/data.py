@@ -1,0 +1,346 @@
+"""Data pipeline of FRAPPE++ over MotionPRO-layout folders (real or pmx-synthetic).
+
+A sequence becomes ``SequenceArrays`` (per-frame inputs and SMPL ground truth, numpy). Training
+samples are *windows* of L frames with N neighbouring windows on each side: the model input covers
+``C = (2N+1) L`` frames (indices clipped at the sequence's ends, ``valid`` False there); the targets
+are the middle window's frames (``frame_valid`` False beyond the end). Windows start every
+``DataConfig.stride`` frames for training and every L frames (non-overlapping, as in the paper) for
+validation and inference.
+
+Split: by subject -- the ``<subject>`` folder of ``root/<date>/<subject>/<motion>/`` -- the last
+``val_fraction`` of the sorted subject names go to validation.
+
+Normalisation (``Stats``, saved with the checkpoint as ``stats.npz``): image features are
+standardised per dimension with the training frames' mean/std; translation and height are predicted
+relative to the training mean/std (m).
+
+Inputs kept compactly: pressure as 8-bit counts (``round(p * 255)``, exactly MotionPRO's storage),
+converted to [0, 1] floats per batch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pmx.body.kinematics import pose_to_mats
+from pmx.body.smpl_tree import NUM_JOINTS
+from pmx.estimator.config import Config, ModelConfig
+
+
+class DatasetError(ValueError):
+    pass
+
+
+@dataclass
+class SequenceArrays:
+    """One sequence, numpy. ``image`` (T, D) float32 features or (T, H, W, 3) uint8 crops;
+    ``pressure`` (T, rows, cols) uint8 counts. Ground truth (None at inference): ``rotmats``
+    (T, 24, 3, 3) local joint rotations (joint 0 = global_orient, z-up world), ``betas`` (T, 10),
+    ``height`` (T,) m, ``transl`` (T, 3) m, ``joints`` (T, 24, 3) world m, ``contact`` (T, 24) bool.
+    ``cam_axis`` (3,) unit viewing direction of the camera (world)."""
+
+    name: str
+    subject: str
+    fps: float
+    image: np.ndarray
+    pressure: np.ndarray | None
+    cam_axis: np.ndarray
+    rotmats: np.ndarray | None = None
+    betas: np.ndarray | None = None
+    height: np.ndarray | None = None
+    transl: np.ndarray | None = None
+    joints: np.ndarray | None = None
+    contact: np.ndarray | None = None
+    folder: str = ""
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.image.shape[0])
+
+    def check(self) -> "SequenceArrays":
+        T = self.num_frames
+        where = self.folder or self.name
+        arrays = {"pressure": self.pressure, "rotmats": self.rotmats, "betas": self.betas, "height": self.height,
+                  "transl": self.transl, "joints": self.joints, "contact": self.contact}
+        for key, a in arrays.items():
+            if a is not None and a.shape[0] != T:
+                raise DatasetError(f"{where}: {key} has {a.shape[0]} frames, the image stream has {T}")
+            if a is not None and a.dtype.kind == "f" and not np.all(np.isfinite(a)):
+                raise DatasetError(f"{where}: {key} contains NaN or inf")
+        if self.image.dtype.kind == "f" and not np.all(np.isfinite(self.image)):
+            raise DatasetError(f"{where}: image features contain NaN or inf")
+        if T == 0:
+            raise DatasetError(f"{where}: empty sequence")
+        return self
+
+
+def to_counts(pressure) -> np.ndarray:
+    """[0, 1] floats -> uint8 counts (MotionPRO's 8-bit storage)."""
+    p = np.asarray(pressure, dtype=np.float32)
+    if p.size and (np.nanmin(p) < -1e-6 or np.nanmax(p) > 1.0 + 1e-6):
+        raise DatasetError(f"pressure must be normalised to [0, 1], got range [{p.min():.3f}, {p.max():.3f}]")
+    return np.clip(np.round(p * 255.0), 0, 255).astype(np.uint8)
+
+
+def camera_axis(metadata: dict) -> np.ndarray:
+    """Unit viewing direction of the camera in the world, from sequence metadata.
+
+    Accepts ``camera.axis`` / ``camera.forward`` (3,), or ``camera.R_world_from_cam`` /
+    ``camera.rotation`` (3x3, camera z = optical axis, OpenCV convention), or camera position
+    ``camera.position`` with ``camera.target``. Without camera metadata the axis is world +x
+    (a camera in front of a subject facing it looks along -x; the orthographic term only needs the
+    line, so the sign does not matter)."""
+    cam = metadata.get("camera") if isinstance(metadata, dict) else None
+    axis = None
+    if isinstance(cam, dict):
+        for key in ("axis", "forward", "optical_axis"):
+            if key in cam:
+                axis = np.asarray(cam[key], dtype=np.float64).reshape(3)
+                break
+        if axis is None:
+            for key in ("R_world_from_cam", "rotation", "R"):
+                if key in cam:
+                    axis = np.asarray(cam[key], dtype=np.float64).reshape(3, 3)[:, 2]
+                    break
+        if axis is None and "position" in cam and "target" in cam:
+            axis = np.asarray(cam["target"], float).reshape(3) - np.asarray(cam["position"], float).reshape(3)
+    if axis is None:
+        axis = np.array([1.0, 0.0, 0.0])
+    n = np.linalg.norm(axis)
+    if not np.isfinite(n) or n < 1e-9:
+        raise DatasetError(f"camera axis {axis} is degenerate")
+    return (axis / n).astype(np.float32)
+
+
+def subject_of(folder: str | Path) -> str:
+    """``root/<date>/<subject>/<motion>`` -> ``<subject>``."""
+    return Path(folder).parent.name
+
+
+def from_sequence(seq, human, name: str, features_required: bool = True) -> SequenceArrays:
+    """``SequenceArrays`` from a ``pmx.data.motionpro.MotionProSequence`` and its ``HumanMotion``
+    ground truth (``sequence_to_human``; None at inference)."""
+    folder = str(getattr(seq, "folder", name))
+    if seq.features is None:
+        raise DatasetError(f"{folder}: no per-frame image features (features.npy or the name in meta.json); "
+                           f"FRAPPE++ with image_input='features' needs them")
+    image = np.asarray(seq.features, dtype=np.float32)
+    meta = getattr(seq, "metadata", {}) or {}
+    out = SequenceArrays(name=name, subject=subject_of(folder), fps=float(seq.fps), image=image,
+                         pressure=to_counts(seq.pressure) if seq.pressure is not None else None,
+                         cam_axis=camera_axis(meta), folder=folder)
+    if human is not None:
+        T = human.num_frames
+        out.rotmats = np.asarray(pose_to_mats(np.asarray(human.global_orient), np.asarray(human.body_pose)),
+                                 dtype=np.float32)
+        out.betas = np.broadcast_to(np.asarray(human.betas, np.float32)[:10], (T, 10)).copy()
+        out.height = np.full((T,), float(human.height), np.float32)
+        out.transl = np.asarray(human.transl, np.float32)
+        out.joints = np.asarray(human.joints, np.float32)
+        c = human.contact
+        out.contact = np.zeros((T, NUM_JOINTS), bool) if c is None else np.asarray(c, bool)
+    return out.check()
+
+
+def load_folder(folder, cfg: Config, body_model=None, with_targets: bool = True) -> SequenceArrays:
+    """Read one MotionPRO-layout sequence folder (A's reader) into ``SequenceArrays``."""
+    from pmx.data.motionpro import read_sequence, sequence_to_human
+
+    seq = read_sequence(folder, fps=cfg.data.fps, features_name=cfg.data.features_name)
+    human = None
+    if with_targets:
+        from pmx.body.model import BodyModel
+        human = sequence_to_human(seq, body_model if body_model is not None else BodyModel.builtin())
+    return from_sequence(seq, human, name=str(folder))
+
+
+def load_dataset(root, cfg: Config, body_model=None, progress: bool = True) -> list[SequenceArrays]:
+    """All sequences under ``root`` (``list_sequences``), with ground truth."""
+    from pmx.data.motionpro import list_sequences
+
+    root = Path(root)
+    if not root.exists():
+        raise DatasetError(f"{root}: no such data folder")
+    folders = list_sequences(root)
+    if not folders:
+        raise DatasetError(f"{root}: no MotionPRO-layout sequence (a folder with pressure.npz) found")
+    out = []
+    for i, f in enumerate(folders):
+        s = load_folder(f, cfg, body_model)
+        s.name = str(Path(f).relative_to(root)) if Path(f).is_relative_to(root) else str(f)
+        if progress:
+            print(f"[pmx.estimator] loaded {i + 1}/{len(folders)} {s.name}: {s.num_frames} frames", flush=True)
+        out.append(s)
+    check_compatible(out, cfg.model)
+    return out
+
+
+def check_compatible(seqs: list[SequenceArrays], m: ModelConfig) -> None:
+    for s in seqs:
+        if m.image_input == "features" and (s.image.ndim != 2 or s.image.shape[1] != m.feature_dim):
+            raise DatasetError(f"{s.folder or s.name}: image features are {s.image.shape[1:]}, the config "
+                               f"expects ({m.feature_dim},) (ModelConfig.feature_dim)")
+        if m.uses_pressure:
+            if s.pressure is None:
+                raise DatasetError(f"{s.folder or s.name}: no pressure maps, ablation {m.ablation!r} needs them")
+            if s.pressure.shape[1:] != (m.mat_rows, m.mat_cols):
+                raise DatasetError(f"{s.folder or s.name}: pressure maps are {s.pressure.shape[1:]}, the config "
+                                   f"expects {(m.mat_rows, m.mat_cols)}")
+
+
+def split_by_subject(seqs: list[SequenceArrays], val_fraction: float):
+    """(train, val) lists; the last ``val_fraction`` of sorted subjects (>= 1 with >= 2 subjects)."""
+    subjects = sorted({s.subject for s in seqs})
+    if len(subjects) < 2 or val_fraction <= 0:
+        return list(seqs), []
+    n_val = min(len(subjects) - 1, max(1, int(round(val_fraction * len(subjects)))))
+    val_subjects = set(subjects[-n_val:])
+    return [s for s in seqs if s.subject not in val_subjects], [s for s in seqs if s.subject in val_subjects]
+
+
+# ---------------------------------------------------------------------------------------------
+# normalisation statistics
+
+
+def compute_stats(seqs: list[SequenceArrays]) -> dict:
+    """Training-set statistics (float32 numpy): feat_mean/std (D,), transl_mean/std (3,),
+    height_mean/std (scalars; std floors 0.05 m for height, 0.05 m for translation)."""
+    if not seqs:
+        raise DatasetError("no training sequence to compute normalisation statistics from")
+    stats = {}
+    if seqs[0].image.ndim == 2:
+        feats = np.concatenate([s.image for s in seqs], axis=0).astype(np.float64)
+        stats["feat_mean"] = feats.mean(axis=0)
+        stats["feat_std"] = np.maximum(feats.std(axis=0), 1e-6)
+    else:
+        stats["feat_mean"] = np.zeros((1,))
+        stats["feat_std"] = np.ones((1,))
+    if seqs[0].transl is not None:
+        tr = np.concatenate([s.transl for s in seqs], axis=0)
+        h = np.concatenate([s.height for s in seqs], axis=0)
+        stats["transl_mean"], stats["transl_std"] = tr.mean(axis=0), np.maximum(tr.std(axis=0), 0.05)
+        stats["height_mean"], stats["height_std"] = np.asarray(h.mean()), np.asarray(max(h.std(), 0.05))
+    return {k: np.asarray(v, np.float32) for k, v in stats.items()}
+
+
+def save_stats(stats: dict, path) -> None:
+    np.savez(path, **stats)
+
+
+def load_stats(path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"{path}: normalisation statistics missing (written by training next to the checkpoint)")
+    with np.load(path) as z:
+        stats = {k: np.asarray(z[k], np.float32) for k in z.files}
+    need = ("feat_mean", "feat_std", "transl_mean", "transl_std", "height_mean", "height_std")
+    missing = [k for k in need if k not in stats]
+    if missing:
+        raise DatasetError(f"{path}: statistics lack {missing}")
+    return stats
+
+
+# ---------------------------------------------------------------------------------------------
+# windows and batches
+
+
+@dataclass(frozen=True)
+class Windows:
+    """Window table: ``seq`` (W,) sequence index, ``start`` (W,) first frame of the middle window."""
+
+    seq: np.ndarray
+    start: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.seq.shape[0])
+
+    def take(self, idx) -> "Windows":
+        return Windows(self.seq[idx], self.start[idx])
+
+
+def make_windows(lengths, window: int, stride: int) -> Windows:
+    """Windows starting at 0, stride, ... while the window starts inside the sequence."""
+    seq, start = [], []
+    for i, T in enumerate(lengths):
+        s = np.arange(0, int(T), int(stride))
+        if stride != window:          # overlapping training windows: keep full ones (plus the first)
+            s = s[(s + window <= T) | (s == 0)]
+        seq.append(np.full(s.shape, i))
+        start.append(s)
+    return Windows(np.concatenate(seq).astype(np.int64), np.concatenate(start).astype(np.int64))
+
+
+def context_indices(start, length, window: int, neighbours: int):
+    """Frame indices (n, C) of the extended windows and their validity, C = (2N+1) L."""
+    offs = np.arange(-neighbours * window, (neighbours + 1) * window)
+    f = np.asarray(start)[:, None] + offs[None, :]
+    length = np.asarray(length)[:, None]
+    valid = (f >= 0) & (f < length)
+    return np.clip(f, 0, length - 1), valid
+
+
+def normalise_image(image, stats, m: ModelConfig):
+    if m.image_input == "features":
+        return (np.asarray(image, np.float32) - stats["feat_mean"]) / stats["feat_std"]
+    return np.asarray(image, np.float32) / 255.0
+
+
+def make_batch(seqs: list[SequenceArrays], win: Windows, stats: dict, m: ModelConfig,
+               with_targets: bool = True) -> dict:
+    """Numpy batch of windows ``win``: inputs ``image`` (B, C, ...), ``pressure`` (B, C, rows, cols)
+    float32 in [0, 1] (absent without pressure), ``valid`` (B, C); targets over the middle window
+    (B, L, ...) and ``frame_valid`` (B, L) float32."""
+    L, N = m.window, m.neighbours
+    lengths = np.array([seqs[i].num_frames for i in win.seq])
+    idx, valid = context_indices(win.start, lengths, L, N)
+    mid = slice(N * L, (N + 1) * L)
+    image = np.stack([seqs[s].image[i] for s, i in zip(win.seq, idx)])
+    batch = {"image": normalise_image(image, stats, m), "valid": valid}
+    if m.uses_pressure:
+        batch["pressure"] = np.stack([seqs[s].pressure[i] for s, i in zip(win.seq, idx)]).astype(np.float32) / 255.0
+    batch["frame_valid"] = valid[:, mid].astype(np.float32)
+    batch["cam_axis"] = np.stack([seqs[s].cam_axis for s in win.seq]).astype(np.float32)
+    if with_targets:
+        t_idx = idx[:, mid]
+        for key in ("rotmats", "betas", "height", "transl", "joints", "contact"):
+            batch[key] = np.stack([getattr(seqs[s], key)[i] for s, i in zip(win.seq, t_idx)])
+    return batch
+
+
+def pad_windows(win: Windows, multiple: int) -> tuple[Windows, int]:
+    """Repeat the last window so the count is a multiple of ``multiple``; returns (windows, n_real)."""
+    n = len(win)
+    pad = (-n) % multiple
+    if pad == 0:
+        return win, n
+    idx = np.concatenate([np.arange(n), np.full(pad, n - 1)])
+    return win.take(idx), n
+
+
+def iterate_batches(seqs, win: Windows, stats, m: ModelConfig, batch_size: int, epoch_seed: int | None):
+    """Fixed-shape batches (so the train step compiles once). With ``epoch_seed`` the windows are
+    shuffled by ``np.random.default_rng(epoch_seed)`` and the remainder dropped (a dataset smaller
+    than one batch is sampled with repetition to one full batch); without, all windows in order,
+    the last batch padded, ``frame_valid`` zero on the padding."""
+    n = len(win)
+    if epoch_seed is not None:
+        rng = np.random.default_rng(epoch_seed)
+        order = rng.permutation(n) if n >= batch_size else rng.integers(0, n, batch_size)
+        for b in range(max(1, len(order) // batch_size)):
+            yield make_batch(seqs, win.take(order[b * batch_size:(b + 1) * batch_size]), stats, m)
+        return
+    padded, n_real = pad_windows(win, batch_size)
+    for b in range(len(padded) // batch_size):
+        sl = slice(b * batch_size, (b + 1) * batch_size)
+        batch = make_batch(seqs, padded.take(np.arange(len(padded))[sl]), stats, m)
+        real = np.arange(len(padded))[sl] < n_real
+        batch["frame_valid"] = batch["frame_valid"] * real[:, None]
+        yield batch
+
+
+def replace(seq: SequenceArrays, **kw) -> SequenceArrays:
+    return dataclasses.replace(seq, **kw)

@@ -1,0 +1,274 @@
+"""Training of FRAPPE++: optax AdamW (warm-up, reduce-on-plateau), jitted step, orbax checkpoints
+with exact resume, progress lines, ``metrics.jsonl``, TensorBoard events and a validation pass per
+epoch with the motion-capture metrics of ``pmx.eval.mocap``.
+
+Run directory layout::
+
+    RUN/config.json      the Config (preset, ablation, sizes, weights)
+    RUN/stats.npz        normalisation statistics (training split)
+    RUN/split.json       training / validation sequence names
+    RUN/checkpoints/<epoch>/   orbax checkpoint of the whole TrainState after that epoch
+    RUN/metrics.jsonl    one JSON object per logged step ("kind": "train") and per epoch ("val")
+    RUN/tb/              TensorBoard events (tensorboardX)
+
+Resume: ``--resume`` restores the latest checkpoint (parameters, optimiser moments, step, plateau
+state); epoch e's shuffle depends only on (seed, e), so a resumed run continues exactly as an
+uninterrupted one would.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from pmx.estimator import data as D
+from pmx.estimator.config import Config
+from pmx.estimator.losses import loss_terms, total_loss
+from pmx.estimator.model import FrappePP
+from pmx.rl.checkpoint import CheckpointError, Checkpointer
+
+
+@flax.struct.dataclass
+class TrainState:
+    step: jax.Array
+    epoch: jax.Array            # epochs completed
+    params: dict
+    opt_state: optax.OptState
+    lr_scale: jax.Array         # reduce-on-plateau factor
+    best_val: jax.Array
+    bad_epochs: jax.Array
+
+
+def make_optimizer(cfg: Config):
+    o = cfg.optim
+    return optax.chain(optax.clip_by_global_norm(o.grad_clip),
+                       optax.inject_hyperparams(optax.adamw)(learning_rate=o.lr, weight_decay=o.weight_decay))
+
+
+def _jnp_stats(stats: dict) -> dict:
+    return {k: jnp.asarray(v) for k, v in stats.items()}
+
+
+def example_inputs(cfg: Config, batch_size: int = 1):
+    m = cfg.model
+    C = m.context_frames
+    img = (jnp.zeros((batch_size, C) + tuple(m.crop_size) + (3,)) if m.image_input == "crops"
+           else jnp.zeros((batch_size, C, m.feature_dim)))
+    pres = jnp.zeros((batch_size, C, m.mat_rows, m.mat_cols)) if m.uses_pressure else None
+    return img, pres, jnp.ones((batch_size, C), bool)
+
+
+def create_train_state(cfg: Config, seed: int = 0) -> tuple[FrappePP, TrainState]:
+    model = FrappePP(cfg.model)
+    params = model.init(jax.random.PRNGKey(seed), *example_inputs(cfg))
+    opt = make_optimizer(cfg)
+    state = TrainState(step=jnp.zeros((), jnp.int32), epoch=jnp.zeros((), jnp.int32), params=params,
+                       opt_state=opt.init(params), lr_scale=jnp.ones((), jnp.float32),
+                       best_val=jnp.asarray(jnp.inf, jnp.float32), bad_epochs=jnp.zeros((), jnp.int32))
+    return model, state
+
+
+def make_train_step(cfg: Config, model: FrappePP, body=None):
+    """Jitted ``train_step(state, batch, stats) -> (state, metrics)``."""
+    opt = make_optimizer(cfg)
+    o = cfg.optim
+
+    def loss_fn(params, batch, stats):
+        theta = model.apply(params, batch["image"], batch.get("pressure"), batch["valid"])
+        terms, _ = loss_terms(theta, batch, stats, body)
+        return total_loss(terms, cfg.loss), terms
+
+    @jax.jit
+    def train_step(state: TrainState, batch, stats):
+        (loss, terms), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params, batch, stats)
+        warm = jnp.minimum(1.0, (state.step + 1).astype(jnp.float32) / max(1, o.warmup_steps))
+        lr = o.lr * warm * state.lr_scale
+        opt_state = state.opt_state
+        opt_state[1].hyperparams["learning_rate"] = lr
+        updates, opt_state = opt.update(grads, opt_state, state.params)
+        params = optax.apply_updates(state.params, updates)
+        metrics = dict(terms, loss=loss, lr=lr, grad_norm=optax.global_norm(grads))
+        return state.replace(step=state.step + 1, params=params, opt_state=opt_state), metrics
+
+    return train_step
+
+
+def make_eval_step(cfg: Config, model: FrappePP, body=None):
+    """Jitted ``eval_step(params, batch, stats) -> (terms with loss, joints (B, L, 24, 3), theta)``."""
+
+    @jax.jit
+    def eval_step(params, batch, stats):
+        theta = model.apply(params, batch["image"], batch.get("pressure"), batch["valid"])
+        terms, pred = loss_terms(theta, batch, stats, body)
+        return dict(terms, loss=total_loss(terms, cfg.loss)), pred["joints"], theta
+
+    return eval_step
+
+
+def plateau_update(state: TrainState, val_loss: float, cfg: Config) -> TrainState:
+    """Reduce-on-plateau between epochs (host side): x factor after ``patience`` bad epochs."""
+    o = cfg.optim
+    best = float(state.best_val)
+    if val_loss < best * (1.0 - o.plateau_threshold):
+        return state.replace(best_val=jnp.asarray(val_loss, jnp.float32), bad_epochs=jnp.zeros((), jnp.int32))
+    bad = int(state.bad_epochs) + 1
+    scale = float(state.lr_scale)
+    if bad >= o.plateau_patience:
+        scale, bad = max(o.min_lr_scale, scale * o.plateau_factor), 0
+    return state.replace(bad_epochs=jnp.asarray(bad, jnp.int32), lr_scale=jnp.asarray(scale, jnp.float32))
+
+
+def validate(eval_step, params, seqs, stats, cfg: Config) -> dict:
+    """Validation loss over non-overlapping windows and the mocap metrics per sequence (frame-weighted)."""
+    from pmx.eval.mocap import aggregate_rows, sequence_metrics
+
+    m = cfg.model
+    win = D.make_windows([s.num_frames for s in seqs], m.window, m.window)
+    jstats = _jnp_stats(stats)
+    preds = [np.zeros_like(s.joints) for s in seqs]
+    sums, weight = {}, 0.0
+    bs = cfg.optim.batch_size
+    padded, n_real = D.pad_windows(win, bs)
+    for b in range(len(padded) // bs):
+        sub = padded.take(np.arange(b * bs, (b + 1) * bs))
+        batch = D.make_batch(seqs, sub, stats, m)
+        real = np.arange(b * bs, (b + 1) * bs) < n_real
+        batch["frame_valid"] = batch["frame_valid"] * real[:, None]
+        terms, joints, _ = eval_step(params, batch, jstats)
+        w = float(batch["frame_valid"].sum())
+        for k, v in terms.items():
+            sums[k] = sums.get(k, 0.0) + float(v) * w
+        weight += w
+        joints = np.asarray(joints)
+        for j in np.nonzero(real)[0]:
+            s, st = int(sub.seq[j]), int(sub.start[j])
+            n = min(m.window, seqs[s].num_frames - st)
+            preds[s][st:st + n] = joints[j, :n]
+    out = {f"val/{k}": v / max(weight, 1.0) for k, v in sums.items()}
+    rows = [sequence_metrics(p, s.joints, s.contact, s.fps) for p, s in zip(preds, seqs)]
+    out.update({f"val/{k}": v for k, v in aggregate_rows(rows, [s.num_frames for s in seqs]).items()})
+    return out
+
+
+class RunLogger:
+    def __init__(self, out: Path):
+        self.path = out / "metrics.jsonl"
+        try:
+            from tensorboardX import SummaryWriter
+            self.tb = SummaryWriter(str(out / "tb"))
+        except ImportError:  # pragma: no cover - tensorboardX is a dependency
+            self.tb = None
+
+    def log(self, kind: str, step: int, epoch: int, values: dict) -> None:
+        rec = {"kind": kind, "step": step, "epoch": epoch,
+               **{k: (None if v is None or not np.isfinite(v) else float(v)) for k, v in values.items()}}
+        with open(self.path, "a") as f:
+            f.write(json.dumps(rec) + "\n")
+        if self.tb is not None:
+            for k, v in values.items():
+                if v is not None and np.isfinite(v):
+                    self.tb.add_scalar(k if "/" in k else f"{kind}/{k}", float(v), step)
+            self.tb.flush()
+
+    def close(self):
+        if self.tb is not None:
+            self.tb.close()
+
+
+def _write_json(path: Path, obj) -> None:
+    path.write_text(json.dumps(obj, indent=1))
+
+
+def train_and_evaluate(cfg: Config, data_root, out, epochs: int | None = None, resume: bool = False,
+                       seqs: list | None = None, body=None, log_every: int = 10, max_seconds: float | None = None,
+                       quiet: bool = False) -> dict:
+    """Train ``cfg`` on the MotionPRO-layout folder ``data_root`` (or given ``seqs``) into ``out``.
+
+    Returns the last validation record (or the last training metrics without a validation split).
+    ``max_seconds`` stops after the epoch during which the wall-clock budget ran out.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    say = (lambda *a: None) if quiet else (lambda *a: print("[pmx.estimator]", *a, flush=True))
+    cfg_path = out / "config.json"
+    if resume:
+        if not cfg_path.is_file():
+            raise CheckpointError(f"{out}: nothing to resume (no config.json)")
+        saved = Config.from_dict(json.loads(cfg_path.read_text()))
+        if saved.model != cfg.model:
+            say(f"resuming with the run's saved config (preset {saved.preset}, ablation {saved.model.ablation})")
+        cfg = Config(model=saved.model, loss=saved.loss, optim=cfg.optim if epochs else saved.optim,
+                     data=saved.data, preset=saved.preset)
+    epochs = cfg.optim.epochs if epochs is None else int(epochs)
+    if seqs is None:
+        seqs = D.load_dataset(data_root, cfg, body, progress=not quiet)
+    D.check_compatible(seqs, cfg.model)
+    train_seqs, val_seqs = D.split_by_subject(seqs, cfg.data.val_fraction)
+    if resume:
+        stats = D.load_stats(out / "stats.npz")
+    else:
+        stats = D.compute_stats(train_seqs)
+        D.save_stats(stats, out / "stats.npz")
+        _write_json(cfg_path, cfg.to_dict())
+        _write_json(out / "split.json", {"train": [s.name for s in train_seqs], "val": [s.name for s in val_seqs]})
+        (out / "metrics.jsonl").unlink(missing_ok=True)
+    m = cfg.model
+    win = D.make_windows([s.num_frames for s in train_seqs], m.window, cfg.data.stride)
+    say(f"{len(train_seqs)} training sequences ({len(win)} windows of {m.window} frames, "
+        f"{sum(s.num_frames for s in train_seqs)} frames), {len(val_seqs)} validation sequences; "
+        f"ablation {m.ablation}, preset {cfg.preset}")
+    model, state = create_train_state(cfg, cfg.data.seed)
+    ckpt = Checkpointer(out / "checkpoints", max_to_keep=2)
+    if resume:
+        state, step = ckpt.restore(state)
+        say(f"resumed from {out / 'checkpoints' / str(step)} (epoch {int(state.epoch)}, step {int(state.step)})")
+    n_params = sum(int(np.size(x)) for x in jax.tree_util.tree_leaves(state.params))
+    say(f"{n_params:,} parameters")
+    train_step = make_train_step(cfg, model, body)
+    eval_step = make_eval_step(cfg, model, body)
+    jstats = _jnp_stats(stats)
+    logger = RunLogger(out)
+    t0 = time.time()
+    last: dict = {}
+    try:
+        for epoch in range(int(state.epoch), epochs):
+            te = time.time()
+            acc, n_b = {}, 0
+            for batch in D.iterate_batches(train_seqs, win, stats, m, cfg.optim.batch_size,
+                                           epoch_seed=cfg.data.seed * 100003 + epoch):
+                state, metrics = train_step(state, batch, jstats)
+                n_b += 1
+                step = int(state.step)
+                if step % log_every == 0:
+                    vals = {k: float(v) for k, v in metrics.items()}
+                    logger.log("train", step, epoch, vals)
+                    say(f"epoch {epoch + 1}/{epochs} step {step} loss {vals['loss']:.4f} "
+                        f"(joints {vals['joints']:.4f} transl {vals['transl']:.4f}) lr {vals['lr']:.2e} "
+                        f"{n_b * cfg.optim.batch_size / (time.time() - te):.1f} windows/s")
+                for k, v in metrics.items():
+                    acc[k] = acc.get(k, 0.0) + float(v)
+            last = {f"train/{k}": v / max(n_b, 1) for k, v in acc.items()}
+            state = state.replace(epoch=jnp.asarray(epoch + 1, jnp.int32))
+            if val_seqs:
+                val = validate(eval_step, state.params, val_seqs, stats, cfg)
+                state = plateau_update(state, val["val/loss"], cfg)
+                last = dict(last, **val)
+                say(f"epoch {epoch + 1} val loss {val['val/loss']:.4f} MPJPE {1e3 * val['val/MPJPE']:.1f} mm "
+                    f"GTraj {1e3 * val['val/GTraj']:.1f} mm lr scale {float(state.lr_scale):g} "
+                    f"({time.time() - te:.1f} s)")
+            logger.log("val" if val_seqs else "epoch", int(state.step), epoch + 1, last)
+            ckpt.save(epoch + 1, state)
+            if max_seconds is not None and time.time() - t0 > max_seconds:
+                say(f"time budget of {max_seconds:.0f} s reached after epoch {epoch + 1}")
+                break
+    finally:
+        logger.close()
+        ckpt.close()
+    return last
