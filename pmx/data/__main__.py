@@ -2,7 +2,7 @@
 
     python -m pmx.data synth --motion squat --out DIR [--frames N] [--fps 30] [--occlusion P]
                              [--camera-drift M] [--seed S] [--res 160x120] [--height 1.70]
-                             [--feature-dim 2048] [--no-rgb] [--jpg]
+                             [--feature-dim 2048] [--no-rgb] [--jpg] [--mat 160x120] [--cell-m 0.0125]
     python -m pmx.data synth --motion path/to/clip.bvh|amass.npz|human.npz --out DIR ...
     python -m pmx.data synth --default --out ROOT     # small bundled dataset, ROOT/<date>/<subject>/<motion>/
     python -m pmx.data info PATH [--json]             # a sequence folder, a dataset root or a motion file
@@ -35,7 +35,7 @@ def _res(text: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--res must look like 160x120, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected WxH such as 160x120, got {text!r}") from None
     return w, h
 
 
@@ -55,9 +55,13 @@ def _motion(args, name_or_path: str, height: float | None, seed: int):
 
 
 def _config(args, seed: int):
+    from pmx.data.human import MatGeometry
     from pmx.data.synth import SynthConfig
     w, h = args.res
-    return SynthConfig(fps=args.fps, width=w, height=h, occlusion=args.occlusion,
+    rows, cols = args.mat
+    mat = MatGeometry(rows=rows, cols=cols, cell_m=args.cell_m, origin_x=-0.5 * rows * args.cell_m,
+                      origin_y=-0.5 * cols * args.cell_m)
+    return SynthConfig(fps=args.fps, width=w, height=h, occlusion=args.occlusion, mat=mat,
                        camera_drift_m=args.camera_drift, seed=seed, feature_dim=args.feature_dim,
                        write_rgb=not args.no_rgb, image_format="jpg" if args.jpg else "png")
 
@@ -182,6 +186,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--res", type=_res, default=(160, 120), help="image size WxH (default 160x120)")
     s.add_argument("--height", type=float, default=None, help="subject height (m)")
+    s.add_argument("--mat", type=_res, default=(160, 120), help="mat cells ROWSxCOLS (rows along x; default 160x120)")
+    s.add_argument("--cell-m", type=float, default=0.0125, help="mat cell size (m; default 0.0125)")
     s.add_argument("--feature-dim", type=int, default=2048)
     s.add_argument("--no-rgb", action="store_true", help="no color/ frames and no features (mat + labels only)")
     s.add_argument("--jpg", action="store_true", help="write JPEG frames instead of PNG")

@@ -172,7 +172,7 @@ def load_to_kpa(sole_points, point_load, mat: MatGeometry, body_weight_n: float,
     norm = mat.cell_m / (np.sqrt(2.0 * np.pi) * sigma_m)
     gx = norm * np.exp(-0.5 * ((xr[None, None, :] - px[..., None]) / sigma_m) ** 2)   # (T, 2P, rows)
     gy = norm * np.exp(-0.5 * ((yc[None, None, :] - py[..., None]) / sigma_m) ** 2)   # (T, 2P, cols)
-    force = np.einsum("tp,tpr,tpc->trc", load, gx, gy)                               # N per cell
+    force = np.matmul((load[..., None] * gx).transpose(0, 2, 1), gy)                   # (T, rows, cols) N
     return force / (mat.cell_m ** 2) / 1000.0
 
 

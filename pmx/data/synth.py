@@ -19,7 +19,9 @@ released MotionPRO layout (``pmx.data.motionpro.write_sequence``; read back by `
   ``subject_height_m`` and ``synth``.
 
 Placement: the motion is shifted horizontally so its mean sole-point position lies at the mat
-centre, and vertically so its lowest sole point over the clip touches z = 0 (both shifts recorded).
+centre, and vertically so the floor (2nd percentile of the per-frame lowest sole point) is z = 0
+(both shifts recorded). The mat's contact height adapts to how the clip's planted feet hover
+(``stance_contact_height``: 2 cm for exactly grounded motions, up to 6 cm for fitted mocap).
 """
 
 from __future__ import annotations
@@ -61,6 +63,8 @@ class SynthConfig:
     image_format: str = "png"                   # png or jpg
     write_rgb: bool = True                      # False: no color/ frames and no features
     centre_on_mat: bool = True
+    ground_percentile: float = 2.0              # floor = this percentile of the per-frame lowest sole point
+    auto_contact_height: bool = True            # adapt the mat's contact height to how the clip's feet hover
     show_progress: bool = True
 
     def camera_config(self) -> render.CameraConfig:
@@ -92,16 +96,40 @@ def head(motion: HumanMotion, num_frames: int) -> HumanMotion:
     return motion.replace(**cut)
 
 
-def place_on_mat(motion: HumanMotion, mat: MatGeometry, centre: bool = True) -> tuple[HumanMotion, np.ndarray]:
-    """Shift the motion so its mean sole point is over the mat centre and its lowest sole point over
-    the clip is on z = 0; returns the shifted motion and the shift (3,) (m)."""
+def place_on_mat(motion: HumanMotion, mat: MatGeometry, centre: bool = True,
+                 ground_percentile: float = 2.0) -> tuple[HumanMotion, np.ndarray]:
+    """Shift the motion so its mean sole point is over the mat centre and the floor is z = 0.
+
+    The floor is the ``ground_percentile``-th percentile of the per-frame lowest sole point (the
+    minimum at 0; a small percentile ignores a few frames of a mocap foot dipping through the floor).
+    Returns the shifted motion and the shift (3,) (m)."""
     soles = feet.sole_points(np.asarray(motion.joints, float), np.asarray(motion.joint_rot, float), motion.height)
     shift = np.zeros(3)
     if centre:
         mat_c = np.array([mat.origin_x + 0.5 * mat.rows * mat.cell_m, mat.origin_y + 0.5 * mat.cols * mat.cell_m])
         shift[:2] = mat_c - soles[..., :2].reshape(-1, 2).mean(axis=0)
-    shift[2] = -soles[..., 2].min()
+    shift[2] = -np.percentile(soles[..., 2].min(axis=(1, 2)), ground_percentile)
     return motion.replace(joints=motion.joints + shift, transl=motion.transl + shift), shift
+
+
+def stance_contact_height(soles, fps: float, base: float = 0.02, margin: float = 0.015,
+                          speed_mps: float = 0.25, cap: float = 0.06) -> float:
+    """Contact height for the mat model that fits how a clip's feet hover when planted.
+
+    Planted = the foot's sole centroid moves slower than ``speed_mps`` horizontally; the result is the
+    median lowest-sole height over planted frames plus ``margin``, within [``base``, ``cap``] m. Exactly
+    grounded clips (pmx's simple motions) get ``base``; mocap fitted to SMPL, whose planted feet often
+    float 1-3 cm, gets a larger band so its stance still loads the mat."""
+    s = np.asarray(soles, dtype=np.float64)
+    if s.shape[0] < 3:
+        return base
+    c = s[..., :2].mean(axis=2)                                      # (T, 2, 2)
+    speed = np.linalg.norm(np.gradient(c, axis=0), axis=-1) * fps    # (T, 2)
+    low = s[..., 2].min(axis=2)
+    planted = speed < speed_mps
+    if not planted.any():
+        return base
+    return float(np.clip(np.median(low[planted]) + margin, base, cap))
 
 
 def _save_frames(frames, folder: Path, fmt: str, show: bool) -> list[Path]:
@@ -133,14 +161,18 @@ def synthesize(motion: HumanMotion, cfg: SynthConfig = SynthConfig(), out_dir=".
     source = motion.source or "<human motion>"
     if abs(motion.fps - cfg.fps) > 1e-9:
         motion = resample_human(motion, cfg.fps)
-    motion, shift = place_on_mat(motion, cfg.mat, cfg.centre_on_mat)
+    motion, shift = place_on_mat(motion, cfg.mat, cfg.centre_on_mat, cfg.ground_percentile)
     T, H = motion.num_frames, float(motion.height)
     joints = np.asarray(motion.joints, dtype=np.float64)
     rots = np.asarray(motion.joint_rot, dtype=np.float64)
     where = f"synth of {source}"
 
     soles = feet.sole_points(joints, rots, H)
-    ps = synthesize_pressure(soles, joints, cfg.mat, H, cfg.pressure, seed=cfg.seed, where=where)
+    pcfg = cfg.pressure
+    if cfg.auto_contact_height:
+        pcfg = dataclasses.replace(pcfg, contact_height_m=stance_contact_height(
+            soles, cfg.fps, base=cfg.pressure.contact_height_m))
+    ps = synthesize_pressure(soles, joints, cfg.mat, H, pcfg, seed=cfg.seed, where=where)
     pressure = ps.counts.astype(np.float64) / 255.0
     contact = contact_labels(joints, pressure, cfg.mat, where=where)
 
@@ -179,6 +211,9 @@ def synthesize(motion: HumanMotion, cfg: SynthConfig = SynthConfig(), out_dir=".
     np.savez(out / "synth_loads.npz", foot_load=ps.loads.foot_load, foot_contact=ps.loads.foot_contact,
              right_share=ps.loads.right_share, com=ps.com)
     flight = ~ps.loads.foot_contact.any(axis=1)
+    m = cfg.mat
+    off_mat = ((soles[..., 0] < m.origin_x) | (soles[..., 0] > m.origin_x + m.rows * m.cell_m)
+               | (soles[..., 1] < m.origin_y) | (soles[..., 1] > m.origin_y + m.cols * m.cell_m))
     info = {
         "generator": "pmx.data.synth", "source": source, "source_metadata_keys": sorted(motion.metadata),
         "frames": T, "fps": cfg.fps, "subject_height_m": H, "subject_mass_kg": ps.mass_kg,
@@ -193,10 +228,11 @@ def synthesize(motion: HumanMotion, cfg: SynthConfig = SynthConfig(), out_dir=".
         "features": {"name": "features.npy", "dim": cfg.feature_dim if features is not None else 0,
                      "function": "pmx.data.image_features.image_features", "seed": cfg.feature_seed,
                      "note": "stand-in for MotionPRO's CLIFF/HRNet-W48 features"},
-        "pressure": dataclasses.asdict(cfg.pressure),
+        "pressure": dataclasses.asdict(pcfg),
         "summary": {"flight_frames": int(flight.sum()),
                     "double_support_frames": int(ps.loads.foot_contact.all(axis=1).sum()),
                     "saturated_cells": int((ps.counts == 255).sum()),
+                    "sole_points_off_mat_fraction": float(off_mat.mean()),
                     "max_count": int(ps.counts.max()) if ps.counts.size else 0,
                     "render_fps": T / t_render if t_render > 0 else None,
                     "seconds": time.perf_counter() - t_start},
