@@ -263,3 +263,11 @@ def test_cmu_bvh_synthesizes(shared, tmp_path):
     assert seq.pressure.max() > 0 and seq.contact[:, [7, 8, 10, 11]].any()
     human = sequence_to_human(seq, BodyModel.builtin(motion.height))
     assert 1.4 < human.height < 2.0 and np.abs(human.joints[:, 0, 2] - 0.95).max() < 0.3
+
+
+def test_contact_height_adapts_to_hovering_feet():
+    from pmx.data.synth import stance_contact_height
+    soles = np.repeat(_flat_feet(T=1), 30, axis=0)
+    assert stance_contact_height(soles, 30.0) == 0.02                     # exactly grounded
+    assert stance_contact_height(soles + [0, 0, 0.025], 30.0) == pytest.approx(0.04)
+    assert stance_contact_height(soles + [0, 0, 0.2], 30.0) == 0.06       # capped
