@@ -109,6 +109,10 @@ def test_simple_motions_grounded_and_deterministic():
         fk = BodyModel.builtin(1.75).forward(m.global_orient, m.body_pose, m.transl)
         np.testing.assert_allclose(fk.joints, m.joints, atol=1e-9, err_msg=name)
         assert m.contact_source == "geometry" and m.pressure_offset.shape == (45,)
+        angles = np.linalg.norm(m.body_pose, axis=-1)
+        assert angles.max() < 2.0, name                                    # ordinary ranges of motion
+        knees = m.body_pose[:, [3, 4], 0]                                  # knee flexion about x
+        assert knees.min() > -0.05 and knees.max() < 1.65, name
     hop = simple_motion("hop")
     assert hop.metadata["flight_frames"] > 5 and np.all(hop.pressure_offset[np.array(hop.metadata["stance"]) == -1] == 2.0)
     a, b, c = simple_motion("squat", seed=1), simple_motion("squat", seed=1), simple_motion("squat", seed=2)

@@ -159,6 +159,8 @@ def synthesize(motion: HumanMotion, cfg: SynthConfig = SynthConfig(), out_dir=".
     out = Path(out_dir)
     motion = motion.validate()
     source = motion.source or "<human motion>"
+    if motion.num_frames < 1:
+        raise ValueError(f"{source}: the motion has no frames; nothing to synthesize")
     if abs(motion.fps - cfg.fps) > 1e-9:
         motion = resample_human(motion, cfg.fps)
     motion, shift = place_on_mat(motion, cfg.mat, cfg.centre_on_mat, cfg.ground_percentile)
