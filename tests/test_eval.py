@@ -63,22 +63,27 @@ def test_reference_following_trial_tracks_the_start_and_reports_metrics(evaluato
 
 
 def test_cpu_rollout_agrees_with_mjx(bundle_and_motion, evaluator):
-    """The same bundle and initial state in MJX (the training env) and in CPU MuJoCo: root positions
-    agree within 5 mm over the first 0.3 s."""
+    """The same bundle and initial state in MJX (the training env, float32) and in CPU MuJoCo
+    (float64): over the first second -- or until the MJX episode ends, at least 0.8 s -- root
+    positions agree within 3 mm and joint angles within 0.01 rad."""
     bundle, motion = bundle_and_motion
     env = TrackingEnv(motion, config.deterministic(config.default()))
     params = env.initial_params()
     step = jax.jit(lambda s, a: env.step(env.mjx_model, s, a, params))
     s = env.reset(env.mjx_model, jax.random.PRNGKey(0), params, frame=0)
-    mjx_root = [np.asarray(s.pipeline_state.qpos[:3])]
-    for _ in range(15):
+    mjx_qpos = [np.asarray(s.pipeline_state.qpos)]
+    for _ in range(50):
         a = bundle.act(np.asarray(s.obs["state"]))
         s = step(s, jnp.asarray(a))
-        mjx_root.append(np.asarray(s.pipeline_state.qpos[:3]))
+        if bool(s.done):      # the env resets itself after a termination: compare up to here
+            break
+        mjx_qpos.append(np.asarray(s.pipeline_state.qpos))
     robot, _ = evaluator.run_trial(0)
-    cpu_root = robot["body_pos_w"][:16, 0]
-    err = np.abs(cpu_root - np.stack(mjx_root)[: cpu_root.shape[0]]).max()
-    assert err < 5e-3, err
+    n = min(len(mjx_qpos), robot["qpos"].shape[0])
+    assert n >= 40, n
+    mjx_qpos, cpu_qpos = np.stack(mjx_qpos)[:n], robot["qpos"][:n]
+    assert np.abs(cpu_qpos[:, :3] - mjx_qpos[:, :3]).max() < 3e-3
+    assert np.abs(cpu_qpos[:, 7:] - mjx_qpos[:, 7:]).max() < 1e-2
 
 
 def test_bundle_for_another_robot_is_refused(tmp_path):

@@ -151,6 +151,8 @@ def test_synth_round_trip_through_reader(synth_seq):
     np.testing.assert_allclose(human.joints, motion.joints + shift, atol=1e-4)
     assert human.contact_source == "mat"
     assert json.loads((out / "meta.json").read_text())["subject_height_m"] == 1.65
+    # without an explicit body model the reader builds the subject's own height from meta.json
+    np.testing.assert_allclose(sequence_to_human(again).joints, human.joints, atol=1e-9)
 
 
 def test_mat_contacts_match_geometry_on_stance_frames(synth_seq):

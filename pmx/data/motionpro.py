@@ -184,6 +184,8 @@ def read_sequence(folder, mat: MatGeometry = MatGeometry(), fps: float | None = 
         detail = ", ".join(f"{k}: {v}" for k, v in lengths.items())
         raise MotionProError(f"{folder}: streams have different lengths ({detail})")
     md = {"source": meta.get("source", "motionpro"), "features_name": features_name}
+    if meta.get("subject_height_m") is not None:
+        md["subject_height_m"] = float(meta["subject_height_m"])
     if world_from_smpl is not None:
         md["world_from_smpl"] = np.asarray(world_from_smpl, dtype=np.float64).tolist()
     return MotionProSequence(folder=folder, pressure=pressure, smpl=smpl, fps=float(fps), rgb_paths=rgb,
@@ -249,7 +251,8 @@ def sequence_to_human(seq: MotionProSequence, body_model=None) -> HumanMotion:
     from pmx.body.model import BodyModel
     from pmx.data import contacts, mat as matmod
 
-    body = BodyModel.builtin() if body_model is None else body_model
+    body = (BodyModel.builtin(float(seq.metadata.get("subject_height_m", 1.70)))
+            if body_model is None else body_model)
     s = seq.smpl
     where = str(seq.folder)
     wfs = seq.metadata.get("world_from_smpl")
