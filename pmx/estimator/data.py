@@ -89,7 +89,8 @@ def to_counts(pressure) -> np.ndarray:
 def camera_axis(metadata: dict) -> np.ndarray:
     """Unit viewing direction of the camera in the world, from sequence metadata.
 
-    Accepts ``camera.axis`` / ``camera.forward`` (3,), or ``camera.R_world_from_cam`` /
+    Accepts ``camera.axis`` / ``camera.forward`` (3,), ``camera.R_world_to_camera`` (OpenCV
+    extrinsics, row 2), or ``camera.R_world_from_cam`` /
     ``camera.rotation`` (3x3, camera z = optical axis, OpenCV convention), or camera position
     ``camera.position`` with ``camera.target``. Without camera metadata the axis is world +x
     (a camera in front of a subject facing it looks along -x; the orthographic term only needs the
@@ -101,6 +102,8 @@ def camera_axis(metadata: dict) -> np.ndarray:
             if key in cam:
                 axis = np.asarray(cam[key], dtype=np.float64).reshape(3)
                 break
+        if axis is None and "R_world_to_camera" in cam:      # OpenCV x_cam = R x_world + t
+            axis = np.asarray(cam["R_world_to_camera"], dtype=np.float64).reshape(3, 3)[2]
         if axis is None:
             for key in ("R_world_from_cam", "rotation", "R"):
                 if key in cam:
@@ -129,7 +132,12 @@ def from_sequence(seq, human, name: str, features_required: bool = True) -> Sequ
         raise DatasetError(f"{folder}: no per-frame image features (features.npy or the name in meta.json); "
                            f"FRAPPE++ with image_input='features' needs them")
     image = np.asarray(seq.features, dtype=np.float32)
-    meta = getattr(seq, "metadata", {}) or {}
+    meta = dict(getattr(seq, "metadata", {}) or {})
+    cam_file = Path(folder) / "camera.npz"             # pmx synth: per-frame OpenCV extrinsics
+    if "camera" not in meta and cam_file.is_file():
+        with np.load(cam_file) as z:
+            if "R" in z.files:
+                meta["camera"] = {"axis": np.asarray(z["R"]).reshape(-1, 3, 3)[:, 2].mean(axis=0)}
     out = SequenceArrays(name=name, subject=subject_of(folder), fps=float(seq.fps), image=image,
                          pressure=to_counts(seq.pressure) if seq.pressure is not None else None,
                          cam_axis=camera_axis(meta), folder=folder)
@@ -151,10 +159,8 @@ def load_folder(folder, cfg: Config, body_model=None, with_targets: bool = True)
     from pmx.data.motionpro import read_sequence, sequence_to_human
 
     seq = read_sequence(folder, fps=cfg.data.fps, features_name=cfg.data.features_name)
-    human = None
-    if with_targets:
-        from pmx.body.model import BodyModel
-        human = sequence_to_human(seq, body_model if body_model is not None else BodyModel.builtin())
+    # without a model file, sequence_to_human builds the built-in skeleton at the subject's height
+    human = sequence_to_human(seq, body_model) if with_targets else None
     return from_sequence(seq, human, name=str(folder))
 
 

@@ -18,6 +18,7 @@ uninterrupted one would.
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 from pathlib import Path
@@ -75,8 +76,11 @@ def create_train_state(cfg: Config, seed: int = 0) -> tuple[FrappePP, TrainState
     return model, state
 
 
-def make_train_step(cfg: Config, model: FrappePP, body=None):
-    """Jitted ``train_step(state, batch, stats) -> (state, metrics)``."""
+@functools.lru_cache(maxsize=16)
+def make_train_step(cfg: Config, body=None):
+    """Jitted ``train_step(state, batch, stats) -> (state, metrics)`` (cached per config, so repeated
+    runs in one process compile once)."""
+    model = FrappePP(cfg.model)
     opt = make_optimizer(cfg)
     o = cfg.optim
 
@@ -94,14 +98,16 @@ def make_train_step(cfg: Config, model: FrappePP, body=None):
         opt_state[1].hyperparams["learning_rate"] = lr
         updates, opt_state = opt.update(grads, opt_state, state.params)
         params = optax.apply_updates(state.params, updates)
-        metrics = dict(terms, loss=loss, lr=lr, grad_norm=optax.global_norm(grads))
+        metrics = dict(terms, loss=loss, lr=lr, grad_norm=optax.tree.norm(grads))
         return state.replace(step=state.step + 1, params=params, opt_state=opt_state), metrics
 
     return train_step
 
 
-def make_eval_step(cfg: Config, model: FrappePP, body=None):
+@functools.lru_cache(maxsize=16)
+def make_eval_step(cfg: Config, body=None):
     """Jitted ``eval_step(params, batch, stats) -> (terms with loss, joints (B, L, 24, 3), theta)``."""
+    model = FrappePP(cfg.model)
 
     @jax.jit
     def eval_step(params, batch, stats):
@@ -231,8 +237,8 @@ def train_and_evaluate(cfg: Config, data_root, out, epochs: int | None = None, r
         say(f"resumed from {out / 'checkpoints' / str(step)} (epoch {int(state.epoch)}, step {int(state.step)})")
     n_params = sum(int(np.size(x)) for x in jax.tree_util.tree_leaves(state.params))
     say(f"{n_params:,} parameters")
-    train_step = make_train_step(cfg, model, body)
-    eval_step = make_eval_step(cfg, model, body)
+    train_step = make_train_step(cfg, body)
+    eval_step = make_eval_step(cfg, body)
     jstats = _jnp_stats(stats)
     logger = RunLogger(out)
     t0 = time.time()

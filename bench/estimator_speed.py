@@ -1,0 +1,81 @@
+"""FRAPPE++ inference throughput (frames/s) of the encode-once predictor, compile time excluded.
+
+    python -m bench.estimator_speed [--preset cpu paper] [--ablation full] [--frames 600] [--repeats 3]
+
+Inputs are synthetic but shaped like MotionPRO: 2048-d image features and 160 x 120 mats with two
+footprints (~200 active cells). Weights are random (speed does not depend on them). Reports the
+device JAX runs on; run on the GPU machine for the GPU figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+
+import jax
+import numpy as np
+
+from pmx.estimator import data as D
+from pmx.estimator.config import get_config
+from pmx.estimator.infer import Predictor
+from pmx.estimator.train import create_train_state
+
+
+def synthetic_sequence(cfg, T: int, seed: int = 0) -> D.SequenceArrays:
+    m = cfg.model
+    rng = np.random.default_rng(seed)
+    p = np.zeros((T, m.mat_rows, m.mat_cols), np.uint8)
+    for foot, c0 in ((0, m.mat_cols // 2 - 14), (1, m.mat_cols // 2 + 6)):
+        r0 = m.mat_rows // 2 - 10
+        p[:, r0:r0 + 20, c0:c0 + 8] = rng.integers(1, 255, (T, 20, 8)) * (rng.random((T, 20, 8)) < 0.6)
+    return D.SequenceArrays(name="bench", subject="bench", fps=30.0,
+                            image=rng.normal(size=(T, m.feature_dim)).astype(np.float32), pressure=p,
+                            cam_axis=np.array([1.0, 0, 0], np.float32))
+
+
+def measure(preset: str, ablation: str, frames: int, repeats: int, decode_batch: int, encode_chunk: int) -> dict:
+    cfg = get_config(preset, ablation)
+    _, state = create_train_state(cfg)
+    seq = synthetic_sequence(cfg, frames)
+    stats = {"feat_mean": np.zeros(cfg.model.feature_dim, np.float32), "feat_std": np.ones(cfg.model.feature_dim, np.float32),
+             "transl_mean": np.zeros(3, np.float32), "transl_std": np.ones(3, np.float32),
+             "height_mean": np.asarray(1.7, np.float32), "height_std": np.asarray(0.1, np.float32)}
+    pr = Predictor(cfg=cfg, params=state.params, stats=stats, encode_chunk=encode_chunk, decode_batch=decode_batch)
+    t0 = time.perf_counter()
+    pr.predict(seq)                               # compile + first run
+    first = time.perf_counter() - t0
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = pr.predict(seq)
+        jax.block_until_ready(out["joints"])
+        times.append(time.perf_counter() - t0)
+    best = min(times)
+    n_params = sum(int(np.size(x)) for x in jax.tree_util.tree_leaves(state.params))
+    return {"preset": preset, "ablation": ablation, "frames": frames, "params": n_params,
+            "first_call_s": first, "best_s": best, "fps": frames / best}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--preset", nargs="+", default=["cpu", "paper"])
+    ap.add_argument("--ablation", default="full")
+    ap.add_argument("--frames", type=int, default=600)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--decode-batch", type=int, default=8)
+    ap.add_argument("--encode-chunk", type=int, default=64)
+    args = ap.parse_args(argv)
+    dev = jax.devices()[0]
+    print(f"device: {dev.platform} {getattr(dev, 'device_kind', '')}; host {platform.processor() or platform.machine()}, "
+          f"jax {jax.__version__}")
+    print(f"{'preset':8s} {'ablation':12s} {'params':>11s} {'frames':>7s} {'first call s':>13s} {'frames/s':>9s}")
+    for preset in args.preset:
+        r = measure(preset, args.ablation, args.frames, args.repeats, args.decode_batch, args.encode_chunk)
+        print(f"{r['preset']:8s} {r['ablation']:12s} {r['params']:11,d} {r['frames']:7d} {r['first_call_s']:13.1f} "
+              f"{r['fps']:9.1f}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,220 @@
+"""``python -m pmx.eval mocap``: motion-capture metrics of estimated human motion against ground truth,
+in the paper's units and table layout (MotionPRO tables: pose, global trajectory, ablation).
+
+    python -m pmx.eval mocap --pred OUT.npz --gt SEQ_DIR
+    python -m pmx.eval mocap --pred runs/full/pred --label full --pred runs/nop/pred --label "w/o Pressure" \\
+        --gt data/synth_default [--table all|pose|trajectory|ablation] [--convention paper|peers] [--json m.json]
+
+``--pred`` is a pmx human npz (``pmx.estimator infer`` writes one) or a folder of them; ``--gt`` a
+sequence (MotionPRO-layout folder, pmx/AMASS npz, BVH: anything ``pmx.data.load.load_human`` reads)
+or a root folder: prediction ``PRED/<rel>.npz`` is matched with ground truth ``GT/<rel>``. Several
+``--pred`` give several table rows (``--label`` names them, in order).
+
+Definitions (``pmx.eval.metrics``; positions are world joints, z up): MPJPE (root-relative, 24 joints),
+PMPJPE (per-frame Procrustes), PVE (root-relative vertices, only when both files carry vertices),
+Accel (second-difference error, root-relative), WMPJPE / WAMPJPE (100-frame chunks, similarity fit on
+the first two / all frames), RTE (rigid alignment of the whole root trajectory), Jitter (third
+difference of the predicted joints x fps^3), WBCE (height of the predicted joints that the ground
+truth labels in contact), GTraj (global root error), GMPJPE (global joints), LPM (PMPJPE of the lower
+body), FS (displacement of predicted ankle/foot joints between consecutive ground-truth contact
+frames). Sequences are combined weighted by their frame counts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from pmx.body.smpl_tree import LEFT_FOOT_JOINTS, LOWER_BODY_JOINTS, RIGHT_FOOT_JOINTS
+from pmx.eval import metrics as M
+
+FOOT_JOINTS = tuple(LEFT_FOOT_JOINTS) + tuple(RIGHT_FOOT_JOINTS)
+ALL_METRICS = ("MPJPE", "PMPJPE", "PVE", "Accel", "WMPJPE", "WAMPJPE", "RTE", "Jitter", "WBCE",
+               "GTraj", "GMPJPE", "LPM", "FS")
+TABLES = {
+    "pose": ("MPJPE", "PMPJPE", "PVE", "Accel"),
+    "trajectory": ("WMPJPE", "WAMPJPE", "RTE", "Jitter", "WBCE"),
+    "ablation": ("MPJPE", "PMPJPE", "LPM", "GTraj", "GMPJPE", "Jitter", "Accel", "FS"),
+}
+TABLE_TITLES = {"pose": "Evaluation of global pose estimation", "trajectory": "Evaluation of global trajectory",
+                "ablation": "Ablation study"}
+
+
+class MocapEvalError(ValueError):
+    pass
+
+
+def sequence_metrics(pred_joints, gt_joints, gt_contact, fps: float, pred_verts=None, gt_verts=None) -> dict:
+    """All mocap metrics (SI units: m, m/frame^2, m/s^3) of one sequence.
+
+    Args:
+      pred_joints, gt_joints: (T, 24, 3) world joints (m, z up).
+      gt_contact: (T, 24) bool ground-truth contact labels, or None (WBCE, FS are then nan).
+      fps: frame rate (Jitter).
+      pred_verts, gt_verts: optional (T, V, 3) mesh vertices (PVE), nan otherwise.
+    """
+    p, g = np.asarray(pred_joints, np.float64), np.asarray(gt_joints, np.float64)
+    if p.shape != g.shape or p.ndim != 3 or p.shape[-1] != 3:
+        raise MocapEvalError(f"prediction joints {p.shape} and ground truth {g.shape} must both be (T, J, 3)")
+    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(g))):
+        raise MocapEvalError("joints contain NaN or inf")
+    out = {
+        "MPJPE": M.mpjpe(p, g), "PMPJPE": M.pmpjpe(p, g),
+        "Accel": M.accel_error(p, g) if len(p) >= 3 else math.nan,
+        "WMPJPE": M.wmpjpe_chunks(p, g), "WAMPJPE": M.wampjpe(p, g),
+        "RTE": M.rte(p[:, 0], g[:, 0]),
+        "Jitter": M.jitter(p, fps) if len(p) >= 4 else math.nan,
+        "GTraj": M.gtraj(p[:, 0], g[:, 0]), "GMPJPE": M.gmpjpe(p, g),
+        "LPM": M.lpm(p, g, LOWER_BODY_JOINTS),
+        "PVE": math.nan, "WBCE": math.nan, "FS": math.nan,
+    }
+    if pred_verts is not None and gt_verts is not None:
+        out["PVE"] = M.pve(pred_verts, gt_verts, p[:, 0], g[:, 0])
+    if gt_contact is not None:
+        c = np.asarray(gt_contact, bool)
+        if c.shape != p.shape[:2]:
+            raise MocapEvalError(f"contact labels {c.shape} do not match joints {p.shape[:2]}")
+        out["WBCE"] = M.wbce(p, c)
+        idx = list(FOOT_JOINTS)
+        out["FS"] = M.foot_sliding(p[:, idx], c[:, idx])
+    return out
+
+
+def aggregate_rows(rows: list[dict], weights) -> dict:
+    """Frame-weighted mean of per-sequence metric dicts (nan entries are skipped)."""
+    out = {}
+    w = np.asarray(weights, np.float64)
+    for k in ALL_METRICS:
+        v = np.array([r.get(k, math.nan) for r in rows], np.float64)
+        ok = np.isfinite(v)
+        out[k] = float(np.sum(v[ok] * w[ok]) / np.sum(w[ok])) if ok.any() else math.nan
+    return out
+
+
+def to_paper(row: dict, convention: str = "paper") -> dict:
+    return {k: M.to_paper_units(k, v, convention) for k, v in row.items() if k in ALL_METRICS}
+
+
+def format_table(rows: dict[str, dict], table: str, convention: str = "paper") -> str:
+    """Markdown table of SI rows ``{label: metrics}`` converted to the paper's units."""
+    cols = TABLES[table]
+    unit = "Jitter dm/s^3, Accel m/frame^2" if convention == "paper" else "Jitter 10 m/s^3, Accel mm/frame^2"
+    lines = [f"{TABLE_TITLES[table]} ({unit}, others mm)", "",
+             "| Method | " + " | ".join(cols) + " |", "|---|" + "---|" * len(cols)]
+    for label, row in rows.items():
+        pr = to_paper(row, convention)
+        cells = [("n/a" if not np.isfinite(pr[c]) else f"{pr[c]:.1f}") for c in cols]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------------
+# files
+
+
+def _load(path, fps=None):
+    from pmx.data.load import load_human
+    try:
+        return load_human(path, fps=fps)
+    except (FileNotFoundError, KeyError, ValueError) as e:
+        raise MocapEvalError(f"{path}: cannot read ({e})") from e
+
+
+def _verts(motion):
+    v = (motion.metadata or {}).get("vertices_file")
+    return None if v is None else np.load(v)
+
+
+def pair_metrics(pred_path, gt_path) -> tuple[dict, int]:
+    pred, gt = _load(pred_path), _load(gt_path)
+    if abs(float(pred.fps) - float(gt.fps)) > 1e-3:
+        raise MocapEvalError(f"{pred_path}: {pred.fps} fps, ground truth {gt_path} has {gt.fps} fps")
+    if pred.num_frames != gt.num_frames:
+        raise MocapEvalError(f"{pred_path}: {pred.num_frames} frames, ground truth {gt_path} has {gt.num_frames}")
+    contact = gt.contact if gt.contact_source != "none" else None
+    return sequence_metrics(pred.joints, gt.joints, contact, gt.fps), pred.num_frames
+
+
+def collect_pairs(pred, gt) -> list[tuple[Path, Path]]:
+    pred, gt = Path(pred), Path(gt)
+    if not pred.exists():
+        raise MocapEvalError(f"{pred}: no such prediction file or folder")
+    if not gt.exists():
+        raise MocapEvalError(f"{gt}: no such ground-truth file or folder")
+    if pred.is_file():
+        return [(pred, gt)]
+    pairs = []
+    for f in sorted(pred.rglob("*.npz")):
+        rel = f.relative_to(pred).with_suffix("")
+        cand = [gt / rel, gt / (str(rel) + ".npz")]
+        match = next((c for c in cand if c.exists()), None)
+        if match is None:
+            raise MocapEvalError(f"{f}: no ground truth {cand[0]} for this prediction")
+        pairs.append((f, match))
+    if not pairs:
+        raise MocapEvalError(f"{pred}: no .npz predictions inside")
+    return pairs
+
+
+def evaluate(pred, gt) -> dict:
+    rows, weights = [], []
+    for p, g in collect_pairs(pred, gt):
+        r, n = pair_metrics(p, g)
+        rows.append(r)
+        weights.append(n)
+    agg = aggregate_rows(rows, weights)
+    agg["n_sequences"], agg["n_frames"] = len(rows), int(sum(weights))
+    return agg
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("mocap", help="motion-capture metrics of estimated motion (MPJPE, WMPJPE, FS, ...)",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--pred", action="append", required=True, help="prediction npz or folder (repeat for rows)")
+    p.add_argument("--label", action="append", help="row label for each --pred, in order")
+    p.add_argument("--gt", required=True, help="ground-truth sequence or root folder")
+    p.add_argument("--table", default="all", choices=("all",) + tuple(TABLES))
+    p.add_argument("--convention", default="paper", choices=("paper", "peers"),
+                   help="units of Accel/Jitter: the paper's labels or the WHAM/GVHMR tables'")
+    p.add_argument("--json", help="write SI and paper-unit values here")
+    return p
+
+
+def run(args) -> int:
+    labels = list(args.label or [])
+    if labels and len(labels) != len(args.pred):
+        print(f"error: {len(labels)} --label for {len(args.pred)} --pred", file=sys.stderr)
+        return 2
+    labels = labels or [Path(p).stem for p in args.pred]
+    rows = {}
+    try:
+        for label, pred in zip(labels, args.pred):
+            rows[label] = evaluate(pred, args.gt)
+            print(f"[pmx.eval] {label}: {rows[label]['n_sequences']} sequences, {rows[label]['n_frames']} frames",
+                  flush=True)
+    except MocapEvalError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    tables = TABLES if args.table == "all" else {args.table: TABLES[args.table]}
+    for t in tables:
+        print("\n" + format_table(rows, t, args.convention))
+    if args.json:
+        Path(args.json).write_text(json.dumps(
+            {lab: {"si": r, "paper_units": to_paper(r, args.convention)} for lab, r in rows.items()}, indent=1))
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m pmx.eval.mocap")
+    sub = ap.add_subparsers(dest="command", required=True)
+    add_parser(sub)
+    return run(ap.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,286 @@
+"""FRAPPE++ estimator: modules, masking, losses, a train step, checkpoints and inference (tiny sizes)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from pmx import rotations as rot
+from pmx.body.kinematics import forward_kinematics_mats
+from pmx.body.skeleton import rest_joints
+from pmx.estimator import data as D
+from pmx.estimator import hilbert
+from pmx.estimator.config import ABLATIONS, Config, tiny_config, with_ablation
+from pmx.estimator.losses import loss_terms, total_loss
+from pmx.estimator.model import FrappePP
+from pmx.estimator.regressor import NUM_BETAS, decode
+from pmx.estimator.spe import SparsePressureEncoder, select_points
+from pmx.estimator.tcam import pool_neighbours
+
+CFG = tiny_config()
+M = CFG.model
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _fast_compile():
+    """Tiny models: compile time dominates, so skip XLA's heavy optimisations in this file."""
+    old = jax.config.read("jax_disable_most_optimizations")
+    jax.config.update("jax_disable_most_optimizations", True)
+    yield
+    jax.config.update("jax_disable_most_optimizations", old)
+
+
+def fake_sequence(T: int, seed: int, subject: str, m=M) -> D.SequenceArrays:
+    """A random but consistent sequence: smooth poses, FK joints, a sparse mat under the feet."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, 1, T)[:, None, None]
+    aa = 0.3 * np.sin(2 * np.pi * (t + rng.uniform(0, 1, (1, 24, 3)))) * rng.uniform(0.2, 1, (1, 24, 3))
+    aa[:, 0] = rot.mat_to_axis_angle(np.array([[0.0, 0, 1], [1, 0, 0], [0, 1, 0]]))[None]
+    R = rot.axis_angle_to_mat(aa).astype(np.float32)
+    height = 1.6 + 0.1 * seed % 3
+    transl = np.stack([0.2 * np.sin(3 * t[:, 0, 0]), 0.1 * t[:, 0, 0], np.full(T, 0.95)], -1).astype(np.float32)
+    rest = rest_joints(1.0) * height
+    joints = np.asarray(forward_kinematics_mats(R.astype(np.float64), rest, transl.astype(np.float64)).joints,
+                        np.float32)
+    pressure = np.zeros((T, m.mat_rows, m.mat_cols), np.uint8)
+    for i in range(T):
+        r, c = rng.integers(0, m.mat_rows - 3), rng.integers(0, m.mat_cols - 3)
+        pressure[i, r:r + 3, c:c + 3] = rng.integers(20, 255, (3, 3))
+    contact = np.zeros((T, 24), bool)
+    contact[:, [7, 8, 10, 11]] = joints[:, [7, 8, 10, 11], 2] < np.median(joints[:, [7, 8, 10, 11], 2])
+    feats = np.concatenate([joints[:, :4].reshape(T, 12)[:, :m.feature_dim]], -1) + 0.01 * rng.normal(size=(T, 12))
+    return D.SequenceArrays(name=f"{subject}/m{seed}", subject=subject, fps=30.0, image=feats.astype(np.float32),
+                            pressure=pressure, cam_axis=np.array([1.0, 0, 0], np.float32), rotmats=R,
+                            betas=np.zeros((T, NUM_BETAS), np.float32), height=np.full(T, height, np.float32),
+                            transl=transl, joints=joints, contact=contact).check()
+
+
+@pytest.fixture(scope="module")
+def seqs():
+    return [fake_sequence(22, 0, "s1"), fake_sequence(17, 1, "s1"), fake_sequence(13, 2, "s2")]
+
+
+# --------------------------------------------------------------------------------------------- Hilbert
+
+
+def test_hilbert_bijection_and_adjacency():
+    order = 4
+    d = np.arange(4 ** order)
+    x, y = hilbert.index_to_xy(d, order)
+    assert np.array_equal(hilbert.xy_to_index(x, y, order), d)
+    assert len(set(zip(x.tolist(), y.tolist()))) == 4 ** order            # every cell once
+    assert np.all(np.abs(np.diff(x)) + np.abs(np.diff(y)) == 1)          # curve neighbours are grid neighbours
+    rank = hilbert.mat_rank(10, 7, order)
+    assert sorted(rank.ravel().tolist()) == list(range(70))
+    with pytest.raises(ValueError, match="covers"):
+        hilbert.mat_rank(40, 7, 4)
+
+
+def test_select_points_hilbert_order_and_mask():
+    rank = hilbert.mat_rank(M.mat_rows, M.mat_cols, M.hilbert_order)
+    p = np.zeros((1, M.mat_rows, M.mat_cols), np.float32)
+    cells = [(3, 4), (20, 2), (0, 0), (31, 23), (10, 10)]
+    for i, (r, c) in enumerate(cells):
+        p[0, r, c] = 0.2 + 0.1 * i
+    pts, mask, idx = select_points(jnp.asarray(p), rank, 8, 0.05)
+    assert int(mask.sum()) == 5 and bool(mask[0, :5].all()) and not bool(mask[0, 5:].any())
+    got = [divmod(int(i), M.mat_cols) for i in idx[0, :5]]
+    assert got == sorted(cells, key=lambda rc: rank[rc])
+    assert np.all(np.asarray(pts)[0, 5:] == 0)
+    np.testing.assert_allclose(np.asarray(pts)[0, :5, 2], [p[0, r, c] for r, c in got], rtol=1e-6)
+
+
+# --------------------------------------------------------------------------------------------- SPE
+
+
+def test_spe_masking_padding_and_empty_map():
+    spe = SparsePressureEncoder(M)
+    rng = np.random.default_rng(0)
+    p = np.zeros((3, M.mat_rows, M.mat_cols), np.float32)
+    p[0, 5:8, 6:9] = rng.uniform(0.3, 1.0, (3, 3))
+    p[1, 20:22, 3:5] = rng.uniform(0.3, 1.0, (2, 2))
+    # frame 2 stays empty
+    params = spe.init(jax.random.PRNGKey(0), jnp.asarray(p))
+    out = spe.apply(params, jnp.asarray(p))
+    assert out.shape == (3, M.width) and bool(jnp.all(jnp.isfinite(out)))
+    # inactive cells (below the threshold) may hold anything: same result
+    noisy = p + rng.uniform(0, 0.9 * M.pressure_threshold, p.shape).astype(np.float32) * (p == 0)
+    np.testing.assert_allclose(spe.apply(params, jnp.asarray(noisy)), out, atol=1e-5)
+    # a larger point budget only adds masked padding: same result with the same parameters
+    spe_big = SparsePressureEncoder(dataclasses.replace(M, max_points=4 * M.max_points))
+    np.testing.assert_allclose(spe_big.apply(params, jnp.asarray(p)), out, atol=1e-5)
+    # empty maps take the learned empty token: identical for every empty frame, differs from a real map
+    empty2 = spe.apply(params, jnp.asarray(noisy[2:3] * 0 + 0.5 * M.pressure_threshold))
+    np.testing.assert_allclose(empty2[0], out[2], atol=1e-6)
+    assert float(jnp.abs(out[2] - out[0]).max()) > 1e-3
+    g = jax.grad(lambda pr: jnp.sum(spe.apply(pr, jnp.asarray(p[2:3]))))(params)
+    assert float(jnp.abs(g["params"]["empty_token"]).sum()) > 0
+    assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree_util.tree_leaves(g))
+
+
+# --------------------------------------------------------------------------------------------- TCAM
+
+
+def test_tcam_neighbour_pooling_matches_numpy():
+    L, N, W = 3, 2, 4
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(2, (2 * N + 1) * L, W)).astype(np.float32)
+    valid = np.ones((2, (2 * N + 1) * L), bool)
+    valid[0, :L + 1] = False            # window t-2 gone entirely, t-1 partly
+    valid[1, -2:] = False               # window t+2 partly
+    cur, cur_valid, e, e_valid = pool_neighbours(jnp.asarray(x), jnp.asarray(valid), L, N)
+    np.testing.assert_array_equal(cur, x[:, N * L:(N + 1) * L])
+    for b in range(2):
+        for k, i in enumerate([0, 1, 3, 4]):
+            v = valid[b, i * L:(i + 1) * L]
+            frames = x[b, i * L:(i + 1) * L][v]
+            expect = frames.mean(axis=0) if len(frames) else np.zeros(W)
+            np.testing.assert_allclose(e[b, k], expect, atol=1e-6)
+            assert bool(e_valid[b, k]) == bool(v.any())
+
+
+# --------------------------------------------------------------------------------------------- model
+
+
+@pytest.mark.parametrize("ablation", ABLATIONS)
+def test_model_shapes_every_ablation(ablation):
+    m = with_ablation(CFG, ablation).model
+    net = FrappePP(m)
+    C = m.context_frames
+    img = jnp.ones((2, C, m.feature_dim))
+    p = jnp.zeros((2, C, m.mat_rows, m.mat_cols)).at[:, :, 3:6, 4:7].set(0.5)
+    v = jnp.ones((2, C), bool).at[1, -3:].set(False)
+    params = net.init(jax.random.PRNGKey(0), img, p if m.uses_pressure else None, v)
+    out = net.apply(params, img, p if m.uses_pressure else None, v)
+    assert out.shape == (2, m.window, 158) and bool(jnp.all(jnp.isfinite(out)))
+
+
+def _perfect_theta(batch, stats):
+    sixd = rot.mat_to_6d(batch["rotmats"]).reshape(batch["rotmats"].shape[:2] + (-1,))
+    h = (batch["height"] - stats["height_mean"]) / stats["height_std"]
+    t = (batch["transl"] - stats["transl_mean"]) / stats["transl_std"]
+    return jnp.asarray(np.concatenate([sixd, batch["betas"], h[..., None], t], -1))
+
+
+def test_loss_is_zero_at_the_ground_truth(seqs):
+    stats = D.compute_stats(seqs)
+    win = D.make_windows([s.num_frames for s in seqs], M.window, M.window)
+    batch = D.make_batch(seqs, win, stats, M)
+    terms, pred = loss_terms(_perfect_theta(batch, stats), batch, stats)
+    for k, v in terms.items():
+        assert abs(float(v)) < 1e-8, (k, float(v))
+    np.testing.assert_allclose(np.asarray(pred["joints"]) * batch["frame_valid"][..., None, None],
+                               batch["joints"] * batch["frame_valid"][..., None, None], atol=1e-5)
+    theta = _perfect_theta(batch, stats).at[..., -3].add(0.1)      # shift the normalised x translation
+    terms, _ = loss_terms(theta, batch, stats)
+    sx = float(stats["transl_std"][0])
+    assert float(terms["transl"]) == pytest.approx((0.1 * sx) ** 2, rel=1e-4)
+    assert float(terms["joints"]) < 1e-8                            # root-relative: unchanged
+
+
+def test_train_step_lowers_loss(seqs):
+    from pmx.estimator.train import create_train_state, make_train_step
+
+    cfg = CFG
+    stats = D.compute_stats(seqs)
+    win = D.make_windows([s.num_frames for s in seqs], M.window, M.window)
+    batch = D.make_batch(seqs, win.take(np.arange(4)), stats, M)
+    model, state = create_train_state(cfg)
+    step = make_train_step(cfg)
+    jstats = {k: jnp.asarray(v) for k, v in stats.items()}
+    losses = []
+    for _ in range(6):
+        state, metrics = step(state, batch, jstats)
+        losses.append(float(metrics["loss"]))
+    assert losses[-1] < 0.8 * losses[0], losses
+
+
+def test_windows_and_split(seqs):
+    win = D.make_windows([22, 13], 4, 4)
+    assert win.start.tolist() == [0, 4, 8, 12, 16, 20, 0, 4, 8, 12]
+    idx, valid = D.context_indices(np.array([0, 20]), np.array([22, 22]), 4, 1)
+    assert idx[0].tolist() == [0] * 5 + list(range(1, 8)) and valid[0].tolist() == [False] * 4 + [True] * 8
+    assert valid[1].tolist() == [True] * 6 + [False] * 6
+    train, val = D.split_by_subject(seqs, 0.2)
+    assert {s.subject for s in train} == {"s1"} and {s.subject for s in val} == {"s2"}
+    bad = dataclasses.replace(seqs[0], transl=seqs[0].transl[:-1])
+    with pytest.raises(D.DatasetError, match="transl has 21 frames"):
+        bad.check()
+
+
+def test_checkpoint_resume_is_exact_and_corruption_is_reported(tmp_path, seqs):
+    from pmx.estimator.infer import load_predictor
+    from pmx.estimator.train import train_and_evaluate
+    from pmx.rl.checkpoint import CheckpointError
+
+    kw = dict(seqs=seqs, quiet=True, log_every=1)
+    train_and_evaluate(CFG, None, tmp_path / "a", epochs=2, **kw)
+    train_and_evaluate(CFG, None, tmp_path / "b", epochs=1, **kw)
+    train_and_evaluate(CFG, None, tmp_path / "b", epochs=2, resume=True, **kw)
+    pa, pb = load_predictor(tmp_path / "a"), load_predictor(tmp_path / "b")
+    for x, y in zip(jax.tree_util.tree_leaves(pa.params), jax.tree_util.tree_leaves(pb.params)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    import json
+    recs = [json.loads(line) for line in (tmp_path / "a" / "metrics.jsonl").read_text().splitlines()]
+    recs_b = [json.loads(line) for line in (tmp_path / "b" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["loss"] for r in recs if r["kind"] == "train"] == [r["loss"] for r in recs_b if r["kind"] == "train"]
+    assert any(r["kind"] == "val" and r.get("val/MPJPE") is not None for r in recs)
+    # corrupt every file of the last checkpoint: a clear error naming it
+    step_dir = tmp_path / "a" / "checkpoints" / "2"
+    for f in step_dir.rglob("*"):
+        if f.is_file():
+            f.write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="checkpoints/2"):
+        load_predictor(tmp_path / "a")
+
+
+def test_predictor_matches_windowed_model(tmp_path, seqs):
+    """Inference's encode-once path gives the same per-frame output as the model on windows."""
+    from pmx.estimator.infer import Predictor
+    from pmx.estimator.train import create_train_state
+
+    stats = D.compute_stats(seqs)
+    model, state = create_train_state(CFG, seed=3)
+    pr = Predictor(cfg=CFG, params=state.params, stats=stats, encode_chunk=8, decode_batch=2)
+    s = seqs[0]
+    pred = pr.predict(s)
+    assert pred["joints"].shape == (s.num_frames, 24, 3)
+    win = D.make_windows([s.num_frames], M.window, M.window)
+    batch = D.make_batch([s], win, stats, M)
+    theta = model.apply(state.params, batch["image"], batch["pressure"], batch["valid"])
+    ref = decode(theta.reshape(-1, theta.shape[-1])[: s.num_frames], {k: jnp.asarray(v) for k, v in stats.items()})
+    np.testing.assert_allclose(pred["transl"], np.asarray(ref["transl"]), atol=1e-4)
+    np.testing.assert_allclose(pred["rotmats"], np.asarray(ref["rotmats"]), atol=1e-4)
+
+
+def test_infer_writes_a_human_file(tmp_path, seqs):
+    """A MotionPRO-layout folder -> infer -> a pmx human npz that load_human reads back."""
+    from pmx.data.human import MatGeometry
+    from pmx.data.load import load_human
+    from pmx.data.motionpro import MotionProSequence, write_sequence
+    from pmx.estimator.infer import Predictor, infer_sequence
+    from pmx.estimator.train import create_train_state
+
+    s = seqs[1]
+    T = s.num_frames
+    mat = MatGeometry(rows=M.mat_rows, cols=M.mat_cols, cell_m=0.05, origin_x=-0.8, origin_y=-0.6)
+    aa = rot.mat_to_axis_angle(s.rotmats.astype(np.float64))
+    smpl = {"betas": np.zeros(10), "body_pose": aa[:, 1:].reshape(T, 69), "global_orient": aa[:, 0],
+            "transl": s.transl.astype(np.float64)}
+    folder = tmp_path / "20260101" / "S9" / "walk"
+    write_sequence(folder, MotionProSequence(folder=folder, pressure=s.pressure / 255.0, smpl=smpl, fps=30.0,
+                                             features=s.image, mat=mat,
+                                             metadata={"world_from_smpl": np.eye(3).tolist()}))
+    _, state = create_train_state(CFG, seed=1)
+    pr = Predictor(cfg=CFG, params=state.params, stats=D.compute_stats(seqs), run="test", encode_chunk=8,
+                   decode_batch=2)
+    info = infer_sequence(None, folder, tmp_path / "est.npz", predictor=pr)
+    assert info["frames"] == T
+    m = load_human(tmp_path / "est.npz")
+    assert m.num_frames == T and m.joints.shape == (T, 24, 3) and m.contact_source == "mat"
+    assert m.pressure_offset.shape == (T,) and np.all((m.pressure_offset >= 0) & (m.pressure_offset <= 2))
+    assert m.metadata.get("estimator") == "FRAPPE++"

@@ -1,0 +1,112 @@
+"""python -m pmx.eval mocap: per-sequence metrics on hand-computable cases, units, table, CLI."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pytest
+
+from pmx.body.kinematics import forward_kinematics
+from pmx.body.skeleton import rest_joints
+from pmx.body.smpl_tree import SMPL_TO_ZUP
+from pmx import rotations as rot
+from pmx.eval import mocap
+
+
+def _walk(T=30, speed=0.01):
+    """A body gliding along +x at ``speed`` m/frame, feet labelled in contact, on the floor."""
+    g = np.zeros((T, 24, 3))
+    g[:] = rest_joints(1.7)[None] @ SMPL_TO_ZUP.T
+    g[..., 2] -= g[..., 2].min()
+    g[..., 0] += speed * np.arange(T)[:, None]
+    contact = np.zeros((T, 24), bool)
+    contact[:, list(mocap.FOOT_JOINTS)] = True
+    return g, contact
+
+
+def test_constant_offset_is_global_error_only():
+    g, c = _walk()
+    d = np.array([0.03, -0.04, 0.0])                 # 5 cm
+    r = mocap.sequence_metrics(g + d, g, c, fps=30.0)
+    for k in ("MPJPE", "PMPJPE", "Accel", "WMPJPE", "WAMPJPE", "RTE", "LPM"):
+        assert r[k] == pytest.approx(0.0, abs=1e-9), k
+    assert r["GTraj"] == pytest.approx(0.05) and r["GMPJPE"] == pytest.approx(0.05)
+    assert r["Jitter"] == pytest.approx(0.0, abs=1e-6)         # linear motion: no third difference
+    assert r["FS"] == pytest.approx(0.01)                       # feet move 1 cm per contact frame
+    assert r["WBCE"] == pytest.approx(np.abs(g[:, list(mocap.FOOT_JOINTS), 2]).mean())
+    assert np.isnan(r["PVE"])
+
+
+def test_root_relative_error_and_units():
+    g, c = _walk(T=10, speed=0.0)
+    p = g.copy()
+    p[:, 20, 2] += 0.024                             # left wrist 24 mm too high
+    r = mocap.sequence_metrics(p, g, c, fps=30.0)
+    assert r["MPJPE"] == pytest.approx(0.024 / 24)
+    assert r["GMPJPE"] == pytest.approx(0.024 / 24)
+    assert r["FS"] == pytest.approx(0.0) and r["LPM"] == pytest.approx(0.0, abs=1e-9)
+    paper = mocap.to_paper(r)
+    assert paper["MPJPE"] == pytest.approx(1.0)     # mm
+    table = mocap.format_table({"x": r}, "ablation")
+    assert "| x | 1.0 |" in table and "Ablation study" in table
+
+
+def test_jitter_of_a_cubic():
+    g, c = _walk(T=12, speed=0.0)
+    t = np.arange(12) / 30.0
+    p = g + np.stack([t ** 3, 0 * t, 0 * t], -1)[:, None, :]     # x = t^3: third derivative 6 m/s^3
+    r = mocap.sequence_metrics(p, g, c, fps=30.0)
+    assert r["Jitter"] == pytest.approx(6.0, rel=1e-6)
+    assert mocap.to_paper({"Jitter": r["Jitter"]})["Jitter"] == pytest.approx(60.0, rel=1e-6)
+
+
+def test_aggregate_weights_by_frames_and_skips_nan():
+    rows = [{"MPJPE": 0.01, "FS": float("nan")}, {"MPJPE": 0.04, "FS": 0.002}]
+    agg = mocap.aggregate_rows(rows, [30, 10])
+    assert agg["MPJPE"] == pytest.approx((0.3 + 0.4) / 40)
+    assert agg["FS"] == pytest.approx(0.002)
+
+
+def test_shape_mismatch_is_reported():
+    g, c = _walk()
+    with pytest.raises(mocap.MocapEvalError, match="must both be"):
+        mocap.sequence_metrics(g[:-1], g, c, 30.0)
+    with pytest.raises(mocap.MocapEvalError, match="contact labels"):
+        mocap.sequence_metrics(g, g, c[:-1], 30.0)
+
+
+def _human(T, shift=0.0, source=""):
+    from pmx.data.human import HumanMotion
+    go = np.tile(rot.mat_to_axis_angle(SMPL_TO_ZUP), (T, 1))
+    bp = np.zeros((T, 23, 3))
+    tr = np.zeros((T, 3))
+    tr[:, 0] = np.linspace(0, 0.3, T) + shift
+    tr[:, 2] = 0.9
+    posed = forward_kinematics(go, bp, tr, rest_joints(1.7))
+    contact = np.zeros((T, 24), bool)
+    contact[:, [7, 10]] = True
+    return HumanMotion(fps=30.0, global_orient=go, body_pose=bp, transl=tr, joints=np.asarray(posed.joints),
+                       joint_rot=np.asarray(posed.rotations), contact=contact, contact_source="geometry",
+                       source=source)
+
+
+def test_cli_table_and_errors(tmp_path, capsys):
+    from pmx.data.load import save_human
+    save_human(_human(40), tmp_path / "gt.npz")
+    save_human(_human(40, shift=0.02), tmp_path / "pred.npz")
+    save_human(_human(30), tmp_path / "short.npz")
+    ap = argparse.ArgumentParser()
+    sub = ap.add_subparsers(dest="command")
+    mocap.add_parser(sub)
+    args = ap.parse_args(["mocap", "--pred", str(tmp_path / "pred.npz"), "--label", "shifted",
+                          "--gt", str(tmp_path / "gt.npz"), "--json", str(tmp_path / "m.json")])
+    assert mocap.run(args) == 0
+    out = capsys.readouterr().out
+    assert "| shifted | 0.0 | 0.0 | n/a | 0.0 |" in out                       # pose table: root-relative
+    import json
+    m = json.loads((tmp_path / "m.json").read_text())
+    assert m["shifted"]["paper_units"]["GTraj"] == pytest.approx(20.0, abs=1e-3)   # 2 cm
+    args = ap.parse_args(["mocap", "--pred", str(tmp_path / "short.npz"), "--gt", str(tmp_path / "gt.npz")])
+    assert mocap.run(args) == 2
+    assert "30 frames" in capsys.readouterr().err
