@@ -5,7 +5,7 @@ PYTHON  := $(VENV)/bin/python
 STAMP   := $(VENV)/.pmx-installed
 export PYTHONUNBUFFERED := 1
 
-.PHONY: setup test test-fast bench train-policy assets clean-venv
+.PHONY: setup test test-fast bench train-policy train-estimator assets clean-venv
 
 $(STAMP): pyproject.toml
 	@test -x $(PYTHON) || $(PY) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -32,6 +32,13 @@ bench: $(STAMP)
 train-policy: $(STAMP)
 	$(PYTHON) -m pmx.train_policy --policy psp --num-envs 64 --iterations 20 --checkpoint-every 10 \
 		--out runs/default_psp_$$(date +%Y%m%d_%H%M%S)
+
+SYNTH_DATA ?= data/synth_default
+train-estimator: $(STAMP)
+	@test -d $(SYNTH_DATA) || MUJOCO_GL=egl $(PYTHON) -m pmx.data synth --default --out $(SYNTH_DATA) \
+		--occlusion 0.3 --camera-drift 0.3
+	$(PYTHON) -m pmx.estimator train --data $(SYNTH_DATA) --config cpu --epochs 100 --max-minutes 4 \
+		--out runs/estimator_cpu_$$(date +%Y%m%d_%H%M%S)
 
 clean-venv:
 	rm -rf $(VENV)
