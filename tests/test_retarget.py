@@ -14,7 +14,7 @@ from pmx.motion import build, kinematics
 from pmx.motion import synthetic as motion_synthetic
 from pmx.retarget import ground, ik, quality, synthetic, targets
 from pmx.retarget.config import RetargetConfig, TaskSpec
-from pmx.retarget.retarget import retarget
+from pmx.retarget.pipeline import retarget
 from pmx.sim import g1_constants as g1
 
 UNIT = RetargetConfig(scale_mode="fixed", scale={"legs": 1.0, "spine": 1.0, "arms": 1.0})
@@ -226,3 +226,16 @@ def test_synthetic_human_is_consistent(robot):
 
         i = JOINT_INDEX[name]
         assert np.linalg.norm(est[i] - rest[i]) < 0.03, name
+
+
+def test_package_names_do_not_shadow_modules():
+    """``pmx.retarget.retarget`` is the function; the pipeline module has its own name."""
+    import importlib
+
+    import pmx.retarget as pkg
+
+    mod = importlib.import_module("pmx.retarget.pipeline")
+    assert callable(pkg.retarget) and pkg.retarget is mod.retarget
+    assert all(not callable(getattr(pkg, n, None)) or n not in
+               {p.stem for p in __import__("pathlib").Path(pkg.__file__).parent.glob("*.py")}
+               for n in pkg.__all__)

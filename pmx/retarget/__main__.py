@@ -18,7 +18,7 @@ import numpy as np
 
 from pmx.retarget import quality
 from pmx.retarget.config import RetargetConfig
-from pmx.retarget.retarget import retarget
+from pmx.retarget.pipeline import retarget
 
 FORMATS = ("auto", "smpl", "amass", "bvh", "motionpro", "estimate")
 
