@@ -79,9 +79,10 @@ def cmd_policy(args) -> int:
             roll = out.pop("rollout")
             contact = roll["foot_contact"]
             frames = render_frames(roll["qpos"], ev.reference_qpos(), width=args.video_width,
-                                   height=args.video_height,
+                                   height=args.video_height, quality=args.video_quality,
+                                   stride=args.video_stride,
                                    caption=lambda t: f"t {t * 0.02:5.2f} s   contact L{int(contact[t][0])} R{int(contact[t][1])}")
-            write_video(frames, args.video, fps=50.0)
+            write_video(frames, args.video, fps=50.0 / args.video_stride)
             print(f"[pmx.eval] video of trial 0 ({'fell' if roll['fell'] else 'completed'}, "
                   f"{frames.shape[0]} frames) -> {args.video}", flush=True)
         results["motions"][str(path)] = out
@@ -132,6 +133,9 @@ def make_parser() -> argparse.ArgumentParser:
     pp.add_argument("--video", help="render trial 0 of the first motion, policy beside reference (.mp4 or .gif)")
     pp.add_argument("--video-width", type=int, default=480)
     pp.add_argument("--video-height", type=int, default=360)
+    pp.add_argument("--video-stride", type=int, default=2, help="render every k-th control step (2: a 25 fps video)")
+    pp.add_argument("--video-quality", choices=("fast", "high"), default="fast",
+                    help="fast: no shadows/reflections/multisampling (software rendering); high: the scene's own")
     pp.add_argument("--quiet", action="store_true")
     pp.set_defaults(func=cmd_policy)
     pt = sub.add_parser("table", help="the paper's Reference x Control Policy table from saved results")

@@ -35,12 +35,18 @@ def _label(frame: np.ndarray, text: str) -> np.ndarray:
 
 
 def render_frames(qpos: np.ndarray, ref_qpos: np.ndarray | None = None, width: int = 480, height: int = 360,
-                  labels: tuple[str, str] = ("policy", "reference"), caption=None, stride: int = 1) -> np.ndarray:
+                  labels: tuple[str, str] = ("policy", "reference"), caption=None, stride: int = 1,
+                  quality: str = "fast") -> np.ndarray:
     """RGB frames (N, height, width or 2*width, 3) uint8 of ``qpos`` (T, nq), beside ``ref_qpos``.
 
     Both sides use the ``track`` camera of the render scene (it follows the centre of mass).
     ``caption(t) -> str`` adds a per-frame line (e.g. time and contact state) to the left side.
+    ``quality="fast"`` turns off shadows, reflections and multisampling, which dominate the cost of
+    Mesa's software renderer (about 0.1 s instead of 0.8 s per 480x360 view on a 2-core CPU);
+    ``"high"`` keeps the scene's own settings (fine on a GPU).
     """
+    if quality not in ("fast", "high"):
+        raise ValueError(f"quality must be 'fast' or 'high', got {quality!r}")
     import mujoco
 
     from pmx.sim import g1_scene
@@ -51,6 +57,9 @@ def render_frames(qpos: np.ndarray, ref_qpos: np.ndarray | None = None, width: i
     if qpos.ndim != 2 or qpos.shape[1] != model.nq:
         raise ValueError(f"qpos has shape {qpos.shape}; the render scene needs (T, {model.nq})")
     data = mujoco.MjData(model)
+    fast = quality == "fast"
+    if fast:
+        model.vis.quality.offsamples = 0
     renderer = mujoco.Renderer(model, height=height, width=width)
     cam = model.camera("track").id
     frames = []
@@ -63,6 +72,9 @@ def render_frames(qpos: np.ndarray, ref_qpos: np.ndarray | None = None, width: i
                 data.qpos[:] = seq[min(t, seq.shape[0] - 1)]
                 mujoco.mj_forward(model, data)
                 renderer.update_scene(data, camera=cam)
+                if fast:
+                    renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+                    renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
                 img = renderer.render().copy()
                 text = labels[k] + (f"  {caption(t)}" if (caption is not None and k == 0) else "")
                 sides.append(_label(img, text))
