@@ -93,6 +93,24 @@ def test_contact_rule_on_a_hand_made_mat():
         contacts.contact_labels(joints, np.zeros((T, 30, 40)), mat, where="seq-x")
 
 
+def test_contact_rule_boundaries_follow_the_paper():
+    """P_j >= tau1 and D_j <= tau2 (the paper's equation); strict=True is the release code's P_j > tau1."""
+    mat = MatGeometry(rows=40, cols=30, cell_m=0.05, origin_x=0.0, origin_y=0.0)
+    la = JOINT_INDEX["left_ankle"]
+    joints = np.full((3, 24, 3), 0.5)
+    joints[:, la] = [0.525, 0.525, contacts.TAU2_M]     # exactly tau2 high: passes the height test
+    joints[2, la, 2] = np.nextafter(contacts.TAU2_M, 1.0)
+    p = np.zeros((3, 40, 30))
+    p[:, 10, 10] = contacts.TAU1                        # a window sum of exactly tau1 (one cell, exact)
+    p[1, 10, 10] = np.nextafter(contacts.TAU1, 0.0)
+    assert contacts.contact_labels(joints, p, mat)[:, la].tolist() == [True, False, False]
+    assert contacts.contact_labels(joints, p, mat, strict=True)[:, la].tolist() == [False, False, False]
+    # tau1 = 0 must not label a joint off the mat (no pressure there at all) as touching
+    off = joints.copy()
+    off[:, la, :2] = -1.0
+    assert not contacts.contact_labels(off, p, mat, tau1=0.0)[:, la].any()
+
+
 # -- mat foot sums and o_ref --------------------------------------------------------------------------
 def test_foot_sums_and_offset_on_a_synthetic_mat():
     mat = MatGeometry()
@@ -132,7 +150,8 @@ def small_sequence(T=8, folder="unused"):
     pr = np.where(regions.any(1), 0.6, 0.0) + 0.0
     smpl = {"betas": np.zeros(10), "body_pose": bp.reshape(T, 69), "global_orient": go, "transl": tr}
     return motionpro.MotionProSequence(
-        folder=folder, pressure=pr, smpl=smpl, fps=30.0, bbox=np.c_[np.arange(T), rng.uniform(size=(T, 5))],
+        folder=folder, pressure=pr, smpl=smpl, fps=30.0,
+        bbox=np.c_[np.arange(T), np.sort(rng.uniform(size=(T, 2, 2)) * 100, axis=1).reshape(T, 4), np.ones(T)],
         features=rng.normal(size=(T, 16)).astype(np.float32), keypoints=p.joints,
         contact=None, mat=SMALL_MAT, metadata={"world_from_smpl": np.eye(3).tolist()})
 
@@ -193,6 +212,56 @@ def test_motionpro_errors_name_the_file(tmp_path):
     _resave_npy(folder / "smpl.npy", nan_transl)
     with pytest.raises(motionpro.MotionProError, match=r"smpl\.npy: transl contains NaN.*\[3\]"):
         motionpro.read_sequence(folder)
+
+
+    folder, _ = write_small(tmp_path / "e")
+    _resave_npy(folder / "bbox.npy", lambda a: a[:, [0, 3, 4, 1, 2, 5]])   # corners swapped
+    with pytest.raises(motionpro.MotionProError, match=r"bbox\.npy: boxes with x2 < x1"):
+        motionpro.read_sequence(folder)
+
+    folder, _ = write_small(tmp_path / "f")
+    _resave_npy(folder / "bbox.npy", lambda a: a[::-1])
+    with pytest.raises(motionpro.MotionProError, match=r"bbox\.npy: column 0 must be increasing integer"):
+        motionpro.read_sequence(folder)
+
+    folder, seq = write_small(tmp_path / "g")
+    np.savez(folder / "pressure.npz", pressure=seq.pressure)           # fractions, not 8-bit counts
+    with pytest.raises(motionpro.MotionProError, match=r"pressure\.npz: pressure holds fractions.*255"):
+        motionpro.read_sequence(folder)
+
+    folder, _ = write_small(tmp_path / "h")
+    np.save(folder / "contact.npy", np.full((8, 10), 0.7))
+    with pytest.raises(motionpro.MotionProError, match=r"contact\.npy: per-joint labels must be 0/1"):
+        motionpro.read_sequence(folder)
+
+
+def test_mat_presets_and_the_cropped_release(tmp_path):
+    assert MatGeometry.preset("motionpro") == MatGeometry()
+    assert MatGeometry.centred(160, 120, 0.0125) == MatGeometry()
+    crop = MatGeometry.preset("motionpro_cropped")
+    assert (crop.rows, crop.cols, crop.cell_m) == (37, 110, 0.01315)
+    np.testing.assert_allclose(crop.size_m, (0.48655, 1.4465))
+    np.testing.assert_allclose(matmod.cell_to_world([[18, 54.5]], crop), [[0.0, 0.0]], atol=1e-12)  # centred
+    assert MatGeometry.matching((5, 37, 110)) == "motionpro_cropped" and MatGeometry.matching((4, 5)) is None
+    with pytest.raises(ValueError, match="unknown mat preset 'x'"):
+        MatGeometry.preset("x")
+    # A 37 x 110 release folder (no meta.json): the default geometry refuses it and names the preset
+    T = 4
+    go, bp, tr, p = standing(T)
+    counts = np.zeros((T, 37, 110))
+    counts[:, 15:20, 40:50] = 200
+    folder = tmp_path / "crop" / "s1" / "m1"
+    motionpro.write_sequence(folder, motionpro.MotionProSequence(
+        folder=folder, pressure=counts / 255.0, mat=crop,
+        smpl={"betas": np.zeros(10), "body_pose": bp.reshape(T, 69), "global_orient": go, "transl": tr}))
+    (folder / "meta.json").unlink()
+    with pytest.raises(motionpro.MotionProError, match=r"37x110.*mat='motionpro_cropped'"):
+        motionpro.read_sequence(folder)
+    seq = motionpro.read_sequence(folder, mat="motionpro_cropped")
+    assert seq.mat == crop
+    np.testing.assert_allclose(seq.pressure[:, 15:20, 40:50], 200 / 255)   # counts / 255
+    m = load_human(folder, mat="motionpro_cropped")
+    assert m.mat == crop and m.pressure.shape == (T, 37, 110)
 
 
 def _drop_meta(folder):
@@ -284,12 +353,25 @@ def test_cmu_clip_loads_with_plausible_body_and_feet_on_the_floor():
     assert 1.5 <= m.height <= 1.9
     low = feet.sole_heights(m.joints, m.joint_rot, m.height).min(-1)     # lowest sole point per frame
     assert abs(np.percentile(low, 5)) < 1e-6 and np.median(low) < 0.05
-    assert md["fk_residual_mean_m"] < 0.10
-    own = bvh.bvh_to_human(clip, rest="bvh")
-    assert own.metadata["fk_residual_mean_m"] < 0.03
-    rest = np.asarray(own.metadata["rest_joints"])
-    fk = kinematics.forward_kinematics(own.global_orient, own.body_pose, own.transl, rest)
-    np.testing.assert_allclose(fk.joints, own.joints, atol=1e-9)
+    # bones aim from the posed joint, so an offset upstream is not carried down the chain
+    assert md["fk_residual_mean_m"] < 0.045                     # measured 3.7 cm (was 6.4 cm)
+    res = {}
+    for rest in ("scaled", "bvh"):
+        own = bvh.bvh_to_human(clip, rest=rest)
+        res[rest] = own.metadata["fk_residual_per_joint_m"]
+        rest_j = np.asarray(own.metadata["rest_joints"])
+        fk = kinematics.forward_kinematics(own.global_orient, own.body_pose, own.transl, rest_j)
+        np.testing.assert_allclose(fk.joints, own.joints, atol=1e-9)
+        assert own.metadata["fk_residual_mean_m"] < {"scaled": 0.02, "bvh": 0.01}[rest]   # 1.3 / 0.5 cm
+    # "scaled" keeps the built-in bone directions: its bones are the built-in ones, lengths the clip's
+    unit = np.asarray(bvh.bvh_to_human(clip, rest="scaled").metadata["rest_joints"])
+    b = unit[JOINT_INDEX["left_knee"]] - unit[JOINT_INDEX["left_hip"]]
+    from pmx.body import skeleton
+    ref = skeleton.rest_joints(1.7)
+    rb = ref[JOINT_INDEX["left_knee"]] - ref[JOINT_INDEX["left_hip"]]
+    np.testing.assert_allclose(b / np.linalg.norm(b), rb / np.linalg.norm(rb), atol=1e-12)
+    for j in ("left_wrist", "right_wrist", "left_foot", "right_foot"):      # end effectors within 5 mm
+        assert res["scaled"][j] < 0.005 and res["bvh"][j] < 0.005
     h = load_human(path, fps=30.0)
     assert h.fps == 30.0 and h.contact_source == "geometry"
     o = h.pressure_offset
@@ -311,6 +393,32 @@ def test_save_and_load_human_round_trip(tmp_path):
     with pytest.raises(ValueError, match="neither AMASS"):
         np.savez(tmp_path / "junk.npz", a=np.zeros(3))
         load_human(tmp_path / "junk.npz")
+
+
+def test_convert_cli_walks_a_folder_with_progress_and_names_bad_files(tmp_path, capsys, monkeypatch):
+    from pmx.data.__main__ import main
+    monkeypatch.setenv("PMX_PROGRESS", "1")              # force the bar (stderr is no terminal here)
+    root = tmp_path / "data"
+    write_small(root / "mp")                           # a MotionPRO sequence (its npz files are no motions)
+    T = 12
+    (root / "amass" / "s1").mkdir(parents=True)
+    np.savez(root / "amass" / "s1" / "walk_poses.npz", poses=np.zeros((T, 156)),
+             trans=np.c_[np.zeros(T), np.zeros(T), np.full(T, 0.9)], mocap_framerate=np.array(60.0))
+    np.savez(root / "amass" / "s1" / "shape.npz", betas=np.zeros(16))   # AMASS subject shape: skipped
+    out = tmp_path / "out"
+    assert main(["convert", str(root), "--out", str(out), "--fps", "30"]) == 0
+    cap = capsys.readouterr()
+    assert "converted 2/2 motions" in cap.out and "convert [" in cap.err and "2/2" in cap.err
+    a = load_human(out / "data" / "amass" / "s1" / "walk_poses.npz")
+    assert a.fps == 30.0 and a.num_frames == 6 and a.contact_source == "geometry"
+    mp = load_human(out / "data" / "mp" / "20240101" / "s01" / "walk.npz")
+    assert mp.contact_source == "mat" and mp.pressure.shape == (8, 40, 32) and mp.mat == SMALL_MAT
+    np.savez(root / "amass" / "s1" / "broken.npz", poses=np.zeros((T, 156)), trans=np.zeros((T, 3)))
+    assert main(["convert", str(root), "--out", str(out)]) == 2          # stops at the bad file, names it
+    assert "broken.npz: no frame rate" in capsys.readouterr().err
+    assert main(["convert", str(root), "--out", str(out), "--keep-going"]) == 1
+    cap = capsys.readouterr()
+    assert "converted 2/3" in cap.out and "failed:" in cap.err and "broken.npz: no frame rate" in cap.err
 
 
 def test_progress_prints_deciles_when_not_a_terminal():

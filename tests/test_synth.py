@@ -256,6 +256,14 @@ def test_cli_synth_and_info(tmp_path, capsys):
     info = json.loads(capsys.readouterr().out.split("\n", 1)[1])
     assert info["frames"] == 6 and info["streams"]["features"] == [6, 128]
     assert info["synthetic"]["camera_drift_m"] == 0.1
+    crop = tmp_path / "crop"
+    assert main(["synth", "--motion", "stand", "--out", str(crop), "--frames", "3", "--no-rgb",
+                 "--mat", "motionpro_cropped"]) == 0
+    capsys.readouterr()
+    assert main(["info", str(crop), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert (info["mat"]["rows"], info["mat"]["cols"], info["mat"]["cell_m"]) == (37, 110, 0.01315)
+    assert info["streams"]["pressure"] == [3, 37, 110] and info["contact_fraction"] == 1.0
     assert main(["synth", "--motion", "cartwheel", "--out", str(tmp_path / "z")]) == 2
     assert "cartwheel" in capsys.readouterr().err
 
@@ -269,6 +277,14 @@ def test_cmu_bvh_synthesizes(shared, tmp_path):
     assert seq.pressure.max() > 0 and seq.contact[:, [7, 8, 10, 11]].any()
     human = sequence_to_human(seq, BodyModel.builtin(motion.height))
     assert 1.4 < human.height < 2.0 and np.abs(human.joints[:, 0, 2] - 0.95).max() < 0.3
+    # a motion with its own skeleton (rest="scaled") carries it through meta.json: the reader's FK of
+    # smpl.npy reproduces keypoints.npy without being given a body model
+    own = head(bvh_to_human(read_bvh(path), fps=30.0, rest="scaled"), 10)
+    seq = synthesize(own, SynthConfig(write_rgb=False), tmp_path / "cmu_scaled")
+    back = sequence_to_human(seq)
+    assert back.metadata["body_model"].startswith("builtin(") and "rest_joints" in back.metadata
+    np.testing.assert_allclose(back.joints, seq.keypoints, atol=1e-4)
+    assert np.abs(sequence_to_human(seq, BodyModel.builtin(own.height)).joints - seq.keypoints).max() > 0.01
 
 
 def test_contact_height_adapts_to_hovering_feet():

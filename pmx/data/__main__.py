@@ -2,10 +2,13 @@
 
     python -m pmx.data synth --motion squat --out DIR [--frames N] [--fps 30] [--occlusion P]
                              [--camera-drift M] [--seed S] [--res 160x120] [--height 1.70]
-                             [--feature-dim 2048] [--no-rgb] [--jpg] [--mat 160x120] [--cell-m 0.0125]
+                             [--feature-dim 2048] [--no-rgb] [--jpg] [--mat 160x120|motionpro_cropped]
+                             [--cell-m 0.0125]
     python -m pmx.data synth --motion path/to/clip.bvh|amass.npz|human.npz --out DIR ...
     python -m pmx.data synth --default --out ROOT     # small bundled dataset, ROOT/<date>/<subject>/<motion>/
     python -m pmx.data info PATH [--json]             # a sequence folder, a dataset root or a motion file
+    python -m pmx.data convert IN... --out DIR [--fps 30] [--bvh-rest scaled] [--mat motionpro_cropped]
+                                                      # BVH / AMASS / MotionPRO -> pmx human npz, progress bar
 
 A file that cannot be read prints ``error: <file>: <problem>`` and exits with status 2.
 """
@@ -54,13 +57,29 @@ def _motion(args, name_or_path: str, height: float | None, seed: int):
     return head(m, args.frames) if args.frames else m
 
 
+def _mat_arg(text: str):
+    """``ROWSxCOLS`` or a preset name of ``pmx.data.human.MAT_PRESETS``."""
+    from pmx.data.human import MAT_PRESETS
+    if text in MAT_PRESETS:
+        return text
+    try:
+        return _res(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"expected ROWSxCOLS such as 160x120 or a preset "
+                                         f"({', '.join(sorted(MAT_PRESETS))}), got {text!r}") from None
+
+
 def _config(args, seed: int):
     from pmx.data.human import MatGeometry
     from pmx.data.synth import SynthConfig
     w, h = args.res
-    rows, cols = args.mat
-    mat = MatGeometry(rows=rows, cols=cols, cell_m=args.cell_m, origin_x=-0.5 * rows * args.cell_m,
-                      origin_y=-0.5 * cols * args.cell_m)
+    if isinstance(args.mat, str):
+        mat = MatGeometry.preset(args.mat)
+        if args.cell_m is not None:
+            mat = MatGeometry.centred(mat.rows, mat.cols, args.cell_m)
+    else:
+        rows, cols = args.mat
+        mat = MatGeometry.centred(rows, cols, 0.0125 if args.cell_m is None else args.cell_m)
     return SynthConfig(fps=args.fps, width=w, height=h, occlusion=args.occlusion, mat=mat,
                        camera_drift_m=args.camera_drift, seed=seed, feature_dim=args.feature_dim,
                        write_rgb=not args.no_rgb, image_format="jpg" if args.jpg else "png")
@@ -172,6 +191,61 @@ def cmd_info(args) -> int:
     return 0
 
 
+def conversion_jobs(inputs, out) -> list[tuple[Path, Path]]:
+    """(source, destination .npz) pairs for ``convert``: files as given; a folder holding
+    ``pressure.npz`` is one MotionPRO sequence; any other folder is searched for sequence folders,
+    ``*.bvh`` and ``*.npz`` (AMASS's per-subject ``shape.npz`` and the files inside sequence folders
+    excluded), mirrored under ``out`` by their path relative to that folder."""
+    out = Path(out)
+    jobs = []
+    for inp in inputs:
+        inp = Path(inp)
+        if not inp.exists():
+            raise FileNotFoundError(f"{inp}: no such file or folder")
+        if inp.is_file() or (inp / "pressure.npz").is_file():
+            jobs.append((inp, out / f"{inp.stem if inp.is_file() else inp.name}.npz"))
+            continue
+        seqs = {p.parent for p in inp.rglob("pressure.npz")}
+        found = sorted(seqs)
+        for p in sorted(inp.rglob("*")):
+            if (p.is_file() and p.suffix.lower() in (".bvh", ".npz") and p.name != "shape.npz"
+                    and not any(q == p.parent or q in p.parents for q in seqs)):
+                found.append(p)
+        if not found:
+            raise ValueError(f"{inp}: no MotionPRO sequence folders, .bvh or .npz motion files below it")
+        for p in found:
+            rel = p.relative_to(inp)
+            jobs.append((p, out / inp.name / rel.parent / f"{rel.stem if p.is_file() else rel.name}.npz"))
+    dests = [d for _, d in jobs]
+    if len(set(dests)) != len(dests):
+        dup = sorted({str(d) for d in dests if dests.count(d) > 1})
+        raise ValueError(f"convert: several inputs would write {dup[:3]}; convert them into separate --out folders")
+    return jobs
+
+
+def cmd_convert(args) -> int:
+    from pmx.data.load import load_human, save_human
+    from pmx.data.progress import progress
+    jobs = conversion_jobs(args.inputs, args.out)
+    t0 = time.perf_counter()
+    failed, frames = [], 0
+    for src, dst in progress(jobs, desc="convert"):
+        try:
+            m = load_human(src, fps=args.fps, height=args.height, mat=args.mat, bvh_rest=args.bvh_rest)
+        except (ValueError, FileNotFoundError, OSError) as e:
+            if not args.keep_going:
+                raise
+            failed.append(f"{src}: {e}" if str(src) not in str(e) else str(e))
+            continue
+        save_human(m, dst)
+        frames += m.num_frames
+    dt = time.perf_counter() - t0
+    print(f"converted {len(jobs) - len(failed)}/{len(jobs)} motions ({frames} frames) into {args.out} in {dt:.1f} s")
+    for f in failed:
+        print(f"failed: {f}", file=sys.stderr)
+    return 1 if failed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m pmx.data", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -186,12 +260,26 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--res", type=_res, default=(160, 120), help="image size WxH (default 160x120)")
     s.add_argument("--height", type=float, default=None, help="subject height (m)")
-    s.add_argument("--mat", type=_res, default=(160, 120), help="mat cells ROWSxCOLS (rows along x; default 160x120)")
-    s.add_argument("--cell-m", type=float, default=0.0125, help="mat cell size (m; default 0.0125)")
+    s.add_argument("--mat", type=_mat_arg, default=(160, 120),
+                   help="mat cells ROWSxCOLS (rows along x; default 160x120) or a preset: motionpro (160x120, "
+                        "12.5 mm), motionpro_cropped (37x110, 13.15 mm)")
+    s.add_argument("--cell-m", type=float, default=None,
+                   help="mat cell size (m; default 0.0125, or the preset's)")
     s.add_argument("--feature-dim", type=int, default=2048)
     s.add_argument("--no-rgb", action="store_true", help="no color/ frames and no features (mat + labels only)")
     s.add_argument("--jpg", action="store_true", help="write JPEG frames instead of PNG")
     s.set_defaults(func=cmd_synth)
+    c = sub.add_parser("convert", help="convert BVH / AMASS / MotionPRO motions to pmx human npz files")
+    c.add_argument("inputs", nargs="+", help="motion files, MotionPRO sequence folders or folders to search")
+    c.add_argument("--out", required=True, help="output folder (inputs' layout mirrored below it)")
+    c.add_argument("--fps", type=float, default=None, help="resample to this rate (default: keep the source's)")
+    c.add_argument("--height", type=float, default=None, help="built-in skeleton height (m) for AMASS / BVH")
+    c.add_argument("--mat", default=None, help="MotionPRO mat preset: motionpro (default) or motionpro_cropped")
+    c.add_argument("--bvh-rest", default="builtin", choices=("builtin", "scaled", "bvh"),
+                   help="BVH skeleton: built-in proportions, built-in directions with the clip's bone lengths, "
+                        "or the clip's own rest pose (default builtin)")
+    c.add_argument("--keep-going", action="store_true", help="report unreadable files at the end instead of stopping")
+    c.set_defaults(func=cmd_convert)
     i = sub.add_parser("info", help="what a sequence folder, dataset root or motion file holds")
     i.add_argument("path")
     i.add_argument("--json", action="store_true")

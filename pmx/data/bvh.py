@@ -227,6 +227,7 @@ LAFAN1_MAP = _sym({
     "left_hand": ["LeftHandMiddle1", "LeftHand_End", None],
 })
 SKELETONS = {"cmu": (CMU_MAP, CMU_OWNERS), "lafan1": (LAFAN1_MAP, {})}
+REST_CHOICES = ("builtin", "scaled", "bvh")
 
 
 def detect_skeleton(clip: BvhClip) -> str:
@@ -329,8 +330,8 @@ def bvh_to_human(clip: BvhClip, skeleton: str = "auto", height: float | None = N
     unit_name, unit_m = resolve_units(units, raw_h, where)
     H = raw_h * unit_m if height is None else float(height)
     rest_s = _skeleton.rest_joints(H)
-    if rest not in ("builtin", "bvh"):
-        raise BvhError(f"{where}: rest must be 'builtin' or 'bvh', got {rest!r}")
+    if rest not in REST_CHOICES:
+        raise BvhError(f"{where}: rest must be one of {REST_CHOICES}, got {rest!r}")
     pos, G = bvh_fk(clip)
     A = SMPL_TO_ZUP
     P = np.einsum("ij,tkj->tki", A, _mapped(pos, src) * unit_m)            # (T, 24, 3) world targets
@@ -343,26 +344,41 @@ def bvh_to_human(clip: BvhClip, skeleton: str = "auto", height: float | None = N
     y /= np.linalg.norm(y)
     B = np.stack([x, y, np.cross(x, y)])
     e = rest_raw @ B.T                                                        # canonical rest of the BVH
-    if rest == "bvh":
+    if rest in ("bvh", "scaled"):
         own_rest = rest_s.copy()
         for i, p in enumerate(PARENTS):  # mapped joints from the BVH, others keep built-in offsets
             if p < 0:
                 continue
-            bone = (e[i] - e[p]) * unit_m if is_mapped[i] and is_mapped[p] else rest_s[i] - rest_s[p]
+            bone = rest_s[i] - rest_s[p]
+            if is_mapped[i] and is_mapped[p]:
+                clip_bone = (e[i] - e[p]) * unit_m
+                if rest == "bvh":
+                    bone = clip_bone
+                else:  # built-in direction, the clip's length
+                    n = np.linalg.norm(bone)
+                    bone = bone * (np.linalg.norm(clip_bone) / n) if n > 1e-9 else bone
             own_rest[i] = own_rest[p] + bone
         rest_s = own_rest
     T = P.shape[0]
     W = np.zeros((T, NUM_JOINTS, 3, 3))
+    Q = np.zeros((T, NUM_JOINTS, 3))       # where FK of the rotations so far puts each joint
+    Q[:, 0] = P[:, 0]
     for i in range(NUM_JOINTS):  # the fixed tree; parents first
+        p = PARENTS[i]
+        if p >= 0:
+            Q[:, i] = Q[:, p] + W[:, p] @ (rest_s[i] - rest_s[p])
         ch = [c for c in children(i) if is_mapped[c]]
         if not is_mapped[i]:
-            W[:, i] = W[:, PARENTS[i]]
+            W[:, i] = W[:, p]
             continue
         AGB = A @ G[:, own[JOINT_NAMES[i]]] @ B.T
+        # Bones aim from the posed joint (Q), not from its target (P): an offset upstream (a bone
+        # length the skeleton lacks, a BVH joint SMPL has no counterpart of) is then not carried
+        # down the chain.
         if len(ch) >= 2:
             d = rest_s[ch] - rest_s[i]
             d /= np.linalg.norm(d, axis=-1, keepdims=True)
-            t = P[:, ch] - P[:, i:i + 1]
+            t = P[:, ch] - Q[:, i:i + 1]
             t /= np.maximum(np.linalg.norm(t, axis=-1, keepdims=True), 1e-9)
             W[:, i] = rot.rotation_fit(np.broadcast_to(d, t.shape), t)
         elif len(ch) == 1:
@@ -370,7 +386,7 @@ def bvh_to_human(clip: BvhClip, skeleton: str = "auto", height: float | None = N
             d = rest_s[c] - rest_s[i]
             C = rot.rotation_between_vectors(d, e[c] - e[i])
             W0 = AGB @ C
-            W[:, i] = rot.rotation_between_vectors(W0 @ d, P[:, c] - P[:, i]) @ W0
+            W[:, i] = rot.rotation_between_vectors(W0 @ d, P[:, c] - Q[:, i]) @ W0
         else:
             W[:, i] = AGB
     local = np.einsum("tpji,tpjk->tpik", W[:, list(np.maximum(PARENTS, 0))], W)
@@ -386,13 +402,13 @@ def bvh_to_human(clip: BvhClip, skeleton: str = "auto", height: float | None = N
     md = {
         "format": "bvh", "skeleton": name, "units": unit_name, "unit_m": unit_m, "fitted_height_m": raw_h * unit_m,
         "height_m": H, "floor_shift_m": -floor, "source_fps": clip.fps, "rest": rest,
-        "body_model": f"builtin({H:.3f} m)" if rest == "builtin" else "bvh rest (metadata rest_joints)",
+        "body_model": f"builtin({H:.3f} m)" if rest == "builtin" else f"{rest} rest (metadata rest_joints)",
         "mapping": {k: [clip.names[j] for j in v] for k, v in src.items()},
         "fk_residual_mean_m": float(err.mean()), "fk_residual_max_m": float(err.max()),
         "fk_residual_per_joint_m": {JOINT_NAMES[j]: float(err[:, k].mean())
                                     for k, j in enumerate(np.flatnonzero(is_mapped))},
     }
-    if rest == "bvh":
+    if rest != "builtin":
         md["rest_joints"] = rest_s.tolist()
     m = HumanMotion(fps=clip.fps, global_orient=aa[:, 0], body_pose=aa[:, 1:], transl=transl, joints=joints,
                     joint_rot=np.asarray(posed.rotations), height=H, source=where, metadata=md).validate()

@@ -3,7 +3,9 @@
 Mat rule (MotionPRO / PressMimic): joint j in ``CONTACT_JOINTS`` (hips, knees, ankles, feet, wrists)
 is in contact at frame t when its height is at most ``tau2`` (0.15 m) AND the normalised pressure
 summed over a ``window`` x ``window`` (6 x 6) block of cells centred on its vertical projection is
-greater than ``tau1`` (0.1). The block is rows ``r - window//2 .. r - window//2 + window - 1`` (the
+at least ``tau1`` (0.1): ``P_j >= tau1 and D_j <= tau2``, the paper's equation (section "Dataset").
+REFERENCE.md's note of the release code reads ``> tau1``; the paper wins, and ``strict=True`` gives
+the release's strict comparison (the two differ only for a window sum of exactly tau1). The block is rows ``r - window//2 .. r - window//2 + window - 1`` (the
 same for columns) around the joint's cell (r, c), clipped to the mat; a joint projecting off the mat
 sees no pressure. Other joints are never in contact.
 
@@ -62,15 +64,19 @@ def window_sums(pressure, cells, inside, window: int = WINDOW) -> np.ndarray:
 
 
 def contact_labels(joints, pressure, mat: MatGeometry = MatGeometry(), tau2: float = TAU2_M,
-                   tau1: float = TAU1, window: int = WINDOW, where: str = "") -> np.ndarray:
-    """(T, 24) bool contacts by the paper's rule. ``pressure`` None: the height test alone."""
+                   tau1: float = TAU1, window: int = WINDOW, where: str = "", strict: bool = False) -> np.ndarray:
+    """(T, 24) bool contacts by the paper's rule: height <= ``tau2`` (m) and window sum >= ``tau1``
+    (normalised pressure, counts / 255; ``strict``: > ``tau1``). ``pressure`` None: the height test alone."""
     J = _check_joints(joints, where)
+    if window < 1:
+        raise ValueError(f"{where or '<joints>'}: contact window must be at least 1 cell, got {window}")
     idx = np.asarray(CONTACT_JOINTS)
     ok = J[:, idx, 2] <= tau2
     if pressure is not None:
         p = check_pressure(pressure, mat, J.shape[0], where)
         cells, inside = cell_index(J[:, idx, :2], mat)
-        ok &= window_sums(p, cells, inside, window) > tau1
+        s = window_sums(p, cells, inside, window)
+        ok &= inside & ((s > tau1) if strict else (s >= tau1))   # off the mat: no pressure, no contact
     out = np.zeros(J.shape[:2], dtype=bool)
     out[:, idx] = ok
     return out

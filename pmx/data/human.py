@@ -21,6 +21,14 @@ MAT_ROWS = 160
 MAT_COLS = 120
 MAT_CELL_M = 0.0125
 
+# Named mat geometries (rows, cols, cell_m), centred on the world origin by ``MatGeometry.preset``:
+# "motionpro" the full mat (about 2.0 m x 1.5 m); "motionpro_cropped" the later release's
+# 37 x 110 window of cells of about 13.15 mm (about 0.49 m x 1.45 m).
+MAT_PRESETS = {
+    "motionpro": (MAT_ROWS, MAT_COLS, MAT_CELL_M),
+    "motionpro_cropped": (37, 110, 0.01315),
+}
+
 
 @dataclass(frozen=True)
 class MatGeometry:
@@ -35,6 +43,34 @@ class MatGeometry:
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+    @property
+    def size_m(self) -> tuple[float, float]:
+        """(extent along world x, extent along world y) in metres."""
+        return self.rows * self.cell_m, self.cols * self.cell_m
+
+    @classmethod
+    def centred(cls, rows: int, cols: int, cell_m: float) -> "MatGeometry":
+        """A mat of ``rows`` x ``cols`` cells of ``cell_m`` m whose centre is the world origin."""
+        if int(rows) < 1 or int(cols) < 1 or not (float(cell_m) > 0):
+            raise ValueError(f"mat geometry needs rows, cols >= 1 and cell_m > 0, got {rows}, {cols}, {cell_m}")
+        return cls(int(rows), int(cols), float(cell_m), -0.5 * int(rows) * float(cell_m),
+                   -0.5 * int(cols) * float(cell_m))
+
+    @classmethod
+    def preset(cls, name: str) -> "MatGeometry":
+        """A named geometry from ``MAT_PRESETS`` ("motionpro" = the default, "motionpro_cropped")."""
+        if name not in MAT_PRESETS:
+            raise ValueError(f"unknown mat preset {name!r}; known: {sorted(MAT_PRESETS)}")
+        return cls.centred(*MAT_PRESETS[name])
+
+    @classmethod
+    def matching(cls, shape) -> str | None:
+        """The preset name whose (rows, cols) is ``shape`` (a map's last two axes), else None."""
+        for name, (r, c, _) in MAT_PRESETS.items():
+            if tuple(shape)[-2:] == (r, c):
+                return name
+        return None
 
 
 @dataclass(frozen=True)

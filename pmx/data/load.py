@@ -149,11 +149,15 @@ def add_contacts(motion: HumanMotion) -> HumanMotion:
 
 
 def load_human(path, format: str = "auto", fps: float | None = None, height: float | None = None,
-               body_model=None, mat: MatGeometry | None = None, units="auto", skeleton: str = "auto") -> HumanMotion:
+               body_model=None, mat: MatGeometry | str | None = None, units="auto", skeleton: str = "auto",
+               bvh_rest: str = "builtin") -> HumanMotion:
     """Read any supported human motion into a validated ``HumanMotion`` (see the module docstring).
 
     ``height`` sets the built-in skeleton's height for AMASS and BVH (default: 1.70 m for AMASS,
     fitted to the bone lengths for BVH); ``body_model`` (``BodyModel.from_file``) replaces it.
+    ``mat``: a MotionPRO folder's mat geometry, a ``MatGeometry`` or a preset name
+    ("motionpro", "motionpro_cropped"). ``bvh_rest``: ``pmx.data.bvh.bvh_to_human``'s ``rest``
+    ("builtin", "scaled" or "bvh").
     """
     from pmx.body.model import BodyModel
     from pmx.data import amass, bvh, motionpro
@@ -163,10 +167,10 @@ def load_human(path, format: str = "auto", fps: float | None = None, height: flo
         raise ValueError(f"format {format!r} not in {FORMATS}")
     fmt = detect_format(path) if format == "auto" else format
     if fmt == "motionpro":
-        seq = motionpro.read_sequence(path, mat=mat or MatGeometry())
+        seq = motionpro.read_sequence(path, mat=MatGeometry() if mat is None else mat)
         m = motionpro.sequence_to_human(seq, body_model)
     elif fmt == "bvh":
-        m = bvh.bvh_to_human(bvh.read_bvh(path), skeleton=skeleton, height=height, units=units)
+        m = bvh.bvh_to_human(bvh.read_bvh(path), skeleton=skeleton, height=height, units=units, rest=bvh_rest)
     elif fmt == "amass":
         body = body_model if body_model is not None else (BodyModel.builtin(height) if height else None)
         m = amass.read_amass(path, body_model=body)

@@ -10,7 +10,9 @@
         keypoints.npy        (N, 24, 3) SMPL joints                                  (optional)
         contact.npy          (N, 24) or (N, 10) per-joint contact labels             (optional)
         meta.json            written by pmx only: fps, mat geometry, features file name, source,
-                             world_from_smpl (the release leaves these implicit: 30 Hz, 160 x 120)
+                             world_from_smpl (the release leaves these implicit: 30 Hz, 160 x 120);
+                             synthetic sequences add subject_height_m and, for a motion with its
+                             own skeleton (BVH rest="scaled"/"bvh"), rest_joints (24, 3)
 
 All streams are at one rate (the release resamples everything to 30 Hz) and must have the same
 number of frames N. ``betas`` may be (K,), (1, K) or per-frame (N, K): the first 10 of the (mean)
@@ -104,13 +106,50 @@ def _read_smpl(path: Path) -> dict:
     return out
 
 
-def read_sequence(folder, mat: MatGeometry = MatGeometry(), fps: float | None = None,
+def resolve_mat(mat) -> MatGeometry:
+    """``mat`` as a ``MatGeometry``: one already, or a preset name ("motionpro", "motionpro_cropped")."""
+    if isinstance(mat, MatGeometry):
+        return mat
+    if isinstance(mat, str):
+        return MatGeometry.preset(mat)
+    raise TypeError(f"mat must be a MatGeometry or a preset name, got {type(mat).__name__}")
+
+
+def bbox_xyxy(bbox) -> np.ndarray:
+    """(N, 4) pixel boxes ``[x1, y1, x2, y2]`` from ``bbox.npy`` rows ``[i, x1, y1, x2, y2, score, ...]``."""
+    return np.asarray(bbox, dtype=np.float64)[:, 1:5]
+
+
+def bbox_score(bbox) -> np.ndarray:
+    """(N,) detection scores (column 5 of ``bbox.npy``; ones when the file has no score column)."""
+    b = np.asarray(bbox, dtype=np.float64)
+    return b[:, 5] if b.shape[1] > 5 else np.ones(b.shape[0])
+
+
+def _check_bbox(path: Path, b: np.ndarray) -> None:
+    if b.ndim != 2 or b.shape[1] < 5:
+        raise MotionProError(f"{path}: shape {b.shape}, expected (N, >=5) rows [i, x1, y1, x2, y2, score, ...]")
+    i = b[:, 0]
+    if b.shape[0] and (np.any(i != np.round(i)) or np.any(np.diff(i) <= 0)):
+        raise MotionProError(f"{path}: column 0 must be increasing integer frame indices i "
+                             f"(rows [i, x1, y1, x2, y2, score, ...]), got {i[:5].tolist()}...")
+    xy = b[:, 1:5]
+    bad = np.flatnonzero((xy[:, 2] < xy[:, 0]) | (xy[:, 3] < xy[:, 1]))
+    if bad.size:
+        raise MotionProError(f"{path}: boxes with x2 < x1 or y2 < y1 at rows {bad[:5].tolist()} "
+                             "(expected [i, x1, y1, x2, y2, ...], corners in pixels)")
+
+
+def read_sequence(folder, mat: MatGeometry | str = MatGeometry(), fps: float | None = None,
                   features_name: str = "features.npy", world_from_smpl=None) -> MotionProSequence:
     """Read one sequence folder; clear errors (MotionProError) name the file and the problem.
 
-    ``fps`` None: ``meta.json``'s value, else 30 Hz. ``mat``: the geometry the maps must match
-    (``meta.json``'s geometry wins over the default when present).
+    ``fps`` None: ``meta.json``'s value, else 30 Hz. ``mat``: the geometry the maps must match, a
+    ``MatGeometry`` or a preset name (``MatGeometry.preset``: "motionpro" 160 x 120 of 12.5 mm, the
+    default; "motionpro_cropped" 37 x 110 of 13.15 mm); ``meta.json``'s geometry wins over the
+    default when present.
     """
+    mat = resolve_mat(mat)
     folder = Path(folder)
     if not folder.is_dir():
         raise MotionProError(f"{folder}: not a directory")
@@ -135,12 +174,19 @@ def read_sequence(folder, mat: MatGeometry = MatGeometry(), fps: float | None = 
     if counts.ndim != 3:
         raise MotionProError(f"{ppath}: pressure has shape {counts.shape}, expected (N, rows, cols)")
     if counts.shape[1:] != (mat.rows, mat.cols):
+        preset = MatGeometry.matching(counts.shape)
+        hint = (f"mat={preset!r} (MatGeometry.preset({preset!r}))" if preset
+                else "mat=MatGeometry.centred(rows, cols, cell_m) or MatGeometry(rows=..., cols=..., cell_m=...)")
         raise MotionProError(f"{ppath}: pressure maps are {counts.shape[1]}x{counts.shape[2]}, the mat geometry "
-                             f"is {mat.rows}x{mat.cols} (pass mat=MatGeometry(rows=..., cols=..., cell_m=...))")
+                             f"is {mat.rows}x{mat.cols} (pass {hint})")
     _finite(ppath, "pressure", counts)
     if counts.size and (counts.min() < 0 or counts.max() > 255):
         raise MotionProError(f"{ppath}: pressure counts must be 8-bit (0..255), got range "
                              f"[{counts.min()}, {counts.max()}]")
+    if (counts.dtype.kind == "f" and counts.size and 0 < counts.max() <= 1.0
+            and np.any(counts != np.round(counts))):
+        raise MotionProError(f"{ppath}: pressure holds fractions in [0, 1] (max {counts.max():.3g}); the release "
+                             "stores 8-bit counts 0..255 that the reader divides by 255 (already normalised?)")
     pressure = counts.astype(np.float64) / 255.0
 
     spath = folder / "smpl.npy"
@@ -157,8 +203,8 @@ def read_sequence(folder, mat: MatGeometry = MatGeometry(), fps: float | None = 
         return a
 
     bbox = optional("bbox.npy")
-    if bbox is not None and (bbox.ndim != 2 or bbox.shape[1] < 5):
-        raise MotionProError(f"{folder / 'bbox.npy'}: shape {bbox.shape}, expected (N, >=5) [i, x1, y1, x2, y2, ...]")
+    if bbox is not None:
+        _check_bbox(folder / "bbox.npy", bbox)
     features = optional(features_name)
     if features is not None and features.ndim != 2:
         features = features.reshape(features.shape[0], -1)
@@ -168,6 +214,9 @@ def read_sequence(folder, mat: MatGeometry = MatGeometry(), fps: float | None = 
     contact = optional("contact.npy")
     if contact is not None and (contact.ndim != 2 or contact.shape[1] not in (NUM_JOINTS, len(CONTACT_JOINTS))):
         raise MotionProError(f"{folder / 'contact.npy'}: shape {contact.shape}, expected (N, 24) or (N, 10)")
+    if contact is not None and contact.dtype != bool and not np.isin(contact, (0, 1)).all():
+        raise MotionProError(f"{folder / 'contact.npy'}: per-joint labels must be 0/1, got values "
+                             f"{np.unique(contact)[:6].tolist()}")
     color = folder / "color"
     rgb = sorted(p for p in color.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES) if color.is_dir() else []
 
@@ -186,6 +235,8 @@ def read_sequence(folder, mat: MatGeometry = MatGeometry(), fps: float | None = 
     md = {"source": meta.get("source", "motionpro"), "features_name": features_name}
     if meta.get("subject_height_m") is not None:
         md["subject_height_m"] = float(meta["subject_height_m"])
+    if meta.get("rest_joints") is not None:
+        md["rest_joints"] = meta["rest_joints"]
     if world_from_smpl is not None:
         md["world_from_smpl"] = np.asarray(world_from_smpl, dtype=np.float64).tolist()
     return MotionProSequence(folder=folder, pressure=pressure, smpl=smpl, fps=float(fps), rgb_paths=rgb,
@@ -251,8 +302,13 @@ def sequence_to_human(seq: MotionProSequence, body_model=None) -> HumanMotion:
     from pmx.body.model import BodyModel
     from pmx.data import contacts, mat as matmod
 
-    body = (BodyModel.builtin(float(seq.metadata.get("subject_height_m", 1.70)))
-            if body_model is None else body_model)
+    h = float(seq.metadata.get("subject_height_m", 1.70))
+    if body_model is not None:
+        body = body_model
+    elif seq.metadata.get("rest_joints") is not None:   # pmx-written: the motion's own skeleton
+        body = BodyModel.from_rest(np.asarray(seq.metadata["rest_joints"], dtype=np.float64), h)
+    else:
+        body = BodyModel.builtin(h)
     s = seq.smpl
     where = str(seq.folder)
     wfs = seq.metadata.get("world_from_smpl")
@@ -279,7 +335,7 @@ def sequence_to_human(seq: MotionProSequence, body_model=None) -> HumanMotion:
         csrc = "contact.npy"
     else:
         contact = contacts.contact_labels(J, seq.pressure, seq.mat, where=where)
-        csrc = "mat rule (tau2 0.15 m, tau1 0.1, 6x6)"
+        csrc = "mat rule (height <= tau2 0.15 m, 6x6 window sum >= tau1 0.1)"
     loads = matmod.foot_pressure_sums(seq.pressure, J, seq.mat, R, height, where=where)
     offset = matmod.human_pressure_offset(loads=loads)
     md = dict(seq.metadata)

@@ -243,5 +243,7 @@ def synthesize(motion: HumanMotion, cfg: SynthConfig = SynthConfig(), out_dir=".
     (out / "synth.json").write_text(json.dumps(info, indent=1))
     meta = json.loads((out / "meta.json").read_text())
     meta.update(subject_height_m=H, synth="synth.json")
+    if motion.metadata.get("rest_joints") is not None:   # the motion's own skeleton (BVH rest="scaled"/"bvh")
+        meta["rest_joints"] = np.asarray(motion.metadata["rest_joints"], dtype=np.float64).tolist()
     (out / "meta.json").write_text(json.dumps(meta, indent=1))
     return read_sequence(out)
