@@ -111,7 +111,7 @@ def test_pipeline_on_default_motion(robot, tmp_path):
     motion, rep = retarget(human, RetargetConfig(), robot=robot)
     assert rep["max_penetration_m"] < 1e-3
     assert rep["foot_sliding_mps"] < 0.01 and rep["foot_sliding_max_m"] < 2e-3
-    assert rep["contact_float_mean_m"] < 3e-3
+    assert rep["contact_float_mean_m"] < 2e-4 and rep["contact_float_max_m"] < 3e-3   # no floating
     assert rep["joint_limit_violations"] == 0 and rep["velocity_limit_violations"] == 0
     np.testing.assert_array_equal(motion.foot_contact, m.foot_contact)      # taken from the human
     np.testing.assert_allclose(motion.pressure_offset, m.pressure_offset, atol=1e-6)
@@ -197,7 +197,12 @@ def test_cmu_clip(robot, shared):
     human = slice_human(human, *CMU_SLICE_S)
     motion, rep = retarget(human, RetargetConfig(), robot=robot)
     assert rep["max_penetration_m"] < 3e-3
+    assert rep["contact_float_mean_m"] < 1e-3        # planted feet on the floor (was 3 mm)
     assert rep["foot_sliding_mps"] < 0.02            # 2 cm/s mean during contact
+    # The BVH foot's rest tilt is removed, and some contact frames pivot about the toes / heel.
+    meta = motion.metadata["retarget"]
+    assert all(abs(b) > 0.1 for b in meta["foot_pitch_bias_rad"]), meta["foot_pitch_bias_rad"]
+    assert sum(meta["contact_mode_fraction"]["heel off"]) > 0.01
     assert rep["joint_limit_violations"] == 0
     assert rep["velocity_limit_violations"] == 0
     assert motion.fps == 50.0 and motion.num_frames >= int(CMU_SLICE_S[1] * 50) - 2
@@ -239,3 +244,89 @@ def test_package_names_do_not_shadow_modules():
     assert all(not callable(getattr(pkg, n, None)) or n not in
                {p.stem for p in __import__("pathlib").Path(pkg.__file__).parent.glob("*.py")}
                for n in pkg.__all__)
+
+
+def _yaw_pitch(yaw, pitch):
+    yaw, pitch = np.broadcast_arrays(np.asarray(yaw, float), np.asarray(pitch, float))
+    z = np.zeros_like(yaw)
+    return rotations.axis_angle_to_mat(np.stack([z, z, yaw], -1)) @ \
+        rotations.axis_angle_to_mat(np.stack([z, pitch, z], -1))
+
+
+@pytest.mark.parametrize("mode", [ground.TOE, ground.HEEL])
+def test_planted_foot_pivots_about_the_contact_edge(mode):
+    """Heel off (toe-only label) pitches the foot toes-down about the toe spheres, toes up (heel-only
+    label) about the heel spheres; the pivot spheres stay put on the floor, flat frames stay flat."""
+    T, yaw = 24, 0.4
+    sign = 1.0 if mode == ground.TOE else -1.0
+    pitch = np.where(np.arange(T) < 12, 0.0, sign * np.linspace(0.0, 0.6, T))
+    rot = np.stack([_yaw_pitch(yaw, pitch), _yaw_pitch(0.0, np.zeros(T))], axis=1)      # (T, 2, 3, 3)
+    pivot = ground.TOE_PIVOT if mode == ground.TOE else ground.HEEL_PIVOT
+    # Targets of a human foot pivoting about that sphere (plus 5 mm noise in the ankle position).
+    anchor = np.array([0.3, -0.2, ground.ANKLE_HEIGHT_FLAT]) + _yaw_pitch(yaw, 0.0) @ pivot
+    pos = np.stack([anchor - rot[:, 0] @ pivot, np.tile([0.0, 0.3, 0.2], (T, 1))], axis=1)
+    pos += np.random.default_rng(0).normal(scale=0.005, size=pos.shape)
+    c = np.zeros((T, 2), bool)
+    c[:, 0] = True
+    modes = np.where(c, ground.FLAT, ground.SWING)
+    modes[12:, 0] = mode
+    p, r, _ = ground.plan_feet(pos, rot, c, blend_frames=3, modes=modes, ease_frames=3)
+    got = ground.foot_pitch(r[:, 0])
+    assert np.all(sign * got >= -1e-12) and sign * got[-1] > 0.5
+    np.testing.assert_allclose(got[:10], 0.0, atol=1e-12)
+    np.testing.assert_allclose(np.abs(got[-5:]), np.abs(pitch[-5:]), atol=0.05)   # follows the human
+    edge = np.einsum("tij,kj->tki", r[:, 0], pivot + np.array([[0, y, 0] for y in (-0.025, 0.025)])) \
+        + p[:, 0, None]
+    np.testing.assert_allclose(edge, edge[:1].repeat(T, 0), atol=1e-12)             # pivot is still
+    np.testing.assert_allclose(edge[..., 2], g1.SOLE_RADIUS, atol=1e-12)            # on the floor
+    np.testing.assert_allclose(edge[0, :, :2].mean(0), anchor[:2], atol=0.005)     # where the human's is
+    assert ground.sole_points(p[:, 0], r[:, 0])[..., 2].min() >= -1e-12
+    assert ground.sole_points(p[-1, 0], r[-1, 0])[..., 2].max() > 0.05             # other edge lifted
+
+
+def test_contact_modes_and_level_feet():
+    from pmx.body.smpl_tree import JOINT_INDEX
+
+    T = 6
+    contact = np.zeros((T, 24), bool)
+    contact[0:2, JOINT_INDEX["left_ankle"]] = True        # heel strike: toes up
+    contact[1:5, JOINT_INDEX["left_foot"]] = True          # then flat, then heel off
+    contact[2:4, JOINT_INDEX["left_ankle"]] = True
+    contact[3, JOINT_INDEX["right_foot"]] = True
+    fc = ground.human_foot_contact(contact)
+    modes = ground.contact_modes(contact, fc)
+    np.testing.assert_array_equal(modes[:, 0], [ground.HEEL, ground.FLAT, ground.FLAT, ground.FLAT,
+                                                ground.TOE, ground.SWING])
+    np.testing.assert_array_equal(modes[:, 1], [0, 0, 0, ground.TOE, 0, 0])
+    # The human foot tilted by 0.3 rad when flat: the bias is 0.3 and unpitch levels it.
+    rot = np.stack([_yaw_pitch(np.linspace(0, 1, T), 0.3 + np.array([0.2, 0, 0, 0, 0.25, 0])),
+                    _yaw_pitch(np.zeros(T), np.full(T, -0.1))], axis=1)
+    bias = ground.pitch_bias(rot, modes)
+    np.testing.assert_allclose(bias, [0.3, 0.0], atol=1e-12)      # right: no flat frame
+    level = ground.foot_pitch(ground.unpitch(rot, bias))
+    np.testing.assert_allclose(level[:, 0], [0.2, 0, 0, 0, 0.25, 0], atol=1e-12)
+    np.testing.assert_allclose(ground._heading(ground.unpitch(rot, bias)), ground._heading(rot), atol=1e-12)
+    with pytest.raises(ValueError, match="disagree"):
+        ground.plan_feet(np.zeros((T, 2, 3)), rot, fc, 2, modes=np.zeros((T, 2), int))
+
+
+def test_ground_correction_puts_planted_feet_on_the_floor():
+    # Lowest sole point of [left, right] per frame (m) and the contacts.
+    b = np.array([[0.004, 0.10], [0.002, 0.003], [0.08, 0.006], [0.09, 0.05], [0.07, -0.001],
+                  [-0.004, 0.01]])
+    c = np.array([[1, 0], [1, 1], [0, 1], [0, 0], [0, 1], [1, 0]], bool)
+    dz = ground.ground_correction(b, c)
+    # contact frames: lower planted foot to 0; frame 3 (flight) halfway between frames 2 and 4.
+    np.testing.assert_allclose(dz, [-0.004, -0.002, -0.006, -0.0025, 0.001, 0.004])
+    # a swing foot that would go below the floor lifts the frame instead
+    b2 = b.copy()
+    b2[1, 0], b2[1, 1] = 0.01, -0.002
+    c2 = c.copy()
+    c2[1, 1] = False
+    assert ground.ground_correction(b2, c2)[1] == pytest.approx(0.002)
+    np.testing.assert_allclose(ground.ground_correction(b, np.zeros_like(c)), 0.004)   # no contact
+    rp, shift = ground.place_on_ground(np.array([[1.0, 2.0, 0.7]] * 6), b, c)
+    np.testing.assert_allclose(rp[:, 2], 0.7 + dz)
+    np.testing.assert_allclose(rp[:, :2], 0.0)
+    with pytest.raises(ValueError, match="must both be"):
+        ground.ground_correction(b, c[:, :1])

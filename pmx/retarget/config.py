@@ -85,10 +85,12 @@ class RetargetConfig:
     regularization: float = 1e-4              # placo regularisation task weight
     velocity_limit: float = 20.0              # rad/s for every joint (G1 motors: 20-37 rad/s)
     joint_limit_margin: float = 0.0           # rad kept inside the MJCF ranges
-    # Ground: feet in contact are pinned (flat, sole on z = 0, still) with these weights.
+    # Ground: feet in contact are pinned (sole on z = 0, still) with these weights.
     contact_pos_weight: float = 10000.0
     contact_rot_weight: float = 100.0
     min_contact_frames: int = 2               # shorter contact runs are treated as swing
+    foot_pitch_in_contact: bool = True        # heel off / toes up pitch about a sole edge (else flat)
+    level_feet: bool = True                   # remove the human foot's pitch when flat on the floor
     # Smoothing of the joint trajectories (Savitzky-Golay, zero phase).
     smooth_window_s: float = 0.1              # <= 0 disables
     smooth_order: int = 2

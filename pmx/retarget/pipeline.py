@@ -5,12 +5,14 @@ Steps (each in its own module):
 1. resample the human to ``cfg.fps`` (``pmx.data.resample.resample_human``: slerp on rotations);
 2. calibrate and build robot-frame targets (``targets``): scaling, rest-pose offsets;
 3. feet (``ground``): contact runs from the human's labels (mat or geometry; the robot's geometric
-   rule on the targets when the human has none), the clip shifted onto the floor, planted feet
-   pinned flat and still, no target corner below z = 0;
+   rule on the targets when the human has none), the clip shifted onto the floor, one still
+   footprint per run (flat, or pitching about the toe / heel spheres where the human's heel / toes
+   are off the floor), no target corner below z = 0;
 4. IK (``ik``): placo, two passes per frame, warm start, joint and velocity limits; planted feet
    get ``cfg.contact_pos_weight`` / ``cfg.contact_rot_weight``;
-5. smoothing (``smooth``), then the root shifted so the lowest sole point is at z = 0 and the clip
-   starts at x = y = 0 (``ground.place_on_ground``);
+5. smoothing (``smooth``), then the root moved vertically frame by frame so the planted foot's
+   lowest sole point is on z = 0 (``ground.ground_correction``) and the clip starts at x = y = 0
+   (``ground.place_on_ground``);
 6. ``pmx.motion.build.motion_from_trajectory`` with the human's ``pressure_offset`` and the foot
    contacts of step 3, and the quality report (``quality``) in ``metadata["retarget_quality"]``.
 """
@@ -72,10 +74,17 @@ def retarget(human: HumanMotion, cfg: RetargetConfig = RetargetConfig(), robot: 
         contact_source = "robot geometry of the targets"
         fc_raw = ground.contacts_from_targets(pos[:, feet], rot[:, feet], fps)
     fc = ground.debounce(fc_raw, cfg.min_contact_frames)
+    if human.contact is not None and human.contact_source != "none" and cfg.foot_pitch_in_contact:
+        modes = ground.contact_modes(human.contact, fc)
+    else:
+        modes = np.where(fc, ground.FLAT, ground.SWING)
+    bias = ground.pitch_bias(rot[:, feet], modes) if cfg.level_feet else np.zeros(2)
+    rot[:, feet] = ground.unpitch(rot[:, feet], bias)
     dz = ground.ground_shift(pos[:, feet], rot[:, feet], fc)
     pos[..., 2] += dz
-    pos[:, feet], rot[:, feet], planting = ground.plan_feet(pos[:, feet], rot[:, feet], fc,
-                                                            blend_frames=int(round(BLEND_S * fps)))
+    pos[:, feet], rot[:, feet], planting = ground.plan_feet(
+        pos[:, feet], rot[:, feet], fc, blend_frames=int(round(BLEND_S * fps)), modes=modes,
+        ease_frames=int(round(ground.PITCH_EASE_S * fps)))
     w_pos, w_rot = ik.task_weights(cfg, T)
     for f, k in enumerate(feet):
         a = planting[:, f, None]
@@ -89,7 +98,7 @@ def retarget(human: HumanMotion, cfg: RetargetConfig = RetargetConfig(), robot: 
                                           cfg.smooth_window_s, cfg.smooth_order, robot.lower, robot.upper,
                                           cfg.velocity_limit)
     kin = kinematics.forward_kinematics(kinematics.make_qpos(rp, rq, jp))
-    rp, shift = ground.place_on_ground(rp, kinematics.sole_bottom_height(kin.sole_pos_w))
+    rp, shift = ground.place_on_ground(rp, kinematics.sole_bottom_height(kin.sole_pos_w), fc)
 
     rep = quality.report(rp, rq, jp, fps, fc, robot.lower, robot.upper, cfg.velocity_limit,
                          cfg.tasks, res.pos_error, res.rot_error)
@@ -106,7 +115,12 @@ def retarget(human: HumanMotion, cfg: RetargetConfig = RetargetConfig(), robot: 
             "scale": {k: float(v) for k, v in calib.scale.items()},
             "contact_source": contact_source,
             "contact_frames_dropped_by_debounce": int(np.sum(fc_raw & ~fc)),
-            "ground_shift_before_ik_m": float(dz), "root_shift_after_ik_m": [float(v) for v in shift],
+            "ground_shift_before_ik_m": float(dz),
+            "root_shift_after_ik_m": [float(shift[0, 0]), float(shift[0, 1]), float(np.median(shift[:, 2]))],
+            "ground_correction_m": {"min": float(shift[:, 2].min()), "max": float(shift[:, 2].max())},
+            "contact_mode_fraction": {ground.MODE_NAMES[k]: [float(v) for v in (modes == k).mean(0)]
+                                      for k in (ground.FLAT, ground.TOE, ground.HEEL)},
+            "foot_pitch_bias_rad": [float(v) for v in bias],
             "velocity_limit_radps": float(cfg.velocity_limit), "smooth_window_s": float(cfg.smooth_window_s),
         },
         "retarget_quality": rep,

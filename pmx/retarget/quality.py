@@ -5,9 +5,13 @@ All figures come from MuJoCo FK of the final trajectory on pmx's ``train`` scene
 
 * ``max_penetration_m``: deepest sole point below z = 0 over the clip (0 when none);
 * ``contact_float_max_m`` / ``contact_float_mean_m``: height of a planted foot's lowest sole point;
-* ``foot_sliding_mps`` / ``foot_sliding_max_m``: horizontal speed of the sole centre between two
-  consecutive frames on which the foot is in contact (mean, m/s; and the largest per-frame step, m),
-  the MotionPRO FS metric of ``pmx.eval.metrics.foot_sliding`` scaled by fps;
+* ``foot_sliding_mps`` / ``foot_sliding_max_m``: slip of the sole on the floor: horizontal speed of
+  each sole sphere that touches the floor (bottom within ``TOUCH_M`` of z = 0) on two consecutive
+  frames on which its foot is in contact (mean, m/s; and the largest per-frame step, m); the MotionPRO
+  FS metric of ``pmx.eval.metrics.foot_sliding`` on those sphere centres, scaled by fps. A foot
+  pitching about its toe (heel off) does not slip;
+* ``sole_centre_speed_mps``: the same metric on the centre of the four spheres over all contact
+  frames (this includes the centre's motion while the heel lifts);
 * ``joint_limit_violations`` / ``joint_limit_max_excess_rad``: (frame, joint) entries outside the
   MJCF range (tolerance 1e-6 rad);
 * ``velocity_limit_violations`` / ``max_joint_speed_radps``: finite-difference speeds above the limit;
@@ -22,8 +26,10 @@ import numpy as np
 from pmx.eval import metrics
 from pmx.motion import kinematics
 from pmx.retarget.ground import contact_runs
+from pmx.sim import g1_constants as g1
 
 LIMIT_TOL = 1e-6
+TOUCH_M = 0.002   # a sole sphere whose bottom is this close to z = 0 touches the floor
 
 
 def report(root_pos, root_quat, joint_pos, fps: float, foot_contact, lower, upper,
@@ -34,9 +40,14 @@ def report(root_pos, root_quat, joint_pos, fps: float, foot_contact, lower, uppe
     bottom = kinematics.sole_bottom_height(kin.sole_pos_w)                     # (T, 2)
     c = np.asarray(foot_contact, dtype=bool)
     centre = kin.sole_pos_w.mean(axis=-2)                                        # (T, 2, 3)
-    fs = metrics.foot_sliding(centre, c, horizontal=True) if len(c) > 1 else float("nan")
-    step = np.linalg.norm(np.diff(centre[..., :2], axis=0), axis=-1)
-    both = c[1:] & c[:-1]
+    fs_centre = metrics.foot_sliding(centre, c, horizontal=True) if len(c) > 1 else float("nan")
+    T = len(c)
+    spheres = kin.sole_pos_w.reshape(T, -1, 3)                                    # (T, 8, 3)
+    n_sph = kin.sole_pos_w.shape[2]
+    touching = (spheres[..., 2] - g1.SOLE_RADIUS <= TOUCH_M) & np.repeat(c, n_sph, axis=1)
+    fs = metrics.foot_sliding(spheres, touching, horizontal=True) if T > 1 else float("nan")
+    step = np.linalg.norm(np.diff(spheres[..., :2], axis=0), axis=-1)
+    both = touching[1:] & touching[:-1]
     jp = np.asarray(joint_pos)
     excess = np.maximum(np.asarray(lower) - jp, 0.0) + np.maximum(jp - np.asarray(upper), 0.0)
     speed = np.abs(np.diff(jp, axis=0)) * fps if len(jp) > 1 else np.zeros((0, jp.shape[1]))
@@ -47,6 +58,7 @@ def report(root_pos, root_quat, joint_pos, fps: float, foot_contact, lower, uppe
         "contact_float_mean_m": float(bottom[c].mean()) if c.any() else 0.0,
         "foot_sliding_mps": float(fs * fps) if np.isfinite(fs) else 0.0,
         "foot_sliding_max_m": float(step[both].max()) if both.any() else 0.0,
+        "sole_centre_speed_mps": float(fs_centre * fps) if np.isfinite(fs_centre) else 0.0,
         "contact_fraction": [float(v) for v in c.mean(0)] if len(c) else [0.0, 0.0],
         "contact_runs": [len(contact_runs(c[:, f])) for f in range(2)],
         "joint_limit_violations": int(np.sum(excess > LIMIT_TOL)),
@@ -78,7 +90,7 @@ def format_report(rep: dict) -> str:
         f"planted-foot height      mean {1000 * rep['contact_float_mean_m']:.1f} mm, "
         f"max {1000 * rep['contact_float_max_m']:.1f} mm",
         f"foot sliding in contact  {100 * rep['foot_sliding_mps']:.2f} cm/s mean, "
-        f"max step {1000 * rep['foot_sliding_max_m']:.1f} mm",
+        f"max step {1000 * rep['foot_sliding_max_m']:.1f} mm (sole centre {100 * rep['sole_centre_speed_mps']:.2f} cm/s)",
         f"joint-limit violations   {rep['joint_limit_violations']} (max excess "
         f"{rep['joint_limit_max_excess_rad']:.2g} rad)",
         f"velocity-limit ({rep['velocity_limit_radps']:g} rad/s) violations {rep['velocity_limit_violations']} "
