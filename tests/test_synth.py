@@ -92,6 +92,20 @@ def test_counts_are_quantised_8bit_and_saturate():
         ps.foot_loads(bad, np.zeros((1, 3)), where="clip.bvh")
 
 
+def test_sensor_noise_has_the_configured_statistics_and_is_seeded():
+    full = ps.PressureSynthConfig().full_scale_kpa
+    kpa = np.full((4, 40, 50), 100.0 * full / 255.0)                     # an ideal reading of 100 counts
+    cfg = ps.PressureSynthConfig(noise_rel=0.05, noise_counts=0.0)
+    c = ps.sensor_counts(kpa, cfg, np.random.default_rng(5)).astype(float)
+    assert abs(c.mean() - 100.0) < 0.2                                    # unbiased
+    assert 0.9 * 5.0 < c.std() < 1.1 * 5.0                                # 5 % of 100 counts
+    add = ps.sensor_counts(kpa, ps.PressureSynthConfig(noise_rel=0.0, noise_counts=2.0),
+                           np.random.default_rng(5)).astype(float)
+    assert 0.9 * 2.0 < add.std() < 1.1 * 2.0                              # 2 counts, +- rounding
+    np.testing.assert_array_equal(ps.sensor_counts(kpa, cfg, np.random.default_rng(5)), c.astype(np.uint8))
+    assert not np.array_equal(ps.sensor_counts(kpa, cfg, np.random.default_rng(6)), c.astype(np.uint8))
+
+
 # ------------------------------------------------------------------------------- simple motions
 
 def test_simple_motions_grounded_and_deterministic():
