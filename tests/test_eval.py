@@ -129,3 +129,40 @@ def test_video_of_a_trial_is_written(bundle_and_motion, evaluator, tmp_path):
         assert img.n_frames == 3 and img.size == (128, 48)
     with pytest.raises(ValueError, match="mp4 or .gif"):
         write_video(frames, tmp_path / "trial.avi", fps=50.0)
+
+
+def test_free_camera_pose_matches_mujoco_and_renders():
+    """``FreeCamera.pose`` (OpenCV axes) is where MuJoCo puts its free camera; ``render_frames``
+    takes it (and still defaults to the scene's ``track`` camera)."""
+    import mujoco
+
+    from pmx.eval.video import FreeCamera, render_frames
+    from pmx.motion import kinematics as mkin
+    from pmx.sim import g1_constants as g1c
+    from pmx.sim import g1_scene
+
+    cam = FreeCamera(np.array([[0.3, -0.2, 0.7], [0.5, 0.1, 0.7]]), distance=2.5, azimuth_deg=130.0,
+                     elevation_deg=-20.0, fovy_deg=50.0)
+    model = g1_scene.load_model("render")
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    scene, opt = mujoco.MjvScene(model, maxgeom=2000), mujoco.MjvOption()
+    pert = mujoco.MjvPerturb()
+    for t in (0, 1):
+        mujoco.mjv_updateScene(model, data, opt, pert, cam.mjv_camera(t), mujoco.mjtCatBit.mjCAT_ALL, scene)
+        pos, R = cam.pose(t)
+        gl = mujoco.mjv_averageCamera(scene.camera[0], scene.camera[1])   # mono: between the eyes
+        np.testing.assert_allclose(gl.pos, pos, atol=1e-5)
+        np.testing.assert_allclose(gl.forward, R[2], atol=1e-5)
+        np.testing.assert_allclose(gl.up, -R[1], atol=1e-5)
+        np.testing.assert_allclose(R @ (cam.lookat[t] - pos), [0, 0, 2.5], atol=1e-9)   # on the axis
+    q = mkin.make_qpos(np.array([[0.0, 0.0, 0.79]] * 2), np.array([[1.0, 0, 0, 0]] * 2),
+                       np.array([[g1c.DEFAULT_JOINT_POS[n] for n in g1c.JOINT_NAMES]] * 2))
+    near = render_frames(q, width=64, height=48, camera=FreeCamera(np.array([0.0, 0, 0.7]), distance=2.0))
+    away = render_frames(q, width=64, height=48, camera=FreeCamera(np.array([0.0, 5.0, 0.7]), distance=2.0,
+                                                                    azimuth_deg=90.0))
+    default = render_frames(q[:1], width=64, height=48)
+    assert near.shape == (2, 48, 64, 3) and default.shape == (1, 48, 64, 3)
+    assert np.abs(near[0].astype(int) - away[0].astype(int)).sum() > 0
+    with pytest.raises(KeyError):
+        render_frames(q[:1], width=64, height=48, camera="no_such_camera")

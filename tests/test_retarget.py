@@ -330,3 +330,45 @@ def test_ground_correction_puts_planted_feet_on_the_floor():
     np.testing.assert_allclose(rp[:, :2], 0.0)
     with pytest.raises(ValueError, match="must both be"):
         ground.ground_correction(b, c[:, :1])
+
+
+def test_video_plot_and_cli(robot, tmp_path, monkeypatch):
+    """--video (human beside the G1, same framing) and --plot on a tiny clip; camera consistency."""
+    pytest.importorskip("PIL")
+    from pmx.data import render
+    from pmx.data.load import save_human
+    from pmx.retarget import __main__ as cli
+    from pmx.retarget import video
+
+    rp, rq, q = _known_trajectory(robot, T=6)
+    fc = np.ones((6, 2), bool)
+    human, _ = synthetic.human_from_robot(robot, rp, rq, q, 50.0, foot_contact=fc)
+    # The human side's pinhole is the robot side's free camera: the look-at point is the image centre.
+    cam = video.follow_camera(human.joints[:, 0], 0.3, 50.0)
+    track = video.camera_track(cam, 6, 64, 48)
+    uv, z = render.project(cam.lookat[None, :6].transpose(1, 0, 2), track)
+    np.testing.assert_allclose(uv[:, 0], [[32.0, 24.0]] * 6, atol=1e-9)
+    np.testing.assert_allclose(z[:, 0], cam.distance, atol=1e-9)
+    motion, _ = retarget(human, RetargetConfig(), robot=robot)
+    frames = video.render_retarget(human, motion, width=64, height=48, stride=3)
+    assert frames.shape == (2, 48, 128, 3) and frames.dtype == np.uint8
+    assert frames[:, :, :64].std() > 1 and frames[:, :, 64:].std() > 1          # both sides drawn
+    with pytest.raises(ValueError, match="pass the human that was retargeted"):
+        video.render_retarget(human.replace(**{k: getattr(human, k)[:4] for k in
+                              ("global_orient", "body_pose", "transl", "joints", "joint_rot", "contact")}),
+                              motion, width=64, height=48)
+    # CLI end to end on the same clip (tiny video), plus its argument errors.
+    src = save_human(human, tmp_path / "h.npz")
+    monkeypatch.setattr(cli, "retarget", lambda h, cfg, progress=None: retarget(h, cfg, robot=robot))
+    out = tmp_path / "g1.npz"
+    args = [str(src), "--out", str(out), "--plot", str(tmp_path / "p.png"), "--video", str(tmp_path / "v.gif"),
+            "--video-size", "64x48", "--video-stride", "3", "--smooth", "0"]
+    assert cli.main(args) == 0
+    from PIL import Image
+
+    gif = Image.open(tmp_path / "v.gif")
+    assert gif.size == (128, 48) and gif.n_frames == 2
+    assert Image.open(tmp_path / "p.png").size[0] > 500
+    assert cli.main(args[:3] + ["--video", str(tmp_path / "v.avi")]) == 2
+    assert cli.main(args[:3] + ["--plot", str(tmp_path / "p.pdf")]) == 2
+    assert cli.main(args[:3] + ["--video", str(tmp_path / "v.gif"), "--video-size", "64"]) == 2

@@ -307,3 +307,17 @@ def test_contact_height_adapts_to_hovering_feet():
     assert stance_contact_height(soles, 30.0) == 0.02                     # exactly grounded
     assert stance_contact_height(soles + [0, 0, 0.025], 30.0) == pytest.approx(0.04)
     assert stance_contact_height(soles + [0, 0, 0.2], 30.0) == 0.06       # capped
+
+
+def test_renderer_without_a_mat():
+    """``mat=None`` draws no mat rectangle (a mocap clip has none); the rest of the scene is the same."""
+    joints = render.body_primitives(np.zeros((1, 24, 3)) + [0, 0, 0.9], 1.7)
+    track = render.camera_track(render.CameraConfig(width=64, height=48), 1)
+    assert 'name="mat"' in render.scene_xml(joints, track, MAT)
+    assert 'name="mat"' not in render.scene_xml(joints, track, None)
+    from pmx.body import skeleton
+
+    rest = skeleton.rest_joints(1.7)[None] @ np.array([[1.0, 0, 0], [0, 0, 1], [0, 1, 0]]) + [0, 0, 0.95]
+    with render.BodyRenderer(rest, 1.7, track, None) as r:
+        img, empty = r.render(0), r.render(0, hide_body=True)
+    assert img.shape == (48, 64, 3) and np.abs(img.astype(int) - empty.astype(int)).sum() > 0

@@ -294,13 +294,19 @@ class RenderConfig:
 
 
 def scene_xml(prim: BodyPrimitives, cam: CameraTrack, mat, cfg: RenderConfig = RenderConfig()) -> str:
-    """MJCF of the scene: floor, mat rectangle, one mocap body per primitive, the camera on a rig."""
+    """MJCF of the scene: floor, mat rectangle (none when ``mat`` is None), one mocap body per
+    primitive, the camera on a rig."""
     W, H = cam.width, cam.height
     fx, fy, cx, cy = cam.K[0, 0], cam.K[1, 1], cam.K[0, 2], cam.K[1, 2]
     f = cfg.floor_rgb
     m = cfg.mat_rgb
-    mx = mat.origin_x + 0.5 * mat.rows * mat.cell_m
-    my = mat.origin_y + 0.5 * mat.cols * mat.cell_m
+    if mat is None:   # no pressure mat in the scene (e.g. a mocap clip)
+        mat_geom = ""
+    else:
+        mx = mat.origin_x + 0.5 * mat.rows * mat.cell_m
+        my = mat.origin_y + 0.5 * mat.cols * mat.cell_m
+        mat_geom = (f'<geom name="mat" type="box" pos="{mx:.4f} {my:.4f} 0.001" size="{0.5*mat.rows*mat.cell_m:.4f} '
+                    f'{0.5*mat.cols*mat.cell_m:.4f} 0.001" rgba="{m[0]} {m[1]} {m[2]} 1" contype="0" conaffinity="0"/>')
     bodies = []
     for k, (_, c) in enumerate(BONES):
         rgb = _bone_colour(_name(c))
@@ -323,8 +329,7 @@ def scene_xml(prim: BodyPrimitives, cam: CameraTrack, mat, cfg: RenderConfig = R
   <worldbody>
     <light directional="true" pos="0 0 4" dir="-0.3 0.2 -1" diffuse="0.5 0.5 0.5" castshadow="{'true' if cfg.shadows else 'false'}"/>
     <geom name="floor" type="plane" size="6 6 0.1" material="floor" contype="0" conaffinity="0"/>
-    <geom name="mat" type="box" pos="{mx:.4f} {my:.4f} 0.001" size="{0.5*mat.rows*mat.cell_m:.4f} {0.5*mat.cols*mat.cell_m:.4f} 0.001"
-      rgba="{m[0]} {m[1]} {m[2]} 1" contype="0" conaffinity="0"/>
+    {mat_geom}
     {''.join(bodies)}
     <body name="rig" mocap="true">
       <camera name="cam" xyaxes="{right[0]} {right[1]} {right[2]} {up[0]} {up[1]} {up[2]}"

@@ -11,11 +11,49 @@ it is unset and there is no display). ``.gif`` is written with Pillow, ``.mp4`` 
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
+
+
+@dataclass(frozen=True)
+class FreeCamera:
+    """A MuJoCo free camera (``mjCAMERA_FREE``): it looks at ``lookat`` ((3,) or per frame (T, 3), m,
+    world) from ``distance`` m, along the horizontal direction ``azimuth_deg`` (from +x towards +y)
+    tilted by ``elevation_deg`` (negative looks down), with vertical field of view ``fovy_deg``."""
+
+    lookat: np.ndarray
+    distance: float = 3.0
+    azimuth_deg: float = 90.0
+    elevation_deg: float = -15.0
+    fovy_deg: float = 45.0
+
+    def lookat_at(self, t: int) -> np.ndarray:
+        la = np.asarray(self.lookat, dtype=np.float64)
+        return la if la.ndim == 1 else la[min(t, la.shape[0] - 1)]
+
+    def forward(self) -> np.ndarray:
+        az, el = np.deg2rad(self.azimuth_deg), np.deg2rad(self.elevation_deg)
+        return np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+
+    def pose(self, t: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """(position (3,), R (3, 3)) at frame t, ``x_cam = R @ (x - position)`` with OpenCV axes
+        (x right, y down, z forward), the convention of ``pmx.data.render.CameraTrack``."""
+        fwd = self.forward()
+        right = np.cross(fwd, [0.0, 0.0, 1.0])
+        right /= np.linalg.norm(right)
+        return self.lookat_at(t) - self.distance * fwd, np.stack([right, np.cross(fwd, right), fwd])
+
+    def mjv_camera(self, t: int = 0):
+        import mujoco
+        cam = mujoco.MjvCamera()
+        cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+        cam.lookat[:] = self.lookat_at(t)
+        cam.distance, cam.azimuth, cam.elevation = self.distance, self.azimuth_deg, self.elevation_deg
+        return cam
 
 
 def check_video_path(path) -> Path:
@@ -36,10 +74,12 @@ def _label(frame: np.ndarray, text: str) -> np.ndarray:
 
 def render_frames(qpos: np.ndarray, ref_qpos: np.ndarray | None = None, width: int = 480, height: int = 360,
                   labels: tuple[str, str] = ("policy", "reference"), caption=None, stride: int = 1,
-                  quality: str = "fast") -> np.ndarray:
+                  quality: str = "fast", camera: "str | FreeCamera | None" = None) -> np.ndarray:
     """RGB frames (N, height, width or 2*width, 3) uint8 of ``qpos`` (T, nq), beside ``ref_qpos``.
 
-    Both sides use the ``track`` camera of the render scene (it follows the centre of mass).
+    Both sides use the ``track`` camera of the render scene (it follows the centre of mass), or
+    ``camera``: another camera of the scene by name, or a ``FreeCamera`` (its field of view replaces
+    the scene's free-camera ``fovy``; a per-frame ``lookat`` is indexed by frame).
     ``caption(t) -> str`` adds a per-frame line (e.g. time and contact state) to the left side.
     ``quality="fast"`` turns off shadows, reflections and multisampling, which dominate the cost of
     Mesa's software renderer (about 0.1 s instead of 0.8 s per 480x360 view on a 2-core CPU);
@@ -56,12 +96,15 @@ def render_frames(qpos: np.ndarray, ref_qpos: np.ndarray | None = None, width: i
     model = g1_scene.load_model("render")
     if qpos.ndim != 2 or qpos.shape[1] != model.nq:
         raise ValueError(f"qpos has shape {qpos.shape}; the render scene needs (T, {model.nq})")
+    free = isinstance(camera, FreeCamera)
+    if free:
+        model.vis.global_.fovy = float(camera.fovy_deg)
     data = mujoco.MjData(model)
     fast = quality == "fast"
     if fast:
         model.vis.quality.offsamples = 0
     renderer = mujoco.Renderer(model, height=height, width=width)
-    cam = model.camera("track").id
+    cam = None if free else model.camera("track" if camera is None else camera).id
     frames = []
     try:
         for t in range(0, qpos.shape[0], stride):
@@ -71,7 +114,7 @@ def render_frames(qpos: np.ndarray, ref_qpos: np.ndarray | None = None, width: i
                     continue
                 data.qpos[:] = seq[min(t, seq.shape[0] - 1)]
                 mujoco.mj_forward(model, data)
-                renderer.update_scene(data, camera=cam)
+                renderer.update_scene(data, camera=camera.mjv_camera(t) if free else cam)
                 if fast:
                     renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
                     renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False

@@ -39,6 +39,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--smooth", type=float, default=RetargetConfig.smooth_window_s,
                    help="Savitzky-Golay window in s (0: off)")
     p.add_argument("--report-json", default=None, help="also write the quality report here")
+    p.add_argument("--video", default=None, metavar="OUT.mp4|gif",
+                   help="human (capsules) beside the G1, same camera framing, contacts in the caption")
+    p.add_argument("--video-size", default="320x240", help="WxH of each side of the video (default 320x240)")
+    p.add_argument("--video-stride", type=int, default=2, help="render every n-th frame (default 2)")
+    p.add_argument("--plot", default=None, metavar="OUT.png",
+                   help="per-foot sole height and contact labels (human vs robot) and the pressure offset")
     return p
 
 
@@ -69,6 +75,19 @@ def main(argv=None) -> int:
     if not src.exists():
         print(f"error: {src}: no such file or folder", file=sys.stderr)
         return 2
+    try:
+        video_size = _size(args.video_size)
+        if args.video:
+            from pmx.eval.video import check_video_path
+
+            check_video_path(args.video)
+            if args.video_stride < 1:
+                raise ValueError(f"--video-stride must be >= 1, got {args.video_stride}")
+        if args.plot and (Path(args.plot).suffix.lower() != ".png" or not Path(args.plot).parent.exists()):
+            raise ValueError(f"--plot {args.plot}: must be a .png in an existing folder")
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
     try:
         human = load_human(src, format=args.format, height=args.height)
@@ -96,7 +115,35 @@ def main(argv=None) -> int:
           f"wrote {out} ({motion.num_frames} frames at {motion.fps:g} fps)")
     if args.report_json:
         Path(args.report_json).write_text(json.dumps(rep, indent=2, sort_keys=True))
+    if args.plot:
+        from pmx.retarget.plot import plot_retarget
+
+        print(f"wrote {plot_retarget(human, motion, args.plot)}")
+    if args.video:
+        from pmx.retarget.video import write_retarget_video
+
+        t1 = time.perf_counter()
+        n = -(-motion.num_frames // args.video_stride)
+
+        def vprogress(i, total):
+            if i == total or i % 50 == 0:
+                print(f"\r[pmx.retarget] video {i}/{total} frames", end="\n" if i == total else "",
+                      file=sys.stderr, flush=True)
+
+        path = write_retarget_video(human, motion, args.video, *video_size, stride=args.video_stride,
+                                    progress=vprogress)
+        print(f"wrote {path} ({n} frames, {time.perf_counter() - t1:.1f} s)")
     return 0
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"--video-size {text!r}: expected WxH, e.g. 320x240") from None
+    if w < 16 or h < 16:
+        raise ValueError(f"--video-size {text!r}: at least 16x16")
+    return w, h
 
 
 if __name__ == "__main__":
