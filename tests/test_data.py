@@ -299,6 +299,14 @@ def test_amass_smplh_and_smplx_spellings(tmp_path):
     np.savez(bad, poses=np.zeros((T, 156)), trans=trans)
     with pytest.raises(amass.AmassError, match=r"bad\.npz: no frame rate"):
         amass.read_amass(bad)
+    np.savez(bad, poses=np.zeros((T, 156)), trans=trans[:-1], mocap_framerate=np.array(120.0))
+    with pytest.raises(amass.AmassError, match=r"bad\.npz: trans has shape \(23, 3\), poses have 24 frames"):
+        amass.read_amass(bad)
+    nan_poses = np.zeros((T, 156))
+    nan_poses[5, 10] = np.nan
+    np.savez(bad, poses=nan_poses, trans=trans, mocap_framerate=np.array(120.0))
+    with pytest.raises(amass.AmassError, match=r"bad\.npz: poses contains NaN"):
+        amass.read_amass(bad)
     m = load_human(h, fps=30.0)
     assert m.contact_source == "geometry" and m.pressure_offset.shape == (6,)
 
@@ -339,6 +347,88 @@ def test_bvh_parser_and_fk_on_a_hand_written_file():
     np.testing.assert_allclose(rot[1, 0], R.euler_to_mat(np.deg2rad([90.0, 90.0, 0.0]), "ZXY"), atol=1e-12)
     with pytest.raises(bvh.BvhError, match=r"tiny\.bvh: MOTION has 17 values, expected 2 frames x 9"):
         bvh.parse_bvh(TINY_BVH.rsplit(" ", 1)[0] + "\n", "tiny.bvh")
+
+
+LAFAN1_TREE = [  # (name, SMPL joint it stands for, parent name)
+    ("Hips", "pelvis", None), ("LeftUpLeg", "left_hip", "Hips"), ("LeftLeg", "left_knee", "LeftUpLeg"),
+    ("LeftFoot", "left_ankle", "LeftLeg"), ("LeftToe", "left_foot", "LeftFoot"),
+    ("RightUpLeg", "right_hip", "Hips"), ("RightLeg", "right_knee", "RightUpLeg"),
+    ("RightFoot", "right_ankle", "RightLeg"), ("RightToe", "right_foot", "RightFoot"),
+    ("Spine", "spine1", "Hips"), ("Spine1", "spine2", "Spine"), ("Spine2", "spine3", "Spine1"),
+    ("Neck", "neck", "Spine2"), ("Head", "head", "Neck"),
+    ("LeftShoulder", "left_collar", "Spine2"), ("LeftArm", "left_shoulder", "LeftShoulder"),
+    ("LeftForeArm", "left_elbow", "LeftArm"), ("LeftHand", "left_wrist", "LeftForeArm"),
+    ("RightShoulder", "right_collar", "Spine2"), ("RightArm", "right_shoulder", "RightShoulder"),
+    ("RightForeArm", "right_elbow", "RightArm"), ("RightHand", "right_wrist", "RightForeArm"),
+]
+
+
+def lafan1_bvh(angles_deg, root_cm, frame_time):
+    """A LAFAN1-named BVH (cm, y up, z forward) whose skeleton is the built-in one at 1.70 m."""
+    from pmx.body import skeleton
+    rest = skeleton.rest_joints(1.70) * 100.0
+    names = [n for n, _, _ in LAFAN1_TREE]
+    kids = {n: [c for c, _, p in LAFAN1_TREE if p == n] for n in names}
+    smpl = {n: JOINT_INDEX[j] for n, j, _ in LAFAN1_TREE}
+    par = {n: p for n, _, p in LAFAN1_TREE}
+    lines = ["HIERARCHY"]
+
+    def emit(n, depth):
+        pad = "  " * depth
+        off = rest[smpl[n]] - (rest[smpl[par[n]]] if par[n] else 0.0)
+        lines.append(f"{pad}{'ROOT' if par[n] is None else 'JOINT'} {n}")
+        lines.append(pad + "{")
+        lines.append(f"{pad}  OFFSET {off[0]:.9f} {off[1]:.9f} {off[2]:.9f}")
+        ch = "6 Xposition Yposition Zposition" if par[n] is None else "3"
+        lines.append(f"{pad}  CHANNELS {ch} Zrotation Xrotation Yrotation")
+        for c in kids[n]:
+            emit(c, depth + 1)
+        if n in ("LeftHand", "RightHand"):                    # SMPL's hand joint: the end site
+            h = rest[JOINT_INDEX["left_hand" if n[0] == "L" else "right_hand"]] - rest[smpl[n]]
+            lines.extend([pad + "  End Site", pad + "  {", f"{pad}    OFFSET {h[0]:.9f} {h[1]:.9f} {h[2]:.9f}", pad + "  }"])
+        lines.append(pad + "}")
+
+    emit("Hips", 0)
+    T = angles_deg.shape[0]
+    lines += ["MOTION", f"Frames: {T}", f"Frame Time: {frame_time}"]
+    for t in range(T):
+        vals = list(root_cm[t])
+        order = []
+        def walk(n):
+            order.append(n)
+            for c in kids[n]:
+                walk(c)
+        walk("Hips")
+        for n in order:
+            vals += list(angles_deg[t, names.index(n)])
+        lines.append(" ".join(f"{v:.9f}" for v in vals))
+    return "\n".join(lines) + "\n", names
+
+
+def test_lafan1_skeleton_maps_exactly_onto_smpl_and_resamples():
+    rng = np.random.default_rng(11)
+    T = 9
+    ang = rng.uniform(-25, 25, size=(T, len(LAFAN1_TREE), 3))
+    root = np.c_[np.linspace(0, 30, T), np.full(T, 95.0), np.zeros(T)]
+    text, names = lafan1_bvh(ang, root, 1 / 60)
+    clip = bvh.parse_bvh(text, "lafan1_like.bvh")
+    for rest in ("builtin", "bvh"):
+        m = bvh.bvh_to_human(clip, rest=rest)
+        md = m.metadata
+        assert md["skeleton"] == "lafan1" and md["units"] == "cm" and m.height == pytest.approx(1.70, abs=1e-6)
+        assert md["fk_residual_max_m"] < 1e-6                  # the same skeleton: FK is exact
+    # local rotations are the BVH's own up to the change of basis of the rest frame (pelvis -> spine3
+    # taken as up), which conjugates them and so keeps every joint's rotation angle
+    for bname in ("LeftLeg", "RightForeArm", "Neck"):
+        k = names.index(bname)
+        qb = R.mat_to_quat(R.euler_to_mat(np.deg2rad(ang[:, k]), "ZXY"))
+        q = R.axis_angle_to_quat(m.body_pose[:, JOINT_INDEX[LAFAN1_TREE[k][1]] - 1])
+        np.testing.assert_allclose(R.quat_angle(q), R.quat_angle(qb), atol=1e-6)
+    m = bvh.bvh_to_human(clip)
+    r = bvh.bvh_to_human(clip, fps=30.0)                     # 60 -> 30 Hz: grid points coincide
+    assert r.fps == 30.0 and r.num_frames == 5
+    np.testing.assert_allclose(R.axis_angle_to_mat(r.body_pose), R.axis_angle_to_mat(m.body_pose[::2]), atol=1e-6)
+    np.testing.assert_allclose(r.joints, m.joints[::2], atol=1e-6)
 
 
 def test_cmu_clip_loads_with_plausible_body_and_feet_on_the_floor():
