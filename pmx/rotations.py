@@ -69,25 +69,29 @@ def quat_error_angle(a, b):
 
 
 def axis_angle_to_quat(aa):
+    """Rotation vectors to unit quaternions; values and jax gradients are finite at zero."""
     xp = xp_of(aa)
-    angle = xp.linalg.norm(aa, axis=-1, keepdims=True)
-    half = 0.5 * angle
-    small = angle < 1e-6
-    # sin(half)/angle with its Taylor series near zero (1/2 - angle^2/48).
-    safe = xp.where(small, 1.0, angle)
-    k = xp.where(small, 0.5 - angle**2 / 48.0, xp.sin(half) / safe)
-    return xp.concatenate([xp.cos(half), aa * k], axis=-1)
+    sq = xp.sum(aa * aa, axis=-1, keepdims=True)
+    small = sq < 1e-12
+    # sqrt and division only on the safe branch, so jax's gradient is finite at exactly zero;
+    # near zero, the Taylor series of cos(a/2) and sin(a/2)/a.
+    angle = xp.sqrt(xp.where(small, 1.0, sq))
+    w = xp.where(small, 1.0 - sq / 8.0, xp.cos(0.5 * angle))
+    k = xp.where(small, 0.5 - sq / 48.0, xp.sin(0.5 * angle) / angle)
+    return xp.concatenate([w, aa * k], axis=-1)
 
 
 def quat_to_axis_angle(q):
+    """Unit quaternions to rotation vectors (angle in [0, pi]); gradients finite at the identity."""
     xp = xp_of(q)
     q = quat_canonical(q)
-    s = xp.linalg.norm(q[..., 1:], axis=-1, keepdims=True)
+    v = q[..., 1:]
+    sq = xp.sum(v * v, axis=-1, keepdims=True)
+    small = sq < 1e-12
+    s = xp.sqrt(xp.where(small, 1.0, sq))
     angle = 2.0 * xp.arctan2(s, q[..., :1])
-    small = s < 1e-6
-    safe = xp.where(small, 1.0, s)
-    k = xp.where(small, 2.0 / xp.maximum(q[..., :1], _EPS), angle / safe)
-    return q[..., 1:] * k
+    k = xp.where(small, 2.0 / xp.maximum(q[..., :1], _EPS), angle / s)
+    return v * k
 
 
 def quat_to_mat(q):

@@ -499,3 +499,29 @@ def test_euler_to_mat_is_intrinsic_in_channel_order():
     rz = rodrigues(np.array([0, 0, a[0]]))
     np.testing.assert_allclose(R.euler_to_mat(a, "ZXY"), rz @ rx @ ry, atol=1e-12)
     np.testing.assert_allclose(R.euler_to_mat(a[[2, 1, 0]], "YXZ"), ry @ rx @ rz, atol=1e-12)
+
+
+def test_axis_angle_gradients_are_finite_at_zero_rotation():
+    """jax gradients through the axis-angle conversions at exactly the identity (the estimator and
+    any pose loss differentiate through them): finite, and equal to the closed form there
+    (d R(aa) / d aa at 0 is the cross-product matrix of the basis vectors)."""
+    import jax
+    import jax.numpy as jnp
+
+    from pmx import rotations as R
+
+    zero = jnp.zeros(3)
+    jac = jax.jacfwd(R.axis_angle_to_mat)(zero)          # (3, 3, 3): dR_ij / d aa_k
+    assert np.all(np.isfinite(np.asarray(jac)))
+    for k in range(3):
+        e = np.zeros(3)
+        e[k] = 1.0
+        skew = np.array([[0, -e[2], e[1]], [e[2], 0, -e[0]], [-e[1], e[0], 0]])
+        np.testing.assert_allclose(np.asarray(jac[..., k]), skew, atol=1e-6)
+    g = jax.grad(lambda q: jnp.sum(R.quat_to_axis_angle(q) ** 2))(jnp.array([1.0, 0.0, 0.0, 0.0]))
+    assert np.all(np.isfinite(np.asarray(g)))
+    g = jax.grad(lambda m: jnp.sum(R.mat_to_axis_angle(m)))(jnp.eye(3))
+    assert np.all(np.isfinite(np.asarray(g)))
+    # values unchanged just off zero
+    aa = np.array([1e-7, -2e-7, 3e-7])
+    np.testing.assert_allclose(R.quat_to_axis_angle(R.axis_angle_to_quat(aa)), aa, rtol=1e-6, atol=1e-15)
