@@ -42,6 +42,7 @@ def _run(devices: int, out):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1500)   # two subprocesses of up to 600 s each (each compiles a training iteration)
 def test_two_devices_train_like_one(tmp_path):
     one = _run(1, tmp_path / "one.npz")
     two = _run(2, tmp_path / "two.npz")
