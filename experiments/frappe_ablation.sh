@@ -1,16 +1,19 @@
 #!/usr/bin/env bash
 # FRAPPE++ full model vs the w/o-pressure ablation on pmx-synthetic data with occlusion and camera
-# drift, same budget for both; writes experiments/results/frappe_ablation/{table.md,metrics.json}.
+# drift; writes experiments/results/frappe_ablation/{table.md,metrics.json}.
 #
 #   experiments/frappe_ablation.sh [DATA_ROOT] [MINUTES_PER_RUN]
 #
 # Data: 4 subjects (1.58-1.86 m) x 9 simple motions x 90 frames at 30 Hz, 30% of frames occluded,
-# camera height drifting 0.3 m per clip; validation = the last subject (unseen body).
+# camera height drifting 0.3 m per clip; validation and the table = the last subject (unseen body).
+# Budget: both models get MINUTES_PER_RUN of wall clock (the w/o-pressure model is far cheaper per
+# step, so it runs many more epochs), and the w/o-pressure model is also trained for exactly as many
+# epochs as the full model completed (same number of optimisation steps).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
 DATA=${1:-data/synth_ablation}
-MIN=${2:-6}
+MIN=${2:-5}
 OUT=runs/frappe_ablation
 RES=experiments/results/frappe_ablation
 mkdir -p "$OUT" "$RES"
@@ -31,6 +34,13 @@ for ab in full no_pressure; do
       --epochs 200 --max-minutes "$MIN" --seed 0
   $PY -m pmx.estimator infer --ckpt "$OUT/$ab" --seq "$DATA/20260101/S04" --out "$OUT/$ab/pred/20260101/S04"
 done
-$PY -m pmx.eval.mocap mocap --pred "$OUT/full/pred" --label "Full Model (pmx, synthetic)" \
-    --pred "$OUT/no_pressure/pred" --label "w/o Pressure (pmx, synthetic)" --gt "$DATA" \
-    --table all --json "$RES/metrics.json" | tee "$RES/table.md"
+EPOCHS=$(ls "$OUT/full/checkpoints" | sort -n | tail -1)
+$PY -m pmx.estimator train --data "$DATA" --out "$OUT/no_pressure_same_steps" --config cpu --ablation no_pressure \
+    --epochs "$EPOCHS" --seed 0
+$PY -m pmx.estimator infer --ckpt "$OUT/no_pressure_same_steps" --seq "$DATA/20260101/S04" \
+    --out "$OUT/no_pressure_same_steps/pred/20260101/S04"
+$PY -m pmx.eval.mocap mocap \
+    --pred "$OUT/full/pred" --label "Full Model ($EPOCHS epochs, ${MIN} min)" \
+    --pred "$OUT/no_pressure_same_steps/pred" --label "w/o Pressure ($EPOCHS epochs)" \
+    --pred "$OUT/no_pressure/pred" --label "w/o Pressure (${MIN} min)" \
+    --gt "$DATA" --table all --json "$RES/metrics.json" | tee "$RES/table.md"

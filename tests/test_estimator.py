@@ -148,15 +148,26 @@ def test_tcam_neighbour_pooling_matches_numpy():
 
 @pytest.mark.parametrize("ablation", ABLATIONS)
 def test_model_shapes_every_ablation(ablation):
+    """Shapes of every ablation, traced abstractly (no compilation); values are checked by the
+    training and inference tests below."""
     m = with_ablation(CFG, ablation).model
     net = FrappePP(m)
     C = m.context_frames
     img = jnp.ones((2, C, m.feature_dim))
-    p = jnp.zeros((2, C, m.mat_rows, m.mat_cols)).at[:, :, 3:6, 4:7].set(0.5)
-    v = jnp.ones((2, C), bool).at[1, -3:].set(False)
-    params = net.init(jax.random.PRNGKey(0), img, p if m.uses_pressure else None, v)
-    out = net.apply(params, img, p if m.uses_pressure else None, v)
-    assert out.shape == (2, m.window, 158) and bool(jnp.all(jnp.isfinite(out)))
+    p = jnp.zeros((2, C, m.mat_rows, m.mat_cols)) if m.uses_pressure else None
+    v = jnp.ones((2, C), bool)
+    params = jax.eval_shape(lambda: net.init(jax.random.PRNGKey(0), img, p, v))
+    out = jax.eval_shape(lambda pr: net.apply(pr, img, p, v), params)
+    assert out.shape == (2, m.window, 158)
+    names = set(params["params"])
+    assert ("pressure_encoder" in names) == m.uses_pressure
+    assert ("fcam" in names) == (ablation in ("full", "no_spe", "no_tcam"))
+    if m.uses_pressure:
+        spe = "curve_conv" in params["params"]["pressure_encoder"]
+        assert spe == (ablation in ("full", "no_tcam"))
+    if m.uses_pressure:
+        with pytest.raises(ValueError, match="needs pressure"):
+            jax.eval_shape(lambda pr: net.apply(pr, img, None, v), params)
 
 
 def _perfect_theta(batch, stats):
@@ -238,32 +249,37 @@ def test_checkpoint_resume_is_exact_and_corruption_is_reported(tmp_path, seqs):
         load_predictor(tmp_path / "a")
 
 
-def test_predictor_matches_windowed_model(tmp_path, seqs):
-    """Inference's encode-once path gives the same per-frame output as the model on windows."""
+@pytest.fixture(scope="module")
+def predictor(seqs):
     from pmx.estimator.infer import Predictor
     from pmx.estimator.train import create_train_state
 
-    stats = D.compute_stats(seqs)
     model, state = create_train_state(CFG, seed=3)
-    pr = Predictor(cfg=CFG, params=state.params, stats=stats, encode_chunk=8, decode_batch=2)
+    return model, Predictor(cfg=CFG, params=state.params, stats=D.compute_stats(seqs), run="test",
+                            encode_chunk=8, decode_batch=2)
+
+
+def test_predictor_matches_windowed_model(seqs, predictor):
+    """Inference's encode-once path gives the same per-frame output as the model on windows."""
+    model, pr = predictor
+    stats = pr.stats
     s = seqs[0]
     pred = pr.predict(s)
     assert pred["joints"].shape == (s.num_frames, 24, 3)
     win = D.make_windows([s.num_frames], M.window, M.window)
     batch = D.make_batch([s], win, stats, M)
-    theta = model.apply(state.params, batch["image"], batch["pressure"], batch["valid"])
+    theta = model.apply(pr.params, batch["image"], batch["pressure"], batch["valid"])
     ref = decode(theta.reshape(-1, theta.shape[-1])[: s.num_frames], {k: jnp.asarray(v) for k, v in stats.items()})
     np.testing.assert_allclose(pred["transl"], np.asarray(ref["transl"]), atol=1e-4)
     np.testing.assert_allclose(pred["rotmats"], np.asarray(ref["rotmats"]), atol=1e-4)
 
 
-def test_infer_writes_a_human_file(tmp_path, seqs):
+def test_infer_writes_a_human_file(tmp_path, seqs, predictor):
     """A MotionPRO-layout folder -> infer -> a pmx human npz that load_human reads back."""
     from pmx.data.human import MatGeometry
     from pmx.data.load import load_human
     from pmx.data.motionpro import MotionProSequence, write_sequence
-    from pmx.estimator.infer import Predictor, infer_sequence
-    from pmx.estimator.train import create_train_state
+    from pmx.estimator.infer import infer_sequence
 
     s = seqs[1]
     T = s.num_frames
@@ -275,9 +291,7 @@ def test_infer_writes_a_human_file(tmp_path, seqs):
     write_sequence(folder, MotionProSequence(folder=folder, pressure=s.pressure / 255.0, smpl=smpl, fps=30.0,
                                              features=s.image, mat=mat,
                                              metadata={"world_from_smpl": np.eye(3).tolist()}))
-    _, state = create_train_state(CFG, seed=1)
-    pr = Predictor(cfg=CFG, params=state.params, stats=D.compute_stats(seqs), run="test", encode_chunk=8,
-                   decode_batch=2)
+    pr = predictor[1]
     info = infer_sequence(None, folder, tmp_path / "est.npz", predictor=pr)
     assert info["frames"] == T
     m = load_human(tmp_path / "est.npz")
