@@ -28,15 +28,24 @@ test-fast: $(STAMP)
 bench: $(STAMP)
 	$(PYTHON) -m bench.env_throughput --envs 16 64 --steps 20
 	$(PYTHON) -m bench.eval_speed --trials 20 --seconds 10
+	$(PYTHON) -m bench.retarget_speed
+	$(PYTHON) -m bench.synth_speed
+	$(PYTHON) -m bench.estimator_speed --preset cpu
 
 train-policy: $(STAMP)
 	$(PYTHON) -m pmx.train_policy --policy psp --num-envs 64 --iterations 20 --checkpoint-every 10 \
 		--out runs/default_psp_$$(date +%Y%m%d_%H%M%S)
 
-SYNTH_DATA ?= data/synth_default
-train-estimator: $(STAMP)
-	@test -d $(SYNTH_DATA) || MUJOCO_GL=egl $(PYTHON) -m pmx.data synth --default --out $(SYNTH_DATA) \
-		--occlusion 0.3 --camera-drift 0.3
+# The bundled synthetic MotionPRO-style dataset: made by pmx's own generator (about 20 s), remade when
+# the generator's code changes or when a previous run was interrupted (no completion stamp).
+SYNTH_DATA  ?= data/synth_default
+SYNTH_STAMP := $(SYNTH_DATA)/.pmx-complete
+$(SYNTH_STAMP): $(STAMP) $(wildcard pmx/data/*.py pmx/body/*.py)
+	rm -rf $(SYNTH_DATA)
+	$(PYTHON) -m pmx.data synth --default --out $(SYNTH_DATA) --occlusion 0.3 --camera-drift 0.3
+	@touch $@
+
+train-estimator: $(SYNTH_STAMP)
 	$(PYTHON) -m pmx.estimator train --data $(SYNTH_DATA) --config cpu --epochs 100 --max-minutes 4 \
 		--out runs/estimator_cpu_$$(date +%Y%m%d_%H%M%S)
 
