@@ -112,8 +112,10 @@ def test_fca_against_geometry_labels_when_asked(bundle_and_motion):
     assert roll["qpos"].shape == (roll["body_pos_w"].shape[0], 36)
     np.testing.assert_allclose(roll["qpos"][:, :3], roll["body_pos_w"][:, 0], atol=1e-9)
     # a motion whose labels came from the human side counts for FCA by default
-    human = motion.replace(metadata=dict(motion.metadata, pressure_source="human"))
-    assert CpuEvaluator(bundle, human, EvalSettings(trials=1)).fca_available
+    for src in ("human (mat)", "human (geometry)"):
+        human = motion.replace(metadata=dict(motion.metadata, pressure_source=src))
+        ev = CpuEvaluator(bundle, human, EvalSettings(trials=1))
+        assert ev.fca_available and ev.label_source == src
 
 
 def test_video_of_a_trial_is_written(bundle_and_motion, evaluator, tmp_path):

@@ -71,7 +71,7 @@ def cmd_policy(args) -> int:
             print(f"error: {e}", file=sys.stderr)
             return 2
         print(f"[pmx.eval] {path}: {motion.num_frames} frames; contact labels "
-              f"{'from ' + ev.label_source if ev.fca_available else 'unavailable for FCA (' + ev.label_source + '-derived)'}",
+              f"{'from ' + ev.label_source if ev.fca_available else 'unavailable for FCA (' + ev.label_source + '-derived; --fca-labels any uses them)'}",
               flush=True)
         out = ev.evaluate(progress=not args.quiet, keep_trial=0 if (args.video and i == 0) else None)
         if "rollout" in out:

@@ -44,20 +44,21 @@ class EvalSettings:
     stop_on_fall: bool = True   # False (benchmarks) runs every trial to the end of the motion
     # FCA compares the robot's foot contacts with the reference labels "derived from pressure
     # measurements recorded during human demonstration" (the paper). "human" computes it only for
-    # motions whose labels came from a human source (metadata pressure_source "human", e.g. a
+    # motions whose labels came from the human side (metadata pressure_source "human ...", e.g. a
     # retargeted mat recording) and reports it unavailable otherwise; "any" also accepts labels that
-    # pmx derived from the robot reference's foot geometry (then marked as such in the output).
+    # pmx derived from the robot reference's foot geometry (the output names the label source).
     fca_labels: str = "human"
 
 
-HUMAN_LABEL_SOURCES = ("human", "mat", "file")
+def contact_label_source(motion) -> tuple[str, bool]:
+    """Where the motion's foot-contact labels come from, and whether they are the human's.
 
-
-def contact_label_source(motion) -> str:
-    """Where the motion's foot-contact labels come from: "human" (pressure or labels of the human
-    demonstration) or "geometry" (derived by pmx from the robot reference's foot heights)."""
+    The retargeter writes ``pressure_source`` "human (mat)" (labels from the human's pressure mat,
+    the paper's case) or "human (geometry)" (from the human's own foot heights when no mat was
+    recorded); pmx's motion library writes "geometry" when it derived labels from the robot
+    reference's feet, which FCA must not be judged against by default."""
     src = str(motion.metadata.get("pressure_source", "unknown"))
-    return "human" if src in HUMAN_LABEL_SOURCES else src
+    return src, src.startswith("human") or src in ("mat", "file")
 
 
 def check_bundle(bundle: PolicyBundle, source: str) -> None:
@@ -78,8 +79,8 @@ class CpuEvaluator:
             raise ValueError(f"fca_labels must be 'human' or 'any', got {settings.fca_labels!r}")
         self.bundle = bundle
         self.settings = settings
-        self.label_source = contact_label_source(motion)
-        self.fca_available = self.label_source == "human" or settings.fca_labels == "any"
+        self.label_source, human = contact_label_source(motion)
+        self.fca_available = human or settings.fca_labels == "any"
         cfg = env_config.default()
         if not settings.obs_noise:
             cfg = dataclasses.replace(cfg, noise=dataclasses.replace(cfg.noise, enabled=False))
