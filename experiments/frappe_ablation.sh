@@ -1,20 +1,21 @@
 #!/usr/bin/env bash
 # FRAPPE++ full model vs the w/o-pressure ablation on pmx-synthetic data with occlusion and camera
-# drift; writes experiments/results/frappe_ablation/{table.md,metrics.json}.
+# drift; writes experiments/results/frappe_ablation/{table.md,metrics.json,runs.json}.
 #
-#   experiments/frappe_ablation.sh [DATA_ROOT] [MINUTES_PER_RUN]
+#   experiments/frappe_ablation.sh [DATA_ROOT] [EPOCHS]
 #
 # Data: 4 subjects (1.58-1.86 m) x 9 simple motions x 90 frames at 30 Hz, 30% of frames occluded,
-# camera height drifting 0.3 m per clip; validation and the table = the last subject (unseen body).
-# Budget: both models get MINUTES_PER_RUN of wall clock (the w/o-pressure model is far cheaper per
-# step, so it runs many more epochs), and the w/o-pressure model is also trained for exactly as many
-# epochs as the full model completed (same number of optimisation steps).
+# camera height drifting 0.3 m per clip; image features are the honest stand-in of
+# pmx.data.image_features (noisy 2D detections of visible joints only, occluded crop, CLIFF box).
+# Validation and the table = the last subject (unseen body).
+# Budget: both models train for the same number of EPOCHS (default 40, where both validation curves
+# have flattened; see metrics.jsonl); the wall clock of each run is recorded in runs.json.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
 DATA=${1:-data/synth_ablation}
-MIN=${2:-5}
-OUT=runs/frappe_ablation
+EPOCHS=${2:-40}
+OUT=${OUT:-runs/frappe_ablation}
 RES=experiments/results/frappe_ablation
 mkdir -p "$OUT" "$RES"
 export MUJOCO_GL=${MUJOCO_GL:-egl}
@@ -29,18 +30,20 @@ if [ ! -d "$DATA" ]; then
     echo "subject S0$((i+1)) synthesised"
   done
 fi
+echo "{" > "$OUT/runs.json.tmp"
 for ab in full no_pressure; do
+  t0=$(date +%s)
   $PY -m pmx.estimator train --data "$DATA" --out "$OUT/$ab" --config cpu --ablation "$ab" \
-      --epochs 200 --max-minutes "$MIN" --seed 0
+      --epochs "$EPOCHS" --seed 0
+  t1=$(date +%s)
   $PY -m pmx.estimator infer --ckpt "$OUT/$ab" --seq "$DATA/20260101/S04" --out "$OUT/$ab/pred/20260101/S04"
+  sep=$([ "$ab" = full ] && echo "," || echo "")
+  echo " \"$ab\": {\"epochs\": $EPOCHS, \"train_wall_s\": $((t1 - t0))}$sep" >> "$OUT/runs.json.tmp"
 done
-EPOCHS=$(ls "$OUT/full/checkpoints" | sort -n | tail -1)
-$PY -m pmx.estimator train --data "$DATA" --out "$OUT/no_pressure_same_steps" --config cpu --ablation no_pressure \
-    --epochs "$EPOCHS" --seed 0
-$PY -m pmx.estimator infer --ckpt "$OUT/no_pressure_same_steps" --seq "$DATA/20260101/S04" \
-    --out "$OUT/no_pressure_same_steps/pred/20260101/S04"
-$PY -m pmx.eval.mocap mocap \
-    --pred "$OUT/full/pred" --label "Full Model ($EPOCHS epochs, ${MIN} min)" \
-    --pred "$OUT/no_pressure_same_steps/pred" --label "w/o Pressure ($EPOCHS epochs)" \
-    --pred "$OUT/no_pressure/pred" --label "w/o Pressure (${MIN} min)" \
+echo "}" >> "$OUT/runs.json.tmp"
+mv "$OUT/runs.json.tmp" "$RES/runs.json"
+cat "$RES/runs.json"
+$PY -m pmx.eval mocap \
+    --pred "$OUT/full/pred" --label "Full Model ($EPOCHS epochs)" \
+    --pred "$OUT/no_pressure/pred" --label "w/o Pressure ($EPOCHS epochs)" \
     --gt "$DATA" --table all --json "$RES/metrics.json" | tee "$RES/table.md"

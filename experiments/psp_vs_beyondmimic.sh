@@ -4,7 +4,8 @@
 #   experiments/psp_vs_beyondmimic.sh MOTION [ITERATIONS] [NUM_ENVS] [OUT_DIR]
 # e.g. experiments/psp_vs_beyondmimic.sh clip.npz 2000 4096 runs/clip   (GPU-sized)
 #      experiments/psp_vs_beyondmimic.sh clip.npz 20 64 runs/clip_cpu   (CPU smoke run)
-# Re-running continues both trainings from their checkpoints.
+# Re-running continues both trainings from their checkpoints. Results: RUN/eval/<label>.json and
+# $OUT_DIR/table.txt (REFERENCE_LABEL names the reference source in the table).
 set -euo pipefail
 motion=${1:?motion file (.npz, or .csv with INPUT_FPS set)}
 iters=${2:-2000}; envs=${3:-4096}; out=${4:-runs/$(basename "${motion%.*}")}
@@ -18,5 +19,6 @@ for policy in beyondmimic psp; do
 done
 for policy in beyondmimic psp; do
   JAX_PLATFORMS=cpu "$py" -m pmx.eval policy --run "$out/$policy" --motion "$motion" "${input[@]}" \
-    --trials 20 --seed 0 --json "$out/$policy/eval.json"
+    --trials 20 --seed 0 --reference-label "${REFERENCE_LABEL:-$(basename "${motion%.*}")}" --quiet
 done
+"$py" -m pmx.eval table --runs "$out/beyondmimic" "$out/psp" | tee "$out/table.txt"
