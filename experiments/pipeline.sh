@@ -5,11 +5,12 @@
 # with two references for each motion (the synthetic ground truth, "Optical MoCap"'s stand-in, and the
 # FRAPPE++ estimate) and two control policies (BeyondMimic, PSP).
 #   experiments/pipeline.sh [OUT_DIR] [MOTION] [ITERATIONS] [NUM_ENVS] [ESTIMATOR_MINUTES]
-# e.g. experiments/pipeline.sh runs/pipeline_cpu walk_in_place 20 64 4        (CPU smoke run, ~30 min)
-#      experiments/pipeline.sh runs/pipeline walk_in_place 2000 4096 30       (GPU-sized)
+# MOTION is a motion of the held-out (validation) subject, or "auto" for its first one.
+# e.g. experiments/pipeline.sh runs/pipeline_cpu auto 20 64 4              (CPU smoke run, ~30 min)
+#      experiments/pipeline.sh runs/pipeline step_forward 2000 4096 30     (GPU-sized)
 # Every step is skipped when its output exists, so a re-run continues where it stopped.
 set -euo pipefail
-out=${1:-runs/pipeline_cpu}; motion=${2:-walk_in_place}; iters=${3:-20}; envs=${4:-64}; est_min=${5:-4}
+out=${1:-runs/pipeline_cpu}; motion=${2:-auto}; iters=${3:-20}; envs=${4:-64}; est_min=${5:-4}
 py=${PYTHON:-python}
 step() { echo; echo "== $*"; }
 mkdir -p "$out"
@@ -29,12 +30,14 @@ import json, sys
 from pathlib import Path
 out, motion = Path(sys.argv[1]), sys.argv[2]
 val = json.loads((out / "estimator" / "split.json").read_text())["val"]
-hits = [s for s in val if s.endswith("/" + motion)]
+hits = val[:1] if motion == "auto" else [s for s in val if s.endswith("/" + motion)]
 if not hits:
-    sys.exit(f"error: no validation sequence of motion {motion!r} in {out}/estimator/split.json")
+    sys.exit(f"error: no validation sequence of motion {motion!r} in {out}/estimator/split.json "
+             f"(held-out sequences: {val})")
 print(out / "data" / hits[0])
 PY
 )
+motion=$(basename "$seq")
 step "3. FRAPPE++ inference on the held-out $seq"
 mkdir -p "$out/human" "$out/motions"
 [ -f "$out/human/frappe_$motion.npz" ] || "$py" -m pmx.estimator infer --ckpt "$out/estimator" --seq "$seq" \
