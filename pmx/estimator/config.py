@@ -68,6 +68,11 @@ class ModelConfig:
         return self.ablation != "no_pressure"
 
     @property
+    def uses_spe(self) -> bool:
+        """The pressure branch is the Sparse Pressure Encoder (fed precomputed point sets in training)."""
+        return self.ablation in ("full", "no_tcam")
+
+    @property
     def context_frames(self) -> int:
         """Frames of one model input: the window and its N neighbours on each side."""
         return (2 * self.neighbours + 1) * self.window

@@ -16,6 +16,14 @@ relative to the training mean/std (m).
 
 Inputs kept compactly: pressure as 8-bit counts (``round(p * 255)``, exactly MotionPRO's storage),
 converted to [0, 1] floats per batch.
+
+SPE input: for the ablations whose pressure branch is the Sparse Pressure Encoder (``full``,
+``no_tcam``) a batch carries each frame's Hilbert-ordered point set ``{"points" (B, C, K, 3),
+"mask" (B, C, K)}`` instead of the dense maps. The points are selected once per sequence
+(``sequence_points``, numpy, bit-identical to SPE's in-graph selection) and cached on the
+``SequenceArrays`` for the model's (max_points, threshold, Hilbert order, mat) -- so a batch is
+about 25x smaller and the train step does no sorting. The convolutional pressure encoders
+(``no_spe``, ``frappe_baseline``) get the dense maps (B, C, rows, cols).
 """
 
 from __future__ import annotations
@@ -56,6 +64,7 @@ class SequenceArrays:
     joints: np.ndarray | None = None
     contact: np.ndarray | None = None
     folder: str = ""
+    _points: tuple | None = dataclasses.field(default=None, repr=False, compare=False)
 
     @property
     def num_frames(self) -> int:
@@ -76,6 +85,19 @@ class SequenceArrays:
         if T == 0:
             raise DatasetError(f"{where}: empty sequence")
         return self
+
+
+def sequence_points(seq: SequenceArrays, m: ModelConfig) -> dict:
+    """SPE's point set of every frame of ``seq`` (``spe.points_of_maps``): ``{"points" (T, K, 3),
+    "mask" (T, K)}``, computed once and cached on the sequence for ``m``'s selection settings."""
+    from pmx.estimator.spe import points_of_maps
+
+    key = (m.max_points, m.pressure_threshold, m.hilbert_order, m.mat_rows, m.mat_cols)
+    if seq._points is None or seq._points[0] != key:
+        if seq.pressure is None:
+            raise DatasetError(f"{seq.folder or seq.name}: no pressure maps, ablation {m.ablation!r} needs them")
+        seq._points = (key, points_of_maps(seq.pressure.astype(np.float32) / 255.0, m))
+    return seq._points[1]
 
 
 def to_counts(pressure) -> np.ndarray:
@@ -297,8 +319,9 @@ def normalise_image(image, stats, m: ModelConfig):
 
 def make_batch(seqs: list[SequenceArrays], win: Windows, stats: dict, m: ModelConfig,
                with_targets: bool = True) -> dict:
-    """Numpy batch of windows ``win``: inputs ``image`` (B, C, ...), ``pressure`` (B, C, rows, cols)
-    float32 in [0, 1] (absent without pressure), ``valid`` (B, C); targets over the middle window
+    """Numpy batch of windows ``win``: inputs ``image`` (B, C, ...), ``pressure`` -- SPE's point sets
+    ``{"points" (B, C, K, 3), "mask" (B, C, K)}`` when ``m.uses_spe``, else maps (B, C, rows, cols)
+    float32 in [0, 1] (absent without pressure) --, ``valid`` (B, C); targets over the middle window
     (B, L, ...) and ``frame_valid`` (B, L) float32."""
     L, N = m.window, m.neighbours
     lengths = np.array([seqs[i].num_frames for i in win.seq])
@@ -306,7 +329,11 @@ def make_batch(seqs: list[SequenceArrays], win: Windows, stats: dict, m: ModelCo
     mid = slice(N * L, (N + 1) * L)
     image = np.stack([seqs[s].image[i] for s, i in zip(win.seq, idx)])
     batch = {"image": normalise_image(image, stats, m), "valid": valid}
-    if m.uses_pressure:
+    if m.uses_spe:
+        pts = [sequence_points(seqs[s], m) for s in win.seq]
+        batch["pressure"] = {"points": np.stack([p["points"][i] for p, i in zip(pts, idx)]),
+                             "mask": np.stack([p["mask"][i] for p, i in zip(pts, idx)])}
+    elif m.uses_pressure:
         batch["pressure"] = np.stack([seqs[s].pressure[i] for s, i in zip(win.seq, idx)]).astype(np.float32) / 255.0
     batch["frame_valid"] = valid[:, mid].astype(np.float32)
     batch["cam_axis"] = np.stack([seqs[s].cam_axis for s in win.seq]).astype(np.float32)

@@ -55,7 +55,9 @@ class FrappePP(nn.Module):
         return TCAM(cfg.width, cfg.heads, cfg.window, cfg.neighbours)
 
     def encode(self, image, pressure=None):
-        """Per-frame encodings: image (..., D) or (..., H, W, 3); pressure (..., rows, cols) or None.
+        """Per-frame encodings: image (..., D) or (..., H, W, 3); pressure (..., rows, cols) maps, or for
+        SPE the precomputed point set ``{"points": (..., K, 3), "mask": (..., K)}`` (what training
+        batches carry, ``pmx.estimator.data``), or None.
         Returns (f_rgb, f_p) of shape (..., W) (f_p None without pressure)."""
         f_rgb = self.image_encoder(image)
         f_p = None
