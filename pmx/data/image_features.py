@@ -9,15 +9,27 @@ as it would on real data. Layout of one frame's vector (D = ``dim``, default 204
                   person crop: the box (centre kept, enlarged to the 4:3 height:width aspect of a
                   256x192 crop, times 1.1) resampled bilinearly to 32 x 24 pixels (zero outside the
                   image), RGB in [0, 1] normalised with ImageNet's mean and std, flattened (n = 2304);
-``[D - 75, D - 3)`` the 24 2D keypoints relative to the crop: ``(u - cx) / h``, ``(v - cy) / h``
-                  (crop centre (cx, cy), crop height h), then the 24 visibility flags;
+                  the frames already carry the occluders, so an occluded body part is not in the crop;
+``[D - 75, D - 3)`` a 2D keypoint *detection* relative to the crop: for each of the 24 joints
+                  ``(u - cx) / h``, ``(v - cy) / h`` (crop centre (cx, cy), crop height h) plus
+                  Gaussian detector noise of ``keypoint_noise`` crop heights (default 0.025, about
+                  6 px on a 256-px crop), for *visible* joints only -- an occluded joint, one outside
+                  the image or behind the camera gets (0, 0) --, then the 24 visibility flags;
 ``[D - 3, D)``    CLIFF's box information ``[(cx - W/2) / f, (cy - H/2) / f, h / f]`` (f = fx).
 
-Same frames, boxes, keypoints, ``dim`` and ``seed`` give bit-identical features on any machine.
+What the features deliberately do *not* contain: no world-frame quantity (no 3D joints, no camera
+pose, no translation, no depth of a joint); nothing about a joint hidden by an occluder. What a
+monocular image gives is there and only that: the silhouette in the crop, noisy 2D joints of what
+is visible, and the box (whose size and offset are CLIFF's only cue for distance and position).
+A real CLIFF feature of an occluded frame is similarly blind to the hidden parts.
+
+Same frames, boxes, keypoints, ``dim``, ``seed`` and ``keypoint_noise`` give bit-identical features on
+any machine: the noise generator is seeded by ``seed`` and a SHA-256 digest of the keypoints.
 """
 
 from __future__ import annotations
 
+import hashlib
 from functools import lru_cache
 
 import numpy as np
@@ -29,6 +41,7 @@ IMAGENET_MEAN = np.array([0.485, 0.456, 0.406])
 IMAGENET_STD = np.array([0.229, 0.224, 0.225])
 NUM_KEYPOINT_FEATURES = 24 * 3
 NUM_BOX_FEATURES = 3
+KEYPOINT_NOISE = 0.025              # detector noise, in crop heights
 
 
 def crop_boxes(boxes) -> np.ndarray:
@@ -76,7 +89,27 @@ def projection_matrix(n_in: int, n_out: int, seed: int) -> np.ndarray:
     return rng.standard_normal((n_in, n_out), dtype=np.float32) / np.float32(np.sqrt(n_in))
 
 
-def image_features(frames, boxes, keypoints2d, K, dim: int = FEATURE_DIM, seed: int = 0) -> np.ndarray:
+def keypoint_detection(keypoints2d, crops, noise: float = KEYPOINT_NOISE, seed: int = 0) -> np.ndarray:
+    """(T, 72) the keypoint block: crop-relative (u, v) of visible joints with detector noise
+    (``noise`` crop heights, N(0, noise^2) per coordinate), zeros for hidden joints, then the flags.
+
+    ``keypoints2d`` (T, 24, 3) [u, v, visible] pixels; ``crops`` (T, 3) from ``crop_boxes``."""
+    kp = np.asarray(keypoints2d, dtype=np.float64)
+    c = np.asarray(crops, dtype=np.float64)
+    if not noise >= 0.0:
+        raise ValueError(f"keypoint noise must be >= 0 crop heights, got {noise}")
+    vis = kp[..., 2] > 0.5
+    rel = (kp[..., :2] - c[:, None, :2]) / c[:, None, 2:3]
+    if noise > 0.0:
+        digest = int.from_bytes(hashlib.sha256(np.ascontiguousarray(kp).tobytes()).digest()[:8], "little")
+        rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(seed), digest])))
+        rel = rel + noise * rng.standard_normal(rel.shape)
+    rel = np.where(vis[..., None], rel, 0.0)
+    return np.concatenate([rel.reshape(len(kp), -1), vis.astype(np.float64)], axis=-1)
+
+
+def image_features(frames, boxes, keypoints2d, K, dim: int = FEATURE_DIM, seed: int = 0,
+                   keypoint_noise: float = KEYPOINT_NOISE) -> np.ndarray:
     """(T, dim) float32 features of frames (T, H, W, 3) uint8 with person boxes (T, >=5), 2D keypoints
     (T, 24, 3) [u, v, visible] and camera intrinsics K (3, 3); see the module docstring."""
     f = np.asarray(frames)
@@ -95,8 +128,9 @@ def image_features(frames, boxes, keypoints2d, K, dim: int = FEATURE_DIM, seed: 
     flat = crops.reshape(T, -1).astype(np.float32)
     img = flat @ projection_matrix(flat.shape[1], n_img, int(seed))
     c = crop_boxes(b)
-    rel = (kp[..., :2] - c[:, None, :2]) / c[:, None, 2:3]
-    kfeat = np.concatenate([rel.reshape(T, -1), kp[..., 2]], axis=-1)
+    if not np.all(np.isfinite(kp[..., 2])):
+        raise ValueError("keypoint visibility flags contain NaN")
+    kfeat = keypoint_detection(kp, c, keypoint_noise, seed)
     fx = float(np.asarray(K)[0, 0])
     bfeat = np.stack([(c[:, 0] - 0.5 * W) / fx, (c[:, 1] - 0.5 * H) / fx, c[:, 2] / fx], axis=-1)
     return np.concatenate([img, kfeat.astype(np.float32), bfeat.astype(np.float32)], axis=-1)
