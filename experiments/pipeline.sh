@@ -20,7 +20,9 @@ step "1. synthetic MotionPRO-style data (occlusion 0.3, camera drift 0.3 m) -> $
   "$py" -m pmx.data synth --default --out "$out/data" --occlusion 0.3 --camera-drift 0.3 && touch "$out/data/.pmx-complete"; }
 
 step "2. FRAPPE++ training (CPU preset, ${est_min} min budget) -> $out/estimator"
-resume=(); [ -f "$out/estimator/config.json" ] && resume=(--resume)
+resume=()
+if compgen -G "$out/estimator/checkpoints/*" > /dev/null; then resume=(--resume)
+else rm -rf "$out/estimator"; fi   # a run stopped before its first checkpoint starts again
 "$py" -m pmx.estimator train --data "$out/data" --out "$out/estimator" --config cpu --epochs 1000 \
   --max-minutes "$est_min" "${resume[@]}"
 
