@@ -13,7 +13,9 @@ py=${PYTHON:-python}
 input=(); [ -n "${INPUT_FPS:-}" ] && input=(--input-fps "$INPUT_FPS")
 for policy in beyondmimic psp; do
   run="$out/$policy"
-  resume=(); [ -f "$run/config.json" ] && resume=(--resume)
+  resume=()
+  if compgen -G "$run/checkpoints/*" > /dev/null; then resume=(--resume)
+  else rm -rf "$run"; fi   # a run stopped before its first checkpoint starts again
   "$py" -m pmx.train_policy --motion "$motion" "${input[@]}" --policy "$policy" --num-envs "$envs" \
     --iterations "$iters" --out "$run" "${resume[@]}"
 done
