@@ -8,13 +8,14 @@
 # camera height drifting 0.3 m per clip; image features are the honest stand-in of
 # pmx.data.image_features (noisy 2D detections of visible joints only, occluded crop, CLIFF box).
 # Validation and the table = the last subject (unseen body).
-# Budget: both models train for the same number of EPOCHS (default 40, where both validation curves
-# have flattened; see metrics.jsonl); the wall clock of each run is recorded in runs.json.
+# Budget: both models train for the same number of EPOCHS (default 28: by then the plateau rule had
+# halved the full model's learning rate four times; see metrics.jsonl); the wall clock of each run is
+# recorded in runs.json.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
 DATA=${1:-data/synth_ablation}
-EPOCHS=${2:-40}
+EPOCHS=${2:-28}
 OUT=${OUT:-runs/frappe_ablation}
 RES=experiments/results/frappe_ablation
 mkdir -p "$OUT" "$RES"
