@@ -1,6 +1,8 @@
-"""FRAPPE++ inference throughput (frames/s) of the encode-once predictor, compile time excluded.
+"""FRAPPE++ inference throughput (frames/s) of the encode-once predictor, compile time excluded;
+and, with ``--train-step``, the time of one training step (batch assembly + jitted step, ms).
 
     python -m bench.estimator_speed [--preset cpu paper] [--ablation full] [--frames 600] [--repeats 3]
+    python -m bench.estimator_speed --train-step --preset cpu --ablation full no_pressure [--batch-size 16]
 
 Inputs are synthetic but shaped like MotionPRO: 2048-d image features and 160 x 120 mats with two
 footprints (~200 active cells). Weights are random (speed does not depend on them). Reports the
@@ -57,10 +59,52 @@ def measure(preset: str, ablation: str, frames: int, repeats: int, decode_batch:
             "first_call_s": first, "best_s": best, "fps": frames / best}
 
 
+def measure_train_step(preset: str, ablation: str, repeats: int, batch_size: int | None = None) -> dict:
+    """Median wall time of ``repeats`` training steps (batch assembly from the sequence + jitted step,
+    compile excluded) on a 200-frame synthetic sequence with random targets."""
+    from pmx.estimator.train import make_train_step
+
+    cfg = get_config(preset, ablation)
+    B = batch_size or cfg.optim.batch_size
+    T = 200
+    rng = np.random.default_rng(0)
+    seq = synthetic_sequence(cfg, T)
+    seq.rotmats = np.tile(np.eye(3, dtype=np.float32), (T, 24, 1, 1))
+    seq.betas = np.zeros((T, 10), np.float32)
+    seq.height = np.full(T, 1.7, np.float32)
+    seq.transl = rng.normal(size=(T, 3)).astype(np.float32)
+    seq.joints = rng.normal(size=(T, 24, 3)).astype(np.float32)
+    seq.contact = np.zeros((T, 24), bool)
+    stats = D.compute_stats([seq])
+    jstats = {k: jax.numpy.asarray(v) for k, v in stats.items()}
+    win = D.make_windows([T], cfg.model.window, cfg.data.stride)
+    take = np.arange(B) % len(win)
+    _, state = create_train_state(cfg)
+    step = make_train_step(cfg)
+    t0 = time.perf_counter()
+    batch = D.make_batch([seq], win.take(take), stats, cfg.model)      # includes the one-off point selection
+    state, m = step(state, batch, jstats)
+    jax.block_until_ready(m["loss"])
+    compile_s = time.perf_counter() - t0
+    times, batch_times = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        batch = D.make_batch([seq], win.take(take), stats, cfg.model)
+        t1 = time.perf_counter()
+        state, m = step(state, batch, jstats)
+        jax.block_until_ready(m["loss"])
+        times.append(time.perf_counter() - t0)
+        batch_times.append(t1 - t0)
+    return {"batch": B, "compile_s": compile_s, "batch_ms": 1e3 * float(np.median(batch_times)),
+            "step_ms": 1e3 * float(np.median(times))}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--preset", nargs="+", default=["cpu", "paper"])
-    ap.add_argument("--ablation", default="full")
+    ap.add_argument("--ablation", nargs="+", default=["full"])
+    ap.add_argument("--train-step", action="store_true", help="time training steps instead of inference")
+    ap.add_argument("--batch-size", type=int, help="train-step batch (default: the preset's)")
     ap.add_argument("--frames", type=int, default=600)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--decode-batch", type=int, default=8)
@@ -69,11 +113,20 @@ def main(argv=None) -> int:
     dev = jax.devices()[0]
     print(f"device: {dev.platform} {getattr(dev, 'device_kind', '')}; host {platform.processor() or platform.machine()}, "
           f"jax {jax.__version__}")
+    if args.train_step:
+        print(f"{'preset':8s} {'ablation':12s} {'batch':>5s} {'compile s':>10s} {'batch ms':>9s} {'step ms':>8s}")
+        for preset in args.preset:
+            for ab in args.ablation:
+                r = measure_train_step(preset, ab, max(args.repeats, 3), args.batch_size)
+                print(f"{preset:8s} {ab:12s} {r['batch']:5d} {r['compile_s']:10.1f} {r['batch_ms']:9.1f} "
+                      f"{r['step_ms']:8.0f}", flush=True)
+        return 0
     print(f"{'preset':8s} {'ablation':12s} {'params':>11s} {'frames':>7s} {'first call s':>13s} {'frames/s':>9s}")
     for preset in args.preset:
-        r = measure(preset, args.ablation, args.frames, args.repeats, args.decode_batch, args.encode_chunk)
-        print(f"{r['preset']:8s} {r['ablation']:12s} {r['params']:11,d} {r['frames']:7d} {r['first_call_s']:13.1f} "
-              f"{r['fps']:9.1f}", flush=True)
+        for ab in args.ablation:
+            r = measure(preset, ab, args.frames, args.repeats, args.decode_batch, args.encode_chunk)
+            print(f"{r['preset']:8s} {r['ablation']:12s} {r['params']:11,d} {r['frames']:7d} {r['first_call_s']:13.1f} "
+                  f"{r['fps']:9.1f}", flush=True)
     return 0
 
 

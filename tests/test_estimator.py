@@ -18,7 +18,7 @@ from pmx.estimator.config import ABLATIONS, Config, tiny_config, with_ablation
 from pmx.estimator.losses import loss_terms, total_loss
 from pmx.estimator.model import FrappePP
 from pmx.estimator.regressor import NUM_BETAS, decode
-from pmx.estimator.spe import SparsePressureEncoder, select_points
+from pmx.estimator.spe import CurveConv, SparsePressureEncoder, points_of_maps, select_points, select_points_numpy
 from pmx.estimator.tcam import pool_neighbours
 
 CFG = tiny_config()
@@ -105,21 +105,104 @@ def test_spe_masking_padding_and_empty_map():
     p[1, 20:22, 3:5] = rng.uniform(0.3, 1.0, (2, 2))
     # frame 2 stays empty
     params = spe.init(jax.random.PRNGKey(0), jnp.asarray(p))
-    out = spe.apply(params, jnp.asarray(p))
+    apply = jax.jit(spe.apply)                                        # one compilation for the (3, rows, cols) maps
+    out = apply(params, jnp.asarray(p))
     assert out.shape == (3, M.width) and bool(jnp.all(jnp.isfinite(out)))
     # inactive cells (below the threshold) may hold anything: same result
     noisy = p + rng.uniform(0, 0.9 * M.pressure_threshold, p.shape).astype(np.float32) * (p == 0)
-    np.testing.assert_allclose(spe.apply(params, jnp.asarray(noisy)), out, atol=1e-5)
+    np.testing.assert_allclose(apply(params, jnp.asarray(noisy)), out, atol=1e-5)
     # a larger point budget only adds masked padding: same result with the same parameters
     spe_big = SparsePressureEncoder(dataclasses.replace(M, max_points=4 * M.max_points))
     np.testing.assert_allclose(spe_big.apply(params, jnp.asarray(p)), out, atol=1e-5)
     # empty maps take the learned empty token: identical for every empty frame, differs from a real map
-    empty2 = spe.apply(params, jnp.asarray(noisy[2:3] * 0 + 0.5 * M.pressure_threshold))
-    np.testing.assert_allclose(empty2[0], out[2], atol=1e-6)
+    empty = np.broadcast_to(0.5 * M.pressure_threshold, p.shape).astype(np.float32)
+    np.testing.assert_allclose(apply(params, jnp.asarray(empty)), np.broadcast_to(out[2], out.shape), atol=1e-6)
     assert float(jnp.abs(out[2] - out[0]).max()) > 1e-3
-    g = jax.grad(lambda pr: jnp.sum(spe.apply(pr, jnp.asarray(p[2:3]))))(params)
+    g = jax.jit(jax.grad(lambda pr: jnp.sum(spe.apply(pr, jnp.asarray(p))[2])))(params)
     assert float(jnp.abs(g["params"]["empty_token"]).sum()) > 0
     assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree_util.tree_leaves(g))
+
+
+def test_pipeline_points_equal_in_graph_selection():
+    """The data pipeline's numpy selection gives bit-identical SPE inputs to the in-graph one, also
+    with ties (8-bit counts) and more active cells than the budget; the SPE output is the same."""
+    rank = hilbert.mat_rank(M.mat_rows, M.mat_cols, M.hilbert_order)
+    rng = np.random.default_rng(5)
+    counts = (rng.integers(0, 8, (6, M.mat_rows, M.mat_cols)) * (rng.random((6, M.mat_rows, M.mat_cols)) < 0.3))
+    counts[2] = 0                                                     # an empty frame
+    counts[3, :4, :6] = 200                                           # 24 tied cells > 16 points
+    p = counts.astype(np.uint8).astype(np.float32) / 255.0
+    assert int((p[0] > M.pressure_threshold).sum()) > M.max_points
+    pj, mj, cj = select_points(jnp.asarray(p), rank, M.max_points, M.pressure_threshold)
+    pn, mn, cn = select_points_numpy(p, rank, M.max_points, M.pressure_threshold, chunk=4)
+    np.testing.assert_array_equal(np.asarray(mj), mn)
+    np.testing.assert_array_equal(np.asarray(pj), pn)
+    np.testing.assert_array_equal(np.asarray(cj)[mn], cn[mn])
+    assert not mn[2].any() and mn[3].all()
+    spe = SparsePressureEncoder(M)
+    params = spe.init(jax.random.PRNGKey(0), jnp.asarray(p))
+    pts = points_of_maps(p.reshape(2, 3, M.mat_rows, M.mat_cols), M)
+    assert pts["points"].shape == (2, 3, M.max_points, 3)
+    np.testing.assert_allclose(spe.apply(params, pts).reshape(6, -1), spe.apply(params, jnp.asarray(p)), atol=1e-6)
+    with pytest.raises(ValueError, match="max_points"):
+        spe.apply(params, {"points": pts["points"][..., :5, :], "mask": pts["mask"][..., :5]})
+
+
+def test_curve_conv_is_the_depthwise_convolution():
+    import flax.linen as nn
+
+    x = jnp.asarray(np.random.default_rng(2).normal(size=(3, 7, 8)).astype(np.float32))
+    ref = nn.Conv(8, (3,), padding="SAME", feature_group_count=8)
+    params = jax.tree_util.tree_map(lambda a: a + 0.3, ref.init(jax.random.PRNGKey(1), x))
+    np.testing.assert_allclose(CurveConv(8).apply(params, x), ref.apply(params, x), atol=1e-6)
+
+
+def test_batches_carry_points_for_spe_and_maps_for_conv(seqs):
+    stats = D.compute_stats(seqs)
+    win = D.make_windows([s.num_frames for s in seqs], M.window, M.window).take(np.arange(3))
+    b = D.make_batch(seqs, win, stats, M)
+    assert set(b["pressure"]) == {"points", "mask"}
+    assert b["pressure"]["points"].shape == (3, M.context_frames, M.max_points, 3)
+    idx, _ = D.context_indices(win.start, np.array([seqs[i].num_frames for i in win.seq]), M.window, M.neighbours)
+    ref = points_of_maps(seqs[0].pressure[idx[1]].astype(np.float32) / 255.0, M)
+    np.testing.assert_array_equal(b["pressure"]["points"][1], ref["points"])
+    conv = with_ablation(CFG, "no_spe").model
+    assert D.make_batch(seqs, win, stats, conv)["pressure"].shape == (3, M.context_frames, M.mat_rows, M.mat_cols)
+    assert "pressure" not in D.make_batch(seqs, win, stats, with_ablation(CFG, "no_pressure").model)
+
+
+# --------------------------------------------------------------------------------------------- image features
+
+
+def test_image_features_hide_occluded_joints_and_are_deterministic():
+    from pmx.data import image_features as imf
+
+    rng = np.random.default_rng(0)
+    T, H, W = 4, 48, 64
+    frames = rng.integers(0, 255, (T, H, W, 3), dtype=np.uint8)
+    boxes = np.tile([0.0, 20, 4, 44, 44], (T, 1))
+    kp = np.concatenate([rng.uniform(20, 44, (T, 24, 2)), np.ones((T, 24, 1))], -1)
+    kp[1, 5:9, 2] = 0                                                 # occluded joints
+    K = np.array([[100.0, 0, 32], [0, 100, 24], [0, 0, 1]])
+    dim = 100
+    f = imf.image_features(frames, boxes, kp, K, dim=dim, seed=0)
+    blk = f[:, dim - 75:dim - 27].reshape(T, 24, 2)
+    np.testing.assert_array_equal(blk[1, 5:9], 0.0)                  # nothing of a hidden joint
+    np.testing.assert_array_equal(f[:, dim - 27:dim - 3], kp[..., 2])
+    c = imf.crop_boxes(boxes)
+    exact = (kp[..., :2] - c[:, None, :2]) / c[:, None, 2:3]
+    clean = imf.image_features(frames, boxes, kp, K, dim=dim, seed=0, keypoint_noise=0.0)
+    moved = kp.copy()
+    moved[1, 5:9, :2] += 7.0                                          # hidden joints move: same features
+    np.testing.assert_array_equal(imf.image_features(frames, boxes, moved, K, dim=dim, seed=0, keypoint_noise=0.0),
+                                  clean)
+    vis = kp[..., 2] > 0
+    np.testing.assert_allclose(clean[:, dim - 75:dim - 27].reshape(T, 24, 2)[vis], exact[vis], atol=1e-6)
+    err = (blk - exact)[vis]
+    assert 0.5 * imf.KEYPOINT_NOISE < err.std() < 1.5 * imf.KEYPOINT_NOISE
+    np.testing.assert_array_equal(imf.image_features(frames, boxes, kp, K, dim=dim, seed=0), f)
+    with pytest.raises(ValueError, match="noise"):
+        imf.image_features(frames, boxes, kp, K, dim=dim, keypoint_noise=-1.0)
 
 
 # --------------------------------------------------------------------------------------------- TCAM

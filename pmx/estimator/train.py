@@ -66,9 +66,17 @@ def example_inputs(cfg: Config, batch_size: int = 1):
     return img, pres, jnp.ones((batch_size, C), bool)
 
 
+@functools.lru_cache(maxsize=16)
+def _jitted_init(m):
+    """One compiled initialiser per model config (eager ``init`` dispatches every op separately)."""
+    model = FrappePP(m)
+    cfg = Config(model=m)
+    return jax.jit(lambda key: model.init(key, *example_inputs(cfg)))
+
+
 def create_train_state(cfg: Config, seed: int = 0) -> tuple[FrappePP, TrainState]:
     model = FrappePP(cfg.model)
-    params = model.init(jax.random.PRNGKey(seed), *example_inputs(cfg))
+    params = _jitted_init(cfg.model)(jax.random.PRNGKey(seed))
     opt = make_optimizer(cfg)
     state = TrainState(step=jnp.zeros((), jnp.int32), epoch=jnp.zeros((), jnp.int32), params=params,
                        opt_state=opt.init(params), lr_scale=jnp.ones((), jnp.float32),
