@@ -31,6 +31,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--format", default="auto", choices=FORMATS, help="input format (default: from the path)")
     p.add_argument("--fps", type=float, default=50.0, help="IK and output frame rate (default 50)")
     p.add_argument("--height", type=float, default=None, help="human height in m (default: the reader's)")
+    p.add_argument("--bvh-rest", default="builtin", choices=("builtin", "scaled", "bvh"),
+                   help="BVH sources: skeleton of the SMPL fit (builtin: pmx's anthropometric one, the "
+                        "default everywhere in pmx; scaled: its directions with the clip's bone lengths, "
+                        "closer to the mocap joints; bvh: the clip's own rest pose)")
     p.add_argument("--start", type=float, default=0.0, help="first second of the clip to use")
     p.add_argument("--duration", type=float, default=None, help="seconds to use (default: to the end)")
     p.add_argument("--scale-mode", default="auto", choices=("auto", "gmr"),
@@ -90,7 +94,7 @@ def main(argv=None) -> int:
         return 2
     t0 = time.perf_counter()
     try:
-        human = load_human(src, format=args.format, height=args.height)
+        human = load_human(src, format=args.format, height=args.height, bvh_rest=args.bvh_rest)
         human = slice_human(human, args.start, args.duration)
         cfg = RetargetConfig(fps=args.fps, scale_mode=args.scale_mode, velocity_limit=args.velocity_limit,
                              smooth_window_s=args.smooth).validate()
