@@ -54,7 +54,6 @@ def test_iteration_changes_parameters_and_logs_finite_metrics(history):
     assert float(states[1].learning_rate) == float(states[0].learning_rate)
     assert not _leaves_equal(states[0].normalizer, states[1].normalizer)
     assert float(metrics[0]["ppo/update_applied"]) == 0.0 and float(metrics[1]["ppo/update_applied"]) == 1.0
-    assert float(metrics[0]["ppo/learning_rate"]) == float(states[0].learning_rate)   # the kept one is logged
     p1, p2 = states[1].params, states[2].params
     diffs = [float(jnp.max(jnp.abs(a - b))) for a, b in zip(jax.tree_util.tree_leaves(p1), jax.tree_util.tree_leaves(p2))]
     assert max(diffs) > 0

@@ -40,10 +40,8 @@ class RunLogger:
         print(f"[it {iteration:5d}] steps {env_steps:>11,}  {row['env_steps_per_s']:>9,.0f} st/s  "
               f"ret {row.get('episode/return', float('nan')):7.3f}  len {row.get('episode/length', float('nan')):6.1f}  "
               f"stage {int(row.get('curriculum/stage', 1))}  |o_R-o_ref| {row.get('pressure/abs_error', float('nan')):.3f}  "
-              + (f"warm-up (normaliser only; the update is discarded) lr {row.get('ppo/learning_rate', float('nan')):.1e}"
-                 if row.get("ppo/update_applied", 1.0) == 0.0 else
-                 f"kl {row.get('ppo/approx_kl', float('nan')):.4f} lr {row.get('ppo/learning_rate', float('nan')):.1e}")
-              + f"{'  ' + stage_msg if stage_msg else ''}\n    {terms}", flush=True)
+              f"kl {row.get('ppo/approx_kl', float('nan')):.4f} lr {row.get('ppo/learning_rate', float('nan')):.1e}"
+              f"{'  ' + stage_msg if stage_msg else ''}\n    {terms}", flush=True)
         return row
 
     def close(self):

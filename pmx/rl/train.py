@@ -191,8 +191,7 @@ class Trainer:
             learn = ts.iteration >= self.cfg.normalizer_warmup_iterations
             keep = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(learn, a, b), new, old)  # noqa: E731
             params, opt_state, lr = keep(params, ts.params), keep(opt_state, ts.opt_state), keep(lr, ts.learning_rate)
-            sgd_metrics = dict(sgd_metrics, update_applied=learn.astype(jnp.float32),
-                               learning_rate=jnp.where(learn, sgd_metrics["learning_rate"], ts.learning_rate))
+            sgd_metrics = dict(sgd_metrics, update_applied=learn.astype(jnp.float32))
         normalizer = running_statistics.update(ts.normalizer, data.observation, std_min_value=NORMALIZER_STD_MIN) \
             if self.cfg.normalize_observations else ts.normalizer
 
