@@ -49,13 +49,8 @@ def _leaves_equal(a, b):
 
 def test_iteration_changes_parameters_and_logs_finite_metrics(history):
     states, metrics = history
-    # iteration 1 only warms up the observation normaliser: parameters and learning rate are kept
-    assert _leaves_equal(states[0].params, states[1].params)
-    assert float(states[1].learning_rate) == float(states[0].learning_rate)
-    assert not _leaves_equal(states[0].normalizer, states[1].normalizer)
-    assert float(metrics[0]["ppo/update_applied"]) == 0.0 and float(metrics[1]["ppo/update_applied"]) == 1.0
-    p1, p2 = states[1].params, states[2].params
-    diffs = [float(jnp.max(jnp.abs(a - b))) for a, b in zip(jax.tree_util.tree_leaves(p1), jax.tree_util.tree_leaves(p2))]
+    p0, p1 = states[0].params, states[1].params
+    diffs = [float(jnp.max(jnp.abs(a - b))) for a, b in zip(jax.tree_util.tree_leaves(p0), jax.tree_util.tree_leaves(p1))]
     assert max(diffs) > 0
     for m in metrics:
         for k, v in m.items():

@@ -23,11 +23,6 @@ class PPOConfig:
     max_grad_norm: float = 1.0
     normalize_advantage: bool = True
     normalize_observations: bool = True
-    # Iterations at the start that only collect observation statistics (the policy update is computed
-    # and discarded). Without it the first update trains on raw observations (|obs| up to ~40 here)
-    # and its KL of ~20 makes the adaptive schedule cut the learning rate 30-fold in two iterations;
-    # rsl_rl's empirical normalisation and Brax's pre-update normaliser step avoid that the same way.
-    normalizer_warmup_iterations: int = 1
     policy_hidden: tuple = (512, 256, 128)
     value_hidden: tuple = (512, 256, 128)
     activation: str = "elu"

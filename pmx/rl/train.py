@@ -187,11 +187,6 @@ class Trainer:
         # PPO epochs with the normaliser the rollout acted with (so the log-prob ratios and the KL
         # compare like with like), then fold this rollout's observations into the statistics.
         params, opt_state, lr, sgd_metrics = self._sgd(ts, data, k_sgd)
-        if self.cfg.normalize_observations and self.cfg.normalizer_warmup_iterations > 0:
-            learn = ts.iteration >= self.cfg.normalizer_warmup_iterations
-            keep = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(learn, a, b), new, old)  # noqa: E731
-            params, opt_state, lr = keep(params, ts.params), keep(opt_state, ts.opt_state), keep(lr, ts.learning_rate)
-            sgd_metrics = dict(sgd_metrics, update_applied=learn.astype(jnp.float32))
         normalizer = running_statistics.update(ts.normalizer, data.observation, std_min_value=NORMALIZER_STD_MIN) \
             if self.cfg.normalize_observations else ts.normalizer
 
