@@ -140,17 +140,9 @@ def project(points, cam: CameraTrack) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _quat_z_to(d):
-    """Unit quaternions (w x y z) (..., 4) rotating +z onto unit directions d (..., 3).
-
-    Upward bones use the shortest arc z -> d; downward ones the shortest arc -z -> d composed with a
-    half turn about x (z -> -z), so no bone direction is near the arc's singularity."""
-    zero = np.zeros_like(d[..., 0])
-    up = np.stack([1.0 + d[..., 2], -d[..., 1], d[..., 0], zero], axis=-1)
-    from_minus_z = np.stack([1.0 - d[..., 2], d[..., 1], -d[..., 0], zero], axis=-1)
-    half_turn_x = np.broadcast_to(np.array([0.0, 1.0, 0.0, 0.0]), from_minus_z.shape)
-    down = rotations.quat_mul(from_minus_z, half_turn_x)
-    q = np.where(d[..., 2:3] >= 0, up, down)
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    """Unit quaternions (w x y z) (..., 4) rotating +z onto unit directions d (..., 3)."""
+    z = np.broadcast_to(np.array([0.0, 0.0, 1.0]), d.shape)
+    return rotations.mat_to_quat(rotations.rotation_between_vectors(z, d))
 
 
 class BodyPrimitives(NamedTuple):
