@@ -1,7 +1,8 @@
 """``python -m pmx.estimator``: train FRAPPE++ and run it on sequences.
 
     python -m pmx.estimator train --data DIR --out RUN [--config cpu|paper] [--ablation full|no_pressure|
-        no_spe|no_tcam|frappe_baseline] [--epochs E] [--batch-size B] [--lr LR] [--max-minutes M] [--resume]
+        no_spe|no_tcam|frappe_baseline] [--image-input features|crops] [--crop-size H W] [--epochs E]
+        [--batch-size B] [--lr LR] [--max-minutes M] [--resume]
     python -m pmx.estimator infer --ckpt RUN --seq SEQ_DIR --out OUT.npz [--smpl SMPL.pkl]
     python -m pmx.estimator infer --ckpt RUN --seq ROOT --out OUT_DIR      # every sequence under ROOT
 
@@ -26,7 +27,10 @@ def cmd_train(args) -> int:
     if args.ablation not in ABLATIONS:
         print(f"error: unknown ablation {args.ablation!r} ({', '.join(ABLATIONS)})", file=sys.stderr)
         return 2
-    cfg = get_config(args.config, args.ablation)
+    overrides = {"image_input": args.image_input}
+    if args.crop_size:
+        overrides["crop_size"] = tuple(args.crop_size)
+    cfg = get_config(args.config, args.ablation, **overrides)
     o = {}
     if args.batch_size:
         o["batch_size"] = args.batch_size
@@ -87,6 +91,10 @@ def main(argv=None) -> int:
     t.add_argument("--out", required=True)
     t.add_argument("--config", default="cpu", choices=("cpu", "paper", "tiny"))
     t.add_argument("--ablation", default="full")
+    t.add_argument("--image-input", default="features", choices=("features", "crops"),
+                   help="per-frame features (features.npy) or person crops of color/ around bbox.npy's boxes "
+                        "through the built-in CNN")
+    t.add_argument("--crop-size", type=int, nargs=2, metavar=("H", "W"), help="crop size (default: the preset's)")
     t.add_argument("--epochs", type=int)
     t.add_argument("--batch-size", type=int)
     t.add_argument("--lr", type=float)

@@ -26,8 +26,9 @@ class ModelConfig:
     """Network sizes and switches.
 
     ``image_input``: "features" (precomputed per-frame vectors of ``feature_dim``, e.g. MotionPRO's
-    2048-d CLIFF/HRNet features) or "crops" (raw RGB crops (H, W, 3) in [0, 1] of ``crop_size``
-    through the built-in convolutional encoder, trained with the rest).
+    2048-d CLIFF/HRNet features) or "crops" (RGB person crops of ``crop_size`` (H, W), cut from the
+    sequence's ``color/`` frames around ``bbox.npy``'s boxes by ``pmx.estimator.data.load_crops``,
+    fed in [0, 1] through the built-in convolutional encoder, trained with the rest).
     ``ablation``: "full" (SPE + TCAM + FCAM), "no_pressure" (image branch only), "no_spe" (a plain
     convolutional pressure encoder replaces SPE), "no_tcam" (per-frame MLP instead of TCAM),
     "frappe_baseline" (conv pressure encoder, GRU-only temporal model, fusion by concatenation).
@@ -110,11 +111,14 @@ class OptimConfig:
 class DataConfig:
     """Windows and split. ``stride`` frames between training windows (L: the paper's non-overlapping
     windows); validation always uses non-overlapping windows. ``val_fraction`` of the subjects (at
-    least one when there are two or more) go to validation, chosen by sorted subject name."""
+    least one when there are two or more) go to validation, chosen by sorted subject name.
+    ``crop_scale``: person crops (``image_input="crops"``) cover this many times the detection box
+    (CLIFF/WHAM-style), see ``pmx.estimator.data.crop_windows``."""
 
     stride: int = 20
     val_fraction: float = 0.2
     features_name: str = "features.npy"
+    crop_scale: float = 1.2
     fps: float = 30.0
     seed: int = 0
 

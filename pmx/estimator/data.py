@@ -17,6 +17,14 @@ relative to the training mean/std (m).
 Inputs kept compactly: pressure as 8-bit counts (``round(p * 255)``, exactly MotionPRO's storage),
 converted to [0, 1] floats per batch.
 
+Image input (``ModelConfig.image_input``): ``"features"`` reads the per-frame vectors
+(``features.npy``); ``"crops"`` reads the RGB frames of ``color/`` and the person boxes of
+``bbox.npy`` (``load_crops``): each frame is cut to a box of the model's crop aspect
+(square for a square ``crop_size``) around the detection, enlarged by ``DataConfig.crop_scale``
+(1.2, as CLIFF / WHAM crops) and clamped to the image (shrunk to fit, then shifted inside, so no
+padding is invented), resampled (PIL, antialiased bilinear) to ``crop_size`` and kept as uint8
+(T, H, W, 3); batches carry them as [0, 1] floats for the built-in CNN.
+
 SPE input: for the ablations whose pressure branch is the Sparse Pressure Encoder (``full``,
 ``no_tcam``) a batch carries each frame's Hilbert-ordered point set ``{"points" (B, C, K, 3),
 "mask" (B, C, K)}`` instead of the dense maps. The points are selected once per sequence
@@ -146,14 +154,77 @@ def subject_of(folder: str | Path) -> str:
     return Path(folder).parent.name
 
 
-def from_sequence(seq, human, name: str, features_required: bool = True) -> SequenceArrays:
+def crop_windows(bbox, image_hw, crop_hw, scale: float = 1.2) -> np.ndarray:
+    """(T, 4) crop rectangles ``[x0, y0, x1, y1]`` (pixels, float) of person boxes.
+
+    ``bbox`` (T, >=5) rows ``[i, x1, y1, x2, y2, ...]`` (``bbox.npy``); ``image_hw`` (H, W) of the
+    frames; ``crop_hw`` (h, w) of the model's crops. The rectangle has the crop's aspect (a square for
+    a square crop), is centred on the box, covers ``scale`` times the box's larger extent (at the
+    crop aspect, at least 2 px), and is clamped to the image: shrunk to fit when larger than the
+    image, then shifted so it lies inside it."""
+    b = np.asarray(bbox, dtype=np.float64)
+    H, W = (float(v) for v in image_hw)
+    ch, cw = (float(v) for v in crop_hw)
+    aspect = cw / ch                                                   # width / height of the crop
+    cx, cy = 0.5 * (b[:, 1] + b[:, 3]), 0.5 * (b[:, 2] + b[:, 4])
+    bw, bh = np.maximum(b[:, 3] - b[:, 1], 0.0), np.maximum(b[:, 4] - b[:, 2], 0.0)
+    h = np.maximum(scale * np.maximum(bh, bw / aspect), 2.0)
+    h = np.minimum(h, min(H, W / aspect))                              # shrink to fit the image
+    w = h * aspect
+    x0 = np.clip(cx - 0.5 * w, 0.0, W - w)                             # shift inside
+    y0 = np.clip(cy - 0.5 * h, 0.0, H - h)
+    return np.stack([x0, y0, x0 + w, y0 + h], axis=-1)
+
+
+def load_crops(folder, rgb_paths, bbox, crop_hw, scale: float = 1.2) -> np.ndarray:
+    """(T, h, w, 3) uint8 person crops of a sequence's ``color/`` frames (see ``crop_windows``).
+
+    Raises ``DatasetError`` naming the folder when the frames or the boxes are missing, unreadable or
+    of a different count."""
+    from PIL import Image
+
+    folder = Path(folder)
+    if not rgb_paths:
+        raise DatasetError(f"{folder / 'color'}: no RGB frames (color/*.png|jpg); "
+                           f"FRAPPE++ with image_input='crops' needs them")
+    if bbox is None:
+        raise DatasetError(f"{folder / 'bbox.npy'}: missing; FRAPPE++ with image_input='crops' needs the "
+                           f"person boxes (rows [i, x1, y1, x2, y2, score])")
+    if len(bbox) != len(rgb_paths):
+        raise DatasetError(f"{folder}: {len(rgb_paths)} frames in color/ but {len(bbox)} boxes in bbox.npy")
+    ch, cw = (int(v) for v in crop_hw)
+    out = np.empty((len(rgb_paths), ch, cw, 3), np.uint8)
+    size = None
+    for t, path in enumerate(rgb_paths):
+        try:
+            with Image.open(path) as im:
+                img = im.convert("RGB")
+        except Exception as e:  # unreadable or truncated image
+            raise DatasetError(f"{path}: cannot be read as an image ({e})") from e
+        if size is None:
+            size = img.size
+            rect = crop_windows(bbox, (size[1], size[0]), (ch, cw), scale)
+        elif img.size != size:
+            raise DatasetError(f"{path}: {img.size[0]}x{img.size[1]} pixels, the first frame of "
+                               f"{folder / 'color'} has {size[0]}x{size[1]}")
+        out[t] = np.asarray(img.resize((cw, ch), Image.Resampling.BILINEAR, box=tuple(rect[t])))
+    return out
+
+
+def from_sequence(seq, human, name: str, m: ModelConfig | None = None, crop_scale: float = 1.2) -> SequenceArrays:
     """``SequenceArrays`` from a ``pmx.data.motionpro.MotionProSequence`` and its ``HumanMotion``
-    ground truth (``sequence_to_human``; None at inference)."""
+    ground truth (``sequence_to_human``; None at inference). The image stream is what ``m`` asks
+    for (``m.image_input``; features when ``m`` is None): the per-frame features, or person crops
+    of ``color/`` (``load_crops``, ``crop_scale`` the box enlargement)."""
     folder = str(getattr(seq, "folder", name))
-    if seq.features is None:
-        raise DatasetError(f"{folder}: no per-frame image features (features.npy or the name in meta.json); "
-                           f"FRAPPE++ with image_input='features' needs them")
-    image = np.asarray(seq.features, dtype=np.float32)
+    if m is not None and m.image_input == "crops":
+        image = load_crops(folder, list(getattr(seq, "rgb_paths", []) or []), getattr(seq, "bbox", None),
+                           m.crop_size, crop_scale)
+    else:
+        if seq.features is None:
+            raise DatasetError(f"{folder}: no per-frame image features (features.npy or the name in meta.json); "
+                               f"FRAPPE++ with image_input='features' needs them")
+        image = np.asarray(seq.features, dtype=np.float32)
     meta = dict(getattr(seq, "metadata", {}) or {})
     cam_file = Path(folder) / "camera.npz"             # pmx synth: per-frame OpenCV extrinsics
     if "camera" not in meta and cam_file.is_file():
@@ -183,7 +254,7 @@ def load_folder(folder, cfg: Config, body_model=None, with_targets: bool = True)
     seq = read_sequence(folder, fps=cfg.data.fps, features_name=cfg.data.features_name)
     # without a model file, sequence_to_human builds the built-in skeleton at the subject's height
     human = sequence_to_human(seq, body_model) if with_targets else None
-    return from_sequence(seq, human, name=str(folder))
+    return from_sequence(seq, human, name=str(folder), m=cfg.model, crop_scale=cfg.data.crop_scale)
 
 
 def load_dataset(root, cfg: Config, body_model=None, progress: bool = True) -> list[SequenceArrays]:
@@ -212,6 +283,10 @@ def check_compatible(seqs: list[SequenceArrays], m: ModelConfig) -> None:
         if m.image_input == "features" and (s.image.ndim != 2 or s.image.shape[1] != m.feature_dim):
             raise DatasetError(f"{s.folder or s.name}: image features are {s.image.shape[1:]}, the config "
                                f"expects ({m.feature_dim},) (ModelConfig.feature_dim)")
+        want = tuple(m.crop_size) + (3,)
+        if m.image_input == "crops" and (s.image.ndim != 4 or s.image.shape[1:] != want or s.image.dtype != np.uint8):
+            raise DatasetError(f"{s.folder or s.name}: image stream is {s.image.dtype} {s.image.shape[1:]}, the config "
+                               f"expects uint8 crops {want} (ModelConfig.crop_size; image_input='crops')")
         if m.uses_pressure:
             if s.pressure is None:
                 raise DatasetError(f"{s.folder or s.name}: no pressure maps, ablation {m.ablation!r} needs them")

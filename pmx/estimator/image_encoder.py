@@ -7,7 +7,8 @@ Two inputs (``ModelConfig.image_input``):
   (see ``pmx.estimator.data``) and projected to the model width (LayerNorm, Dense, GELU, Dense).
 * ``"crops"``: raw RGB person crops (..., H, W, 3) in [0, 1] through a small convolutional encoder
   (four stride-2 3x3 convolutions, global average pooling), trained with the rest. No weights are
-  downloaded.
+  downloaded. The crops are cut from ``color/`` around the person boxes by
+  ``pmx.estimator.data.load_crops`` (stored uint8, divided by 255 per batch).
 """
 
 from __future__ import annotations

@@ -154,7 +154,7 @@ def infer_sequence(run_dir, seq_dir, out_path, smpl_path=None, predictor: Predic
         from pmx.body.model import BodyModel
         body = BodyModel.from_file(smpl_path)
     seq = read_sequence(seq_dir, fps=pr.cfg.data.fps, features_name=pr.cfg.data.features_name)
-    arrays = D.from_sequence(seq, None, name=str(seq_dir))
+    arrays = D.from_sequence(seq, None, name=str(seq_dir), m=pr.cfg.model, crop_scale=pr.cfg.data.crop_scale)
     t0 = time.time()
     pred = pr.predict(arrays, body)
     dt = time.time() - t0
