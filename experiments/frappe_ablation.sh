@@ -8,9 +8,10 @@
 # camera height drifting 0.3 m per clip; image features are the honest stand-in of
 # pmx.data.image_features (noisy 2D detections of visible joints only, occluded crop, CLIFF box).
 # Validation and the table = the last subject (unseen body).
-# Budget: both models train for the same number of EPOCHS (default 28: by then the plateau rule had
-# halved the full model's learning rate four times; see metrics.jsonl); the wall clock of each run is
-# recorded in runs.json.
+# Budget: both models train for the same number of EPOCHS (default 28, CPU preset, seed 0); the wall
+# clock of each run is recorded in runs.json. The full model's FCAM has the relative-position prior
+# (ModelConfig.fcam_slope, default 2.0; the table before it, with time-blind FCAM, is in
+# docs/estimator.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}

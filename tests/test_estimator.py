@@ -226,6 +226,38 @@ def test_tcam_neighbour_pooling_matches_numpy():
             assert bool(e_valid[b, k]) == bool(v.any())
 
 
+# --------------------------------------------------------------------------------------------- FCAM
+
+
+def test_fcam_keeps_the_image_frame_of_each_query():
+    """Pressure frames that look alike (a still stance while the arms move) must still fuse each frame's
+    own image feature. Time-blind attention (slope 0 at init) gives every frame the same fused
+    feature; the relative-position prior makes it follow the image frame."""
+    from pmx.estimator.fcam import FCAM
+
+    L, W = 6, 16
+    rng = np.random.default_rng(0)
+    f_p = jnp.asarray(np.broadcast_to(rng.normal(size=(1, 1, W)), (2, L, W)).astype(np.float32))
+    f_rgb = jnp.asarray(rng.normal(size=(2, L, W)).astype(np.float32))
+    valid = jnp.ones((2, L), bool).at[1, -2:].set(False)
+    for slope in (0.0, 2.0):
+        fcam = FCAM(W, 2, slope)
+        params = fcam.init(jax.random.PRNGKey(0), f_p, f_rgb, valid)
+        fused = np.asarray(fcam.apply(params, f_p, f_rgb, valid))[..., :W]
+        spread = fused.std(axis=1).mean() / fused.std()
+        if slope == 0.0:
+            assert spread < 1e-5                                         # one feature for the whole window
+        else:
+            assert spread > 0.3
+            bias = np.asarray(params["params"]["cross_attn"]["rel_bias"])
+            np.testing.assert_allclose(bias[:, L - 1], 0.0)                  # offset 0
+            np.testing.assert_allclose(bias[:, L - 1 + 3], [-6.0, -1.5])     # offset 3: -2 |3|, -0.5 |3|
+    # invalid image frames are masked: changing them does not change the fused feature
+    other = f_rgb.at[1, -2:].set(100.0)
+    np.testing.assert_allclose(fcam.apply(params, f_p, other, valid), fcam.apply(params, f_p, f_rgb, valid),
+                               atol=1e-5)
+
+
 # --------------------------------------------------------------------------------------------- model
 
 

@@ -32,6 +32,9 @@ class ModelConfig:
     ``ablation``: "full" (SPE + TCAM + FCAM), "no_pressure" (image branch only), "no_spe" (a plain
     convolutional pressure encoder replaces SPE), "no_tcam" (per-frame MLP instead of TCAM),
     "frappe_baseline" (conv pressure encoder, GRU-only temporal model, fusion by concatenation).
+    ``fcam_slope``: initial slope (per frame of distance) of FCAM's learned relative-position bias in
+    its first head, each further head a quarter of the previous (``pmx.estimator.fcam``); 0 starts
+    the attention blind to time, which leaves the fused feature constant within a window.
     """
 
     ablation: str = "full"
@@ -49,6 +52,7 @@ class ModelConfig:
     hilbert_order: int = 8           # curve on a 2^order square grid covering the mat
     fourier_freqs: int = 6           # sin/cos at 2^0..2^(F-1) * pi per coordinate
     spe_layers: int = 2              # self-attention blocks among pressure points
+    fcam_slope: float = 2.0          # FCAM relative-position bias starts at -slope 4^-h |i - j| for head h
     regressor_iters: int = 3         # iterative refinement steps from the mean parameters
     regressor_hidden: int = 1024
     dropout: float = 0.0

@@ -43,7 +43,7 @@ class FrappePP(nn.Module):
         if cfg.uses_pressure:
             self.pressure_temporal = self._temporal()
             if cfg.ablation != "frappe_baseline":
-                self.fcam = FCAM(cfg.width, cfg.heads)
+                self.fcam = FCAM(cfg.width, cfg.heads, cfg.fcam_slope)
         self.regressor = Regressor(cfg.regressor_iters, cfg.regressor_hidden)
 
     def _temporal(self):
