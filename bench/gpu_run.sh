@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # One command on the GPU machine (see README "Using a GPU"). Writes everything under $OUT.
 #   bench/gpu_run.sh bench                         env throughput at 1024/4096/8192 worlds
+#   bench/gpu_run.sh estimator                     FRAPPE++ inference frames/s and train-step time
 #   bench/gpu_run.sh train POLICY SECONDS MOTION   train psp|beyondmimic for at most SECONDS
 #                                                  (SIGTERM then: the run keeps its checkpoints;
 #                                                  run it again with the same arguments to resume)
@@ -14,6 +15,10 @@ case "${1:-}" in
   bench)
     python3 -m bench.env_throughput --envs 1024 4096 8192 --steps 100 --json "$OUT/bench.json" > "$OUT/bench.txt" 2>&1
     ;;
+  estimator)
+    python3 -m bench.estimator_speed --preset cpu paper --frames 600 --repeats 3 > "$OUT/estimator.txt" 2>&1
+    python3 -m bench.estimator_speed --train-step --preset cpu paper --ablation full no_pressure >> "$OUT/estimator.txt" 2>&1
+    ;;
   train)
     policy=${2:?policy}; seconds=${3:?seconds}; motion=${4:?motion file}
     run="runs/gpu_${policy}"
@@ -24,6 +29,6 @@ case "${1:-}" in
     cp "$run/metrics.jsonl" "$OUT/${policy}_metrics.jsonl" 2>/dev/null
     tar czf "$OUT/${policy}_run.tgz" -C runs "gpu_${policy}" --exclude checkpoints 2>/dev/null
     ;;
-  *) echo "usage: bench/gpu_run.sh bench | train POLICY SECONDS MOTION" >&2; exit 2;;
+  *) echo "usage: bench/gpu_run.sh bench | estimator | train POLICY SECONDS MOTION" >&2; exit 2;;
 esac
 tail -n 5 "$OUT"/*.txt "$OUT"/*.log 2>/dev/null

@@ -120,3 +120,27 @@ def test_cli_refuses_resume_without_a_run(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "pmx.train_policy", "--out", str(tmp_path / "run"), "--resume",
                            "--num-envs", "8", "--iterations", "1"], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and "different 'motion'" in proc.stderr
+
+
+@pytest.mark.parametrize("kind, var_times_fan_in", [("torch", 1.0 / 3.0), ("lecun", 1.0)])
+def test_kernel_init_matches_its_definition(kind, var_times_fan_in):
+    """"torch" is PyTorch's nn.Linear default (rsl_rl, hence BeyondMimic): U(+-1/sqrt(fan_in)),
+    variance 1/(3 fan_in); "lecun" is Brax's default, variance 1/fan_in."""
+    from pmx.rl.networks import make_networks
+    cfg = PPOConfig(num_envs=4, num_minibatches=1, kernel_init=kind)
+    nets = make_networks({"state": 200, "privileged_state": 300}, 29, cfg)
+    for net, key in ((nets.policy_network, 0), (nets.value_network, 1)):
+        params = net.init(jax.random.PRNGKey(key))
+        kernels = [x for p, x in jax.tree_util.tree_leaves_with_path(params)
+                   if jax.tree_util.keystr(p).endswith("['kernel']")]
+        assert len(kernels) == 4
+        for k in kernels[:3]:   # hidden layers (the output layer has too few weights for a tight check)
+            fan_in = k.shape[0]
+            bound = np.sqrt(3.0 * var_times_fan_in / fan_in)
+            assert float(jnp.max(jnp.abs(k))) <= bound * (1 + 1e-6)
+            np.testing.assert_allclose(float(jnp.var(k)) * fan_in, var_times_fan_in, rtol=0.05)
+
+
+def test_unknown_kernel_init_is_refused():
+    with pytest.raises(ValueError, match="kernel_init"):
+        PPOConfig(kernel_init="xavier")

@@ -1,5 +1,6 @@
 """Actor and asymmetric critic from Brax's PPO network factory (policy on ``obs['state']``, value on
-``obs['privileged_state']``, Gaussian with a state-independent std, ELU MLPs 512-256-128)."""
+``obs['privileged_state']``, Gaussian with a state-independent std, ELU MLPs 512-256-128, kernels
+initialised as PyTorch's nn.Linear, like rsl_rl)."""
 
 from __future__ import annotations
 
@@ -14,7 +15,16 @@ from pmx.rl.ppo_config import PPOConfig
 ACTIVATIONS = {"elu": linen.elu, "relu": linen.relu, "swish": linen.swish, "tanh": linen.tanh}
 
 
+# PyTorch's nn.Linear default kernel init, kaiming_uniform(a=sqrt(5)) = U(+-1/sqrt(fan_in)), i.e.
+# variance 1/(3 fan_in); Brax's default is lecun_uniform, variance 1/fan_in.
+KERNEL_INITS = {
+    "torch": (jax.nn.initializers.variance_scaling, {"scale": 1.0 / 3.0, "mode": "fan_in", "distribution": "uniform"}),
+    "lecun": (jax.nn.initializers.lecun_uniform, {}),
+}
+
+
 def make_networks(obs_sizes: dict, action_size: int, cfg: PPOConfig) -> ppo_networks.PPONetworks:
+    init_fn, init_kw = KERNEL_INITS[cfg.kernel_init]
     preprocess = (running_statistics.normalize if cfg.normalize_observations
                   else types.identity_observation_preprocessor)
     return ppo_networks.make_ppo_networks(
@@ -29,6 +39,8 @@ def make_networks(obs_sizes: dict, action_size: int, cfg: PPOConfig) -> ppo_netw
         distribution_type="normal",
         noise_std_type="scalar",
         init_noise_std=cfg.init_noise_std,
+        policy_network_kernel_init_fn=init_fn, policy_network_kernel_init_kwargs=init_kw,
+        value_network_kernel_init_fn=init_fn, value_network_kernel_init_kwargs=init_kw,
     )
 
 

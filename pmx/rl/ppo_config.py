@@ -26,10 +26,17 @@ class PPOConfig:
     policy_hidden: tuple = (512, 256, 128)
     value_hidden: tuple = (512, 256, 128)
     activation: str = "elu"
+    # "torch": PyTorch's nn.Linear default, U(+-1/sqrt(fan_in)), which rsl_rl and so BeyondMimic use;
+    # "lecun": Brax's default, U(+-sqrt(3/fan_in)). Measured on B_HandsUp (128 envs, first rollout):
+    # one PPO iteration at lr 1e-3 reaches KL 13 with "lecun" and 0.3 with "torch", so with "lecun"
+    # the KL-adaptive schedule pins the learning rate near 4e-5 (README, "Training").
+    kernel_init: str = "torch"
     init_noise_std: float = 1.0
     reward_scaling: float = 1.0
     seed: int = 0
 
     def __post_init__(self):
+        if self.kernel_init not in ("torch", "lecun"):
+            raise ValueError(f"kernel_init must be 'torch' or 'lecun', got {self.kernel_init!r}")
         if self.num_envs % self.num_minibatches:
             raise ValueError(f"num_envs {self.num_envs} must be divisible by num_minibatches {self.num_minibatches}")
