@@ -61,6 +61,12 @@ def test_iteration_changes_parameters_and_logs_finite_metrics(history):
     assert "reward/foot_pressure_offset" in metrics[0]
 
 
+def test_iteration_compiles_once(trainer, history):
+    """The state leaves the iteration with the abstract types it came in with (no weak types), so
+    three iterations are one compilation (a mismatch cost a second 55-s compile on the GPU)."""
+    assert trainer._jit_iteration._cache_size() == 1
+
+
 def test_curriculum_switches_and_stage_two_moves_o_ref(history):
     states, metrics = history
     assert float(metrics[0]["curriculum/switched"]) == 1.0

@@ -40,6 +40,14 @@ class TrainingState:
     learning_rate: jax.Array
 
 
+def strong_types(tree):
+    """Every leaf with a fixed (non-weak) dtype. The training state must have the same abstract
+    types going in and out of the jitted iteration, or the second call compiles it again (measured
+    on the H200: 55 s). Brax's ``std_param`` starts weak-typed and ``running_statistics.update``
+    returns a weak ``std_eps``."""
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=jnp.result_type(x)), tree)
+
+
 def make_optimizer(cfg: PPOConfig):
     return optax.inject_hyperparams(
         lambda learning_rate: optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm),
@@ -93,12 +101,12 @@ class Trainer:
         task = self.env.initial_params()
         env_state = jax.jit(self.venv.reset)(k_env, task)
         normalizer = init_normalizer(self.obs_sizes)
-        return self.place(TrainingState(
+        return self.place(strong_types(TrainingState(
             params=params, opt_state=self.optimizer.init(params), normalizer=normalizer,
             env_state=env_state, task=task,
             curriculum=cur.init(task.o_ref, self.cfg.num_envs),
             rng=k_run, iteration=jnp.zeros((), jnp.int32),
-            learning_rate=jnp.asarray(self.cfg.learning_rate, jnp.float32)))
+            learning_rate=jnp.asarray(self.cfg.learning_rate, jnp.float32))))
 
     # -------------------------------------------------------------------------------- iteration
     def _rollout(self, ts: TrainingState, key):
@@ -212,7 +220,7 @@ class Trainer:
         new = ts.replace(params=params, opt_state=opt_state, normalizer=normalizer, env_state=env_state,
                          task=task, curriculum=curriculum, rng=key, iteration=ts.iteration + 1,
                          learning_rate=lr)
-        return new, metrics
+        return strong_types(new), metrics
 
 
 def env_steps_per_iteration(cfg: PPOConfig) -> int:

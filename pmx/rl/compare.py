@@ -1,0 +1,139 @@
+"""``python -m pmx.rl.compare RUN [RUN ...] --out curves.png``: learning curves of several training
+runs on common axes (episode length, fall fraction, episode return, |o_R - o_ref|), against env steps
+and against wall-clock time, with each run's curriculum switch marked. A RUN is a run directory
+(its ``metrics.jsonl`` is read) or a ``metrics.jsonl`` / ``metrics.jsonl.gz`` file; ``--labels``
+names them (default: the run directory's or the file's name). A text summary per run is printed:
+iterations, env steps, the first iteration at which the fall fraction stayed at or below
+``--fall-threshold`` for the rest of the run, and the last values."""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+PANELS = (("episode/length", "mean episode length (steps)"),
+          ("episode/fall_fraction", "fraction of ended episodes that fell"),
+          ("episode/return", "mean episode return"),
+          ("pressure/abs_error", "|o_R - o_ref|"))
+
+
+class RunError(ValueError):
+    pass
+
+
+def load_rows(src) -> list[dict]:
+    """Metric rows of a run directory or of a metrics.jsonl(.gz) file; a clear error otherwise."""
+    path = Path(src)
+    if path.is_dir():
+        path = path / "metrics.jsonl"
+    if not path.is_file():
+        raise RunError(f"{path}: no such metrics file (expected a run directory or a metrics.jsonl[.gz])")
+    opener = gzip.open if path.suffix == ".gz" else open
+    rows = []
+    with opener(path, "rt") as f:
+        for n, line in enumerate(f, 1):
+            if not line.strip():
+                continue
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError as e:
+                raise RunError(f"{path}: line {n} is not JSON ({e.msg})") from None
+    if not rows:
+        raise RunError(f"{path}: no metric rows")
+    for key in ("iteration", "env_steps", "wall_time"):
+        if key not in rows[0]:
+            raise RunError(f"{path}: rows lack {key!r} (not a pmx.train_policy metrics file?)")
+    return rows
+
+
+def settled_iteration(rows: list[dict], threshold: float) -> int | None:
+    """First iteration from which the fall fraction stays <= threshold until the end of the run."""
+    fall = np.array([r.get("episode/fall_fraction", np.nan) for r in rows])
+    ok = fall <= threshold
+    if not ok[-1]:
+        return None
+    bad = np.nonzero(~ok)[0]
+    first = 0 if len(bad) == 0 else int(bad[-1]) + 1
+    return int(rows[first]["iteration"])
+
+
+def summary(label: str, rows: list[dict], threshold: float) -> str:
+    last = rows[-1]
+    t = last["wall_time"] - rows[0]["wall_time"]
+    it = settled_iteration(rows, threshold)
+    settled = "never" if it is None else f"iteration {it}"
+    switch = [r["iteration"] for r in rows if r.get("curriculum/switched", 0) > 0]
+    return (f"{label}: {last['iteration']} iterations, {last['env_steps']:,} env steps, "
+            f"{t:.0f} s after the first iteration; falls <= {threshold:g} from {settled}; "
+            f"curriculum switch at {switch[0] if switch else 'none'}; last: "
+            f"length {last.get('episode/length', float('nan')):.1f}, "
+            f"falls {last.get('episode/fall_fraction', float('nan')):.3f}, "
+            f"return {last.get('episode/return', float('nan')):.2f}, "
+            f"|o_R-o_ref| {last.get('pressure/abs_error', float('nan')):.3f}")
+
+
+def plot(runs: dict[str, list[dict]], out: Path, title: str = "") -> Path:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, len(PANELS), figsize=(4.2 * len(PANELS), 7), squeeze=False)
+    for label, rows in runs.items():
+        steps = np.array([r["env_steps"] for r in rows], float)
+        secs = np.array([r["wall_time"] for r in rows], float)
+        secs -= secs[0]
+        switch = [i for i, r in enumerate(rows) if r.get("curriculum/switched", 0) > 0]
+        for col, (key, name) in enumerate(PANELS):
+            y = np.array([r.get(key, np.nan) for r in rows], float)
+            for row_i, x in enumerate((steps, secs)):
+                ax = axes[row_i, col]
+                (line,) = ax.plot(x, y, label=label, lw=1.3)
+                for i in switch:
+                    ax.axvline(x[i], color=line.get_color(), ls="--", lw=0.8)
+                ax.set_title(name, fontsize=10)
+                ax.set_xlabel("env steps" if row_i == 0 else "seconds after the first (compiling) iteration")
+                ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=9)
+    if title:
+        fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m pmx.rl.compare", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("runs", nargs="+", help="run directories or metrics.jsonl[.gz] files")
+    p.add_argument("--labels", nargs="+", help="one label per run")
+    p.add_argument("--out", required=True, help="PNG to write")
+    p.add_argument("--title", default="")
+    p.add_argument("--fall-threshold", type=float, default=0.01)
+    args = p.parse_args(argv)
+    if args.labels and len(args.labels) != len(args.runs):
+        print(f"error: {len(args.labels)} labels for {len(args.runs)} runs", file=sys.stderr)
+        return 2
+    runs = {}
+    try:
+        for i, src in enumerate(args.runs):
+            path = Path(src)
+            label = args.labels[i] if args.labels else (path.name if path.is_dir() else path.name.split(".")[0])
+            runs[label] = load_rows(src)
+    except RunError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    for label, rows in runs.items():
+        print(summary(label, rows, args.fall_threshold))
+    print(f"wrote {plot(runs, Path(args.out), args.title)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
