@@ -5,7 +5,7 @@
 # e.g. experiments/psp_vs_beyondmimic.sh clip.npz 2000 4096 runs/clip   (GPU-sized)
 #      experiments/psp_vs_beyondmimic.sh clip.npz 20 64 runs/clip_cpu   (CPU smoke run)
 # Re-running continues both trainings from their checkpoints. Results: RUN/eval/<label>.json and
-# $OUT_DIR/table.txt (REFERENCE_LABEL names the reference source in the table).
+# $OUT_DIR/table.txt, learning curves $OUT_DIR/curves.png (REFERENCE_LABEL names the reference source in the table).
 set -euo pipefail
 motion=${1:?motion file (.npz, or .csv with INPUT_FPS set)}
 iters=${2:-2000}; envs=${3:-4096}; out=${4:-runs/$(basename "${motion%.*}")}
@@ -24,3 +24,4 @@ for policy in beyondmimic psp; do
     --trials 20 --seed 0 --reference-label "${REFERENCE_LABEL:-$(basename "${motion%.*}")}" --quiet
 done
 "$py" -m pmx.eval table --runs "$out/beyondmimic" "$out/psp" | tee "$out/table.txt"
+"$py" -m pmx.rl.compare "$out/psp" "$out/beyondmimic" --labels PSP BeyondMimic --out "$out/curves.png"

@@ -167,18 +167,29 @@ def main(argv=None) -> int:
         latest = ckpt.latest_step()
         if it > (latest or 0):
             ckpt.save(it, ts)   # the state after the last completed iteration is consistent
-        print(f"\n[pmx] interrupted after iteration {it}; checkpoint {ckpt.latest_step()} is intact. "
-              f"Continue with --resume.", file=sys.stderr)
         logger.close()
+        if it == start:
+            print(f"\n[pmx] interrupted before iteration {it + 1} finished; nothing new to save"
+                  f"{' (checkpoint ' + str(latest) + ' is intact)' if latest else ''}.", file=sys.stderr)
+            return 130
+        plots = export(run_dir, ts, env, ppo, args.policy, motion_src)
+        print(f"\n[pmx] interrupted after iteration {it}; checkpoint {ckpt.latest_step()} is intact "
+              f"(continue with --resume); policy bundle of iteration {it} in {run_dir / 'policy'}"
+              f"{', plots ' + ', '.join(p.name for p in plots) if plots else ''}", file=sys.stderr)
         return 130
     logger.close()
     ckpt.close()
-    cur_state = jax.device_get(ts.curriculum)
-    save_bundle(run_dir / "policy", jax.device_get(ts.params.policy), jax.device_get(ts.normalizer),
-                bundle_metadata(env, ppo, args.policy, motion_src), cur_state.o_human, cur_state.o_ref)
-    plots = write_plots(run_dir, np.asarray(cur_state.o_human), np.asarray(cur_state.o_ref), env.fps)
+    plots = export(run_dir, ts, env, ppo, args.policy, motion_src)
     print(f"[pmx] done: {it} iterations, policy bundle {run_dir / 'policy'}, plots {', '.join(p.name for p in plots)}")
     return 0
+
+
+def export(run_dir: Path, ts, env, ppo, policy: str, motion_src: str) -> list[Path]:
+    """The policy bundle and the PNG plots of a training state (at the end and on interruption)."""
+    cur_state = jax.device_get(ts.curriculum)
+    save_bundle(run_dir / "policy", jax.device_get(ts.params.policy), jax.device_get(ts.normalizer),
+                bundle_metadata(env, ppo, policy, motion_src), cur_state.o_human, cur_state.o_ref)
+    return write_plots(run_dir, np.asarray(cur_state.o_human), np.asarray(cur_state.o_ref), env.fps)
 
 
 if __name__ == "__main__":

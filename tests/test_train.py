@@ -150,3 +150,32 @@ def test_kernel_init_matches_its_definition(kind, var_times_fan_in):
 def test_unknown_kernel_init_is_refused():
     with pytest.raises(ValueError, match="kernel_init"):
         PPOConfig(kernel_init="xavier")
+
+
+@pytest.mark.slow
+def test_sigterm_keeps_the_checkpoint_and_exports_the_bundle(tmp_path):
+    """`kill` during training (what a time-boxed GPU command does): exit status 130, a checkpoint of
+    the last completed iteration, and the policy bundle of that iteration; --resume then continues."""
+    import signal
+    import time
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "pmx.train_policy", "--out", str(run), "--num-envs", "8", "--num-minibatches", "2",
+           "--unroll-length", "4", "--num-epochs", "1", "--iterations", "100000", "--checkpoint-every", "100000"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 900
+    while time.time() < deadline and not ((run / "metrics.jsonl").is_file() and (run / "metrics.jsonl").stat().st_size):
+        time.sleep(1)
+    time.sleep(1)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err[-2000:]
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    last = rows[-1]["iteration"]
+    assert f"interrupted after iteration {last}" in err and "policy bundle" in err
+    assert Checkpointer(run / "checkpoints").latest_step() == last
+    bundle = load_bundle(run)
+    assert bundle.meta["policy"] == "psp"
+    proc = subprocess.run(cmd[:-4] + ["--iterations", str(last + 1), "--checkpoint-every", "1", "--resume"],
+                          capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert f"resumed from iteration {last}" in proc.stdout

@@ -1,0 +1,51 @@
+"""pmx.rl.compare: reading runs, the settling rule, and the comparison plot."""
+
+from __future__ import annotations
+
+import gzip
+import json
+
+import pytest
+
+from pmx.rl import compare
+
+
+def _rows(falls):
+    return [{"iteration": i + 1, "env_steps": 100 * (i + 1), "wall_time": 1000.0 + i, "episode/length": 10.0 + i,
+             "episode/fall_fraction": f, "episode/return": float(i), "pressure/abs_error": 0.5,
+             "curriculum/switched": float(i == 2)} for i, f in enumerate(falls)]
+
+
+def test_settled_iteration_is_the_start_of_the_final_run_below_threshold():
+    assert compare.settled_iteration(_rows([0.9, 0.0, 0.5, 0.01, 0.0]), 0.01) == 4
+    assert compare.settled_iteration(_rows([0.0, 0.0]), 0.01) == 1
+    assert compare.settled_iteration(_rows([0.0, 0.2]), 0.01) is None
+
+
+def test_load_rows_reads_dirs_and_gzip_and_names_bad_files(tmp_path):
+    rows = _rows([0.5, 0.0])
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    with gzip.open(tmp_path / "m.jsonl.gz", "wt") as f:
+        f.write("\n".join(json.dumps(r) for r in rows))
+    assert compare.load_rows(tmp_path / "run") == rows == compare.load_rows(tmp_path / "m.jsonl.gz")
+    with pytest.raises(compare.RunError, match="no such metrics file"):
+        compare.load_rows(tmp_path / "missing")
+    (tmp_path / "bad.jsonl").write_text('{"iteration": 1}\n{oops\n')
+    with pytest.raises(compare.RunError, match="bad.jsonl: line 2"):
+        compare.load_rows(tmp_path / "bad.jsonl")
+    (tmp_path / "other.jsonl").write_text('{"loss": 1}\n')
+    with pytest.raises(compare.RunError, match="rows lack 'iteration'"):
+        compare.load_rows(tmp_path / "other.jsonl")
+
+
+def test_cli_writes_the_plot_and_a_summary(tmp_path, capsys):
+    for name, falls in (("a", [0.9, 0.1, 0.0]), ("b", [0.9, 0.8, 0.7])):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in _rows(falls)))
+    out = tmp_path / "curves.png"
+    assert compare.main([str(tmp_path / "a"), str(tmp_path / "b"), "--labels", "PSP", "BM", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "PSP: 3 iterations" in text and "from iteration 3" in text and "BM: 3 iterations" in text and "never" in text
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert compare.main([str(tmp_path / "a"), "--labels", "x", "y", "--out", str(out)]) == 2
