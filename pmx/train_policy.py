@@ -132,7 +132,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     trainer = Trainer(env, ppo, ccfg)
     ts = trainer.init()
-    ckpt = Checkpointer(run_dir / "checkpoints")
+    ckpt = Checkpointer(run_dir / "checkpoints", mismatch_hint="different --num-envs or motion?")
     start = 0
     if args.resume:
         try:

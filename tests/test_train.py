@@ -179,3 +179,15 @@ def test_sigterm_keeps_the_checkpoint_and_exports_the_bundle(tmp_path):
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert f"resumed from iteration {last}" in proc.stdout
+
+
+def test_checkpoint_of_another_shape_names_the_leaf_and_the_hint(tmp_path):
+    state = {"w": jnp.ones((4, 3)), "step": jnp.zeros((), jnp.int32)}
+    ck = Checkpointer(tmp_path / "ck")
+    ck.save(1, state)
+    ck.close()
+    with pytest.raises(CheckpointError, match=r"\['w'\] has shape \(4, 3\), the run expects \(8, 3\) \(the run's settings"):
+        Checkpointer(tmp_path / "ck").restore({"w": jnp.ones((8, 3)), "step": jnp.zeros((), jnp.int32)})
+    with pytest.raises(CheckpointError, match="different --num-envs"):
+        Checkpointer(tmp_path / "ck", mismatch_hint="different --num-envs or motion?").restore(
+            {"w": jnp.ones((8, 3)), "step": jnp.zeros((), jnp.int32)})

@@ -17,8 +17,12 @@ class CheckpointError(RuntimeError):
 
 
 class Checkpointer:
-    def __init__(self, directory: Path, max_to_keep: int = 3):
+    def __init__(self, directory: Path, max_to_keep: int = 3,
+                 mismatch_hint: str = "the run's settings differ from the checkpoint's"):
+        """``mismatch_hint`` ends the error for a leaf of the wrong shape: what the caller's user
+        most likely changed (the policy trainer names --num-envs and the motion)."""
         self.directory = Path(directory).absolute()
+        self.mismatch_hint = mismatch_hint
         self.manager = ocp.CheckpointManager(
             self.directory,
             options=ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True,
@@ -60,7 +64,7 @@ class Checkpointer:
                 value = np.asarray(restored[key])
                 if value.shape != np.shape(leaf):
                     raise CheckpointError(f"{self.directory / str(step)}: {key} has shape {value.shape}, "
-                                          f"the run expects {np.shape(leaf)} (different --num-envs or motion?)")
+                                          f"the run expects {np.shape(leaf)} ({self.mismatch_hint})")
                 out.append(jax.numpy.asarray(value, dtype=np.asarray(leaf).dtype))
             else:
                 out.append(leaf)
