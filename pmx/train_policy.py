@@ -189,6 +189,11 @@ def export(run_dir: Path, ts, env, ppo, policy: str, motion_src: str) -> list[Pa
     cur_state = jax.device_get(ts.curriculum)
     save_bundle(run_dir / "policy", jax.device_get(ts.params.policy), jax.device_get(ts.normalizer),
                 bundle_metadata(env, ppo, policy, motion_src), cur_state.o_human, cur_state.o_ref)
+    try:
+        from pmx.rl.onnx_export import export_onnx
+        export_onnx(run_dir)
+    except ImportError:
+        print("[pmx] the onnx package is not installed: no policy.onnx (python -m pmx.rl.onnx_export RUN later)")
     return write_plots(run_dir, np.asarray(cur_state.o_human), np.asarray(cur_state.o_ref), env.fps)
 
 

@@ -21,6 +21,7 @@ from pmx.rl.ppo_config import PPOConfig
 from pmx.rl.train import Trainer
 from pmx.sim import config
 from pmx.sim.tracking_env import TrackingEnv
+from pmx.train_policy import bundle_metadata
 
 
 @pytest.fixture(scope="module")
@@ -106,12 +107,24 @@ def test_bundle_reproduces_the_brax_policy(trainer, history, tmp_path):
     states, _ = history
     ts = states[-1]
     save_bundle(tmp_path / "policy", jax.device_get(ts.params.policy), jax.device_get(ts.normalizer),
-                {"activation": "elu", "joint_names": ["j"]}, ts.curriculum.o_human, ts.curriculum.o_ref)
+                bundle_metadata(trainer.env, trainer.cfg, "psp", "default"), ts.curriculum.o_human, ts.curriculum.o_ref)
     bundle = load_bundle(tmp_path)
     obs = ts.env_state.obs
     brax_action, _ = trainer.make_policy((ts.normalizer, ts.params.policy, ts.params.value), deterministic=True)(
         obs, jax.random.PRNGKey(0))
     np.testing.assert_allclose(bundle.act(np.asarray(obs["state"])), np.asarray(brax_action), rtol=1e-4, atol=1e-4)
+    # the ONNX export runs the same policy in onnxruntime and carries the deployment metadata
+    ort = pytest.importorskip("onnxruntime")
+    from pmx.rl.onnx_export import export_onnx
+    path = export_onnx(tmp_path)
+    assert path == tmp_path / "policy" / "policy.onnx"
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    onnx_action = sess.run(["actions"], {"obs": np.asarray(obs["state"], np.float32)})[0]
+    np.testing.assert_allclose(onnx_action, np.asarray(brax_action), rtol=1e-4, atol=1e-4)
+    props = sess.get_modelmeta().custom_metadata_map
+    assert props["joint_names"].split(",") == bundle.meta["joint_names"]
+    np.testing.assert_allclose([float(v) for v in props["joint_stiffness"].split(",")], bundle.meta["kp"], rtol=1e-6)
+    assert float(props["ctrl_dt"]) == bundle.meta["ctrl_dt"]
     (tmp_path / "policy" / "policy.npz").write_bytes(b"not an npz")
     with pytest.raises(ValueError, match="policy bundle"):
         load_bundle(tmp_path)
@@ -191,3 +204,10 @@ def test_checkpoint_of_another_shape_names_the_leaf_and_the_hint(tmp_path):
     with pytest.raises(CheckpointError, match="different --num-envs"):
         Checkpointer(tmp_path / "ck", mismatch_hint="different --num-envs or motion?").restore(
             {"w": jnp.ones((8, 3)), "step": jnp.zeros((), jnp.int32)})
+
+
+def test_onnx_export_of_a_missing_bundle_is_a_clear_error(tmp_path, capsys):
+    pytest.importorskip("onnx")
+    from pmx.rl import onnx_export
+    assert onnx_export.main([str(tmp_path / "nothing")]) == 2
+    assert "policy bundle file missing" in capsys.readouterr().err
