@@ -25,9 +25,10 @@ case "${1:-}" in
     extra=(); [ -f "$run/config.json" ] && extra=(--resume)
     input=(); case "$motion" in *.csv) input=(--input-fps 60);; esac
     timeout -s TERM "$seconds" python3 -m pmx.train_policy --motion "$motion" "${input[@]}" --policy "$policy" \
-      --num-envs 4096 --iterations 100000 --checkpoint-every 25 --out "$run" "${extra[@]}" > "$OUT/train_${policy}.log" 2>&1
+      --num-envs 4096 --iterations 100000 --checkpoint-every 100 --out "$run" "${extra[@]}" > "$OUT/train_${policy}.log" 2>&1
     cp "$run/metrics.jsonl" "$OUT/${policy}_metrics.jsonl" 2>/dev/null
-    # the policy bundle (written at the end and when the timeout stops the run), config and plots;
+    # checkpoints are synchronous (~0.8 s each on an H200); SIGTERM from the timeout writes one too.
+    # The policy bundle (written at the end and when the timeout stops the run), config and plots;
     # no checkpoints or TensorBoard events (files coming back are limited to 16 MiB each)
     tar czf "$OUT/${policy}_run.tgz" -C runs "gpu_${policy}/policy" "gpu_${policy}/config.json" \
       $(cd runs && ls gpu_${policy}/*.png 2>/dev/null) 2>/dev/null
