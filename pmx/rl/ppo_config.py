@@ -27,9 +27,10 @@ class PPOConfig:
     value_hidden: tuple = (512, 256, 128)
     activation: str = "elu"
     # "torch": PyTorch's nn.Linear default, U(+-1/sqrt(fan_in)), which rsl_rl and so BeyondMimic use;
-    # "lecun": Brax's default, U(+-sqrt(3/fan_in)). Measured on B_HandsUp (128 envs, first rollout):
-    # one PPO iteration at lr 1e-3 reaches KL 13 with "lecun" and 0.3 with "torch", so with "lecun"
-    # the KL-adaptive schedule pins the learning rate near 4e-5 (README, "Training").
+    # "lecun": Brax's default, U(+-sqrt(3/fan_in)). `python -m bench.ppo_init_kl` (B_HandsUp, 128
+    # envs, 2-core CPU): after one iteration's 20 minibatch steps at lr 1e-3 the KL is 16.9 with
+    # "lecun" and 0.28 with "torch"; the KL-adaptive schedule (target 0.01) then has to cut the rate
+    # far further with "lecun" (README, "Training").
     kernel_init: str = "torch"
     init_noise_std: float = 1.0
     reward_scaling: float = 1.0
