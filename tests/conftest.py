@@ -23,3 +23,14 @@ def shared_file(rel: str) -> Path:
 @pytest.fixture
 def shared():
     return shared_file
+
+
+@pytest.fixture(scope="module")
+def fast_compile():
+    """For modules of tiny models, where compile time dominates: skip XLA's heavy optimisations
+    while the module runs (use with ``pytestmark = pytest.mark.usefixtures("fast_compile")``)."""
+    import jax
+    old = jax.config.read("jax_disable_most_optimizations")
+    jax.config.update("jax_disable_most_optimizations", True)
+    yield
+    jax.config.update("jax_disable_most_optimizations", old)

@@ -25,13 +25,7 @@ CFG = tiny_config()
 M = CFG.model
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _fast_compile():
-    """Tiny models: compile time dominates, so skip XLA's heavy optimisations in this file."""
-    old = jax.config.read("jax_disable_most_optimizations")
-    jax.config.update("jax_disable_most_optimizations", True)
-    yield
-    jax.config.update("jax_disable_most_optimizations", old)
+pytestmark = pytest.mark.usefixtures("fast_compile")   # tiny models: compile time dominates
 
 
 def fake_sequence(T: int, seed: int, subject: str, m=M) -> D.SequenceArrays:

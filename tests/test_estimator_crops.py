@@ -25,12 +25,7 @@ MAT = MatGeometry.centred(M.mat_rows, M.mat_cols, 0.05)      # the tiny preset's
 FRAMES = 16
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _fast_compile():
-    old = jax.config.read("jax_disable_most_optimizations")
-    jax.config.update("jax_disable_most_optimizations", True)
-    yield
-    jax.config.update("jax_disable_most_optimizations", old)
+pytestmark = pytest.mark.usefixtures("fast_compile")   # tiny models: compile time dominates
 
 
 @pytest.fixture(scope="module")
