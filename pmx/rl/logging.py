@@ -51,10 +51,11 @@ class RunLogger:
 
 
 def read_metrics(run_dir: Path) -> list[dict]:
-    path = Path(run_dir) / "metrics.jsonl"
-    if not path.is_file():
+    """The run's metric rows ([] before the first iteration); see ``pmx.rl.compare.load_rows``."""
+    from pmx.rl.compare import load_rows
+    if not (Path(run_dir) / "metrics.jsonl").is_file() or not (Path(run_dir) / "metrics.jsonl").stat().st_size:
         return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    return load_rows(run_dir)
 
 
 def write_plots(run_dir: Path, o_human: np.ndarray, o_ref: np.ndarray, fps: float) -> list[Path]:
