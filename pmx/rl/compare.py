@@ -1,10 +1,13 @@
 """``python -m pmx.rl.compare RUN [RUN ...] --out curves.png``: learning curves of several training
 runs on common axes (episode length, fall fraction, episode return, |o_R - o_ref|), against env steps
 and against wall-clock time, with each run's curriculum switch marked. A RUN is a run directory
-(its ``metrics.jsonl`` is read) or a ``metrics.jsonl`` / ``metrics.jsonl.gz`` file; ``--labels``
+(its ``metrics.jsonl``, or ``metrics.jsonl.gz`` where that is all it has, is read) or a ``metrics.jsonl`` / ``metrics.jsonl.gz`` file; ``--labels``
 names them (default: the run directory's or the file's name). A text summary per run is printed:
-iterations, env steps, the first iteration at which the fall fraction stayed at or below
-``--fall-threshold`` for the rest of the run, and the last values."""
+iterations, env steps, the iteration (and seconds after the first iteration) from which the fall
+fraction, averaged over the trailing ``--window`` iterations, stayed at or below ``--fall-threshold``
+for the rest of the run, and the last values. The per-iteration fall fraction of a converged policy
+still flickers around the threshold (a few falls among some hundred ended episodes), hence the window;
+``--window 1`` asks that every single iteration stays below."""
 
 from __future__ import annotations
 
@@ -30,7 +33,8 @@ def load_rows(src) -> list[dict]:
     """Metric rows of a run directory or of a metrics.jsonl(.gz) file; a clear error otherwise."""
     path = Path(src)
     if path.is_dir():
-        path = path / "metrics.jsonl"
+        plain = path / "metrics.jsonl"
+        path = plain if plain.is_file() or not (path / "metrics.jsonl.gz").is_file() else path / "metrics.jsonl.gz"
     if not path.is_file():
         raise RunError(f"{path}: no such metrics file (expected a run directory or a metrics.jsonl[.gz])")
     opener = gzip.open if path.suffix == ".gz" else open
@@ -51,25 +55,48 @@ def load_rows(src) -> list[dict]:
     return rows
 
 
-def settled_iteration(rows: list[dict], threshold: float) -> int | None:
-    """First iteration from which the fall fraction stays <= threshold until the end of the run."""
-    fall = np.array([r.get("episode/fall_fraction", np.nan) for r in rows])
-    ok = fall <= threshold
+def trailing_mean(x: np.ndarray, window: int) -> np.ndarray:
+    """Mean of the finite values of x[max(0, i - window + 1) : i + 1] for every i (shorter windows
+    at the start)."""
+    if window < 1:
+        raise ValueError(f"window must be >= 1, got {window}")
+    x = np.asarray(x, float)
+    padded = np.concatenate([np.full(window - 1, np.nan), x])
+    views = np.lib.stride_tricks.sliding_window_view(padded, window)
+    valid = np.isfinite(views)
+    n = valid.sum(axis=1)
+    total = np.where(valid, views, 0.0).sum(axis=1)
+    # rows without a value (no episode ended) are left out of their windows; a window of none is NaN
+    return np.where(n > 0, total / np.maximum(n, 1), np.nan)
+
+
+def settled_index(rows: list[dict], threshold: float, window: int = 1) -> int | None:
+    """Index of the first row from which the fall fraction (trailing mean over ``window`` rows) stays
+    <= threshold until the end of the run; None if the run ends above it."""
+    fall = np.array([r.get("episode/fall_fraction", np.nan) for r in rows], float)
+    ok = trailing_mean(fall, window) <= threshold
     if not ok[-1]:
         return None
     bad = np.nonzero(~ok)[0]
-    first = 0 if len(bad) == 0 else int(bad[-1]) + 1
-    return int(rows[first]["iteration"])
+    return 0 if len(bad) == 0 else int(bad[-1]) + 1
 
 
-def summary(label: str, rows: list[dict], threshold: float) -> str:
+def settled_iteration(rows: list[dict], threshold: float, window: int = 1) -> int | None:
+    """The iteration number of :func:`settled_index`'s row."""
+    i = settled_index(rows, threshold, window)
+    return None if i is None else int(rows[i]["iteration"])
+
+
+def summary(label: str, rows: list[dict], threshold: float, window: int = 1) -> str:
     last = rows[-1]
     t = last["wall_time"] - rows[0]["wall_time"]
-    it = settled_iteration(rows, threshold)
-    settled = "never" if it is None else f"iteration {it}"
+    i = settled_index(rows, threshold, window)
+    what = f"falls <= {threshold:g}" + (f" (mean of {window} iterations)" if window > 1 else "")
+    settled = ("never" if i is None else
+               f"iteration {rows[i]['iteration']} ({rows[i]['wall_time'] - rows[0]['wall_time']:.0f} s)")
     switch = [r["iteration"] for r in rows if r.get("curriculum/switched", 0) > 0]
     return (f"{label}: {last['iteration']} iterations, {last['env_steps']:,} env steps, "
-            f"{t:.0f} s after the first iteration; falls <= {threshold:g} from {settled}; "
+            f"{t:.0f} s after the first iteration; {what} from {settled}; "
             f"curriculum switch at {switch[0] if switch else 'none'}; last: "
             f"length {last.get('episode/length', float('nan')):.1f}, "
             f"falls {last.get('episode/fall_fraction', float('nan')):.3f}, "
@@ -116,7 +143,12 @@ def main(argv=None) -> int:
     p.add_argument("--out", required=True, help="PNG to write")
     p.add_argument("--title", default="")
     p.add_argument("--fall-threshold", type=float, default=0.01)
+    p.add_argument("--window", type=int, default=20,
+                   help="iterations the fall fraction is averaged over for the settling rule (default 20)")
     args = p.parse_args(argv)
+    if args.window < 1:
+        print(f"error: --window must be >= 1, got {args.window}", file=sys.stderr)
+        return 2
     if args.labels and len(args.labels) != len(args.runs):
         print(f"error: {len(args.labels)} labels for {len(args.runs)} runs", file=sys.stderr)
         return 2
@@ -130,7 +162,7 @@ def main(argv=None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     for label, rows in runs.items():
-        print(summary(label, rows, args.fall_threshold))
+        print(summary(label, rows, args.fall_threshold, args.window))
     print(f"wrote {plot(runs, Path(args.out), args.title)}")
     return 0
 
