@@ -297,7 +297,8 @@ def test_jitter_of_cubic():
     pos_i = np.zeros((n, 3))
     pos_i[:, 2] = 0.001 * np.arange(n) ** 3  # third difference 0.006 m per frame^3
     assert M.jitter(pos_i, 30.0) == pytest.approx(0.006 * 30.0**3)
-    assert M.to_paper_units("Jitter", 6.0) == pytest.approx(60.0)     # dm/s^3
+    assert M.to_paper_units("Jitter", 6.0, convention="paper") == pytest.approx(60.0)     # dm/s^3
+    assert M.to_paper_units("Jitter", 6.0) == pytest.approx(0.6)                          # 10 m/s^3
 
 
 def test_foot_sliding_hand_case():
@@ -321,7 +322,7 @@ def test_wbce_hand_case():
 def test_to_paper_units():
     assert M.to_paper_units("MPJPE", 0.0332) == pytest.approx(33.2)
     assert M.to_paper_units("PA-MPJPE", 0.0247) == pytest.approx(24.7)
-    assert M.to_paper_units("Accel", 1.5) == 1.5
+    assert M.to_paper_units("Accel", 1.5, convention="paper") == 1.5
     assert M.to_paper_units("Accel", 0.0015, convention="peers") == pytest.approx(1.5)
     assert M.to_paper_units("jitter", 22.0, convention="peers") == pytest.approx(2.2)
     assert M.to_paper_units("WBCE", None) is None

@@ -58,7 +58,17 @@ def test_jitter_of_a_cubic():
     p = g + np.stack([t ** 3, 0 * t, 0 * t], -1)[:, None, :]     # x = t^3: third derivative 6 m/s^3
     r = mocap.sequence_metrics(p, g, c, fps=30.0)
     assert r["Jitter"] == pytest.approx(6.0, rel=1e-6)
-    assert mocap.to_paper({"Jitter": r["Jitter"]})["Jitter"] == pytest.approx(60.0, rel=1e-6)
+    assert mocap.to_paper({"Jitter": r["Jitter"]}, "paper")["Jitter"] == pytest.approx(60.0, rel=1e-6)  # dm/s^3
+    assert mocap.to_paper({"Jitter": r["Jitter"]})["Jitter"] == pytest.approx(0.6, rel=1e-6)   # 10 m/s^3
+
+
+def test_table_cells_keep_small_values_and_name_their_units():
+    assert [mocap.format_cell(v) for v in (33.24, 1.5, 0.25, 0.0056, 0.0, 5.8e-6, -0.25, float("nan"), None)] == \
+        ["33.2", "1.5", "0.25", "0.0056", "0.0", "0.0", "-0.25", "n/a", "n/a"]
+    row = {"MPJPE": 0.0332, "PMPJPE": 0.0247, "PVE": 0.0475, "Accel": 0.0015}
+    assert "| FRAPPE++ | 33.2 | 24.7 | 47.5 | 1.5 |" in mocap.format_table({"FRAPPE++": row}, "pose")
+    literal = mocap.format_table({"FRAPPE++": row}, "pose", "paper")
+    assert "| 0.0015 |" in literal and "Accel m/frame^2" in literal
 
 
 def test_aggregate_weights_by_frames_and_skips_nan():
@@ -107,6 +117,7 @@ def test_cli_table_and_errors(tmp_path, capsys):
     import json
     m = json.loads((tmp_path / "m.json").read_text())
     assert m["shifted"]["paper_units"]["GTraj"] == pytest.approx(20.0, abs=1e-3)   # 2 cm
+    assert m["shifted"]["convention"] == "peers" and "Accel mm/frame^2" in m["shifted"]["units"]
     args = ap.parse_args(["mocap", "--pred", str(tmp_path / "short.npz"), "--gt", str(tmp_path / "gt.npz")])
     assert mocap.run(args) == 2
     assert "30 frames" in capsys.readouterr().err

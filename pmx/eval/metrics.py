@@ -59,6 +59,14 @@ _PAPER_FACTORS: dict[str, float] = {
 }
 # The peers' codes (WHAM / GVHMR tables) report Accel in mm/frame^2 and Jitter in units of 10 m/s^3.
 _PEER_FACTORS: dict[str, float] = dict(_PAPER_FACTORS, ACCEL=_MM, JITTER=0.1)
+# Tables default to the peers' units: the paper's own Accel (1.5-2.4) and Jitter (2.2-6.3) columns
+# have the magnitudes of WHAM's mm/frame^2 and 10 m/s^3, not of the m/frame^2 and dm/s^3 it labels
+# them with (a 1.5 m/frame^2 acceleration error would be 1350 m/s^2 at 30 fps), so only these units
+# make pmx's figures comparable with the paper's and the peers' tables.
+UNIT_CONVENTIONS: tuple[str, ...] = ("peers", "paper")
+DEFAULT_UNIT_CONVENTION = "peers"
+UNIT_LABELS: dict[str, str] = {"paper": "Jitter dm/s^3, Accel m/frame^2",
+                               "peers": "Jitter 10 m/s^3, Accel mm/frame^2"}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -576,14 +584,14 @@ def wbce(joint_pos, contact, ground_height: float = 0.0) -> float:
     return _mean(np.abs(x[..., 2] - ground_height)[c])
 
 
-def to_paper_units(name: str, value, convention: str = "paper"):
+def to_paper_units(name: str, value, convention: str = DEFAULT_UNIT_CONVENTION):
     """Convert an SI value of a motion-capture metric to the unit of the paper's tables.
 
     ``convention="paper"`` follows the paper's labels: Accel in m/frame^2 (unchanged), Jitter in
     dm/s^3 (x10), every other mocap metric (MPJPE, PMPJPE/PA-MPJPE, PVE, WMPJPE, WAMPJPE, RTE, GTraj,
     GMPJPE, LPM, FS, WBCE) in mm (x1000). ``convention="peers"`` follows the labels of the WHAM/GVHMR
     tables the paper compares with (Accel in mm/frame^2, Jitter in units of 10 m/s^3); the paper's
-    Accel/Jitter magnitudes look like those, so use it when comparing with the published numbers.
+    Accel/Jitter magnitudes are those, so it is the default (``DEFAULT_UNIT_CONVENTION``).
     The imitation metrics (RPE, RVE, MJAE, the imitation WMPJPE/PMPJPE) are reported in SI already.
     ``None`` stays ``None``.
     """

@@ -3,7 +3,7 @@ in the paper's units and table layout (MotionPRO tables: pose, global trajectory
 
     python -m pmx.eval mocap --pred OUT.npz --gt SEQ_DIR
     python -m pmx.eval mocap --pred runs/full/pred --label full --pred runs/nop/pred --label "w/o Pressure" \\
-        --gt data/synth_default [--table all|pose|trajectory|ablation] [--convention paper|peers] [--json m.json]
+        --gt data/synth_default [--table all|pose|trajectory|ablation] [--convention peers|paper] [--json m.json]
 
 ``--pred`` is a pmx human npz (``pmx.estimator infer`` writes one) or a folder of them; ``--gt`` a
 sequence (MotionPRO-layout folder, pmx/AMASS npz, BVH: anything ``pmx.data.load.load_human`` reads)
@@ -96,19 +96,31 @@ def aggregate_rows(rows: list[dict], weights) -> dict:
     return out
 
 
-def to_paper(row: dict, convention: str = "paper") -> dict:
+def to_paper(row: dict, convention: str = M.DEFAULT_UNIT_CONVENTION) -> dict:
     return {k: M.to_paper_units(k, v, convention) for k, v in row.items() if k in ALL_METRICS}
 
 
-def format_table(rows: dict[str, dict], table: str, convention: str = "paper") -> str:
+def format_cell(value) -> str:
+    """A table cell: one decimal as in the paper's tables, but two significant digits between 1e-4
+    and 1, so a small value (an Accel in m/frame^2) does not print as 0.0; below 1e-4 (rounding noise
+    of a zero error in mm) 0.0; n/a for a missing value."""
+    if value is None or not np.isfinite(value):
+        return "n/a"
+    v = float(value)
+    if abs(v) < 1e-4 or abs(v) >= 1.0:
+        return f"{v:.1f}"
+    return f"{v:.{1 - int(math.floor(math.log10(abs(v))))}f}"
+
+
+def format_table(rows: dict[str, dict], table: str, convention: str = M.DEFAULT_UNIT_CONVENTION) -> str:
     """Markdown table of SI rows ``{label: metrics}`` converted to the paper's units."""
     cols = TABLES[table]
-    unit = "Jitter dm/s^3, Accel m/frame^2" if convention == "paper" else "Jitter 10 m/s^3, Accel mm/frame^2"
+    unit = M.UNIT_LABELS[convention]
     lines = [f"{TABLE_TITLES[table]} ({unit}, others mm)", "",
              "| Method | " + " | ".join(cols) + " |", "|---|" + "---|" * len(cols)]
     for label, row in rows.items():
         pr = to_paper(row, convention)
-        cells = [("n/a" if not np.isfinite(pr[c]) else f"{pr[c]:.1f}") for c in cols]
+        cells = [format_cell(pr[c]) for c in cols]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -179,8 +191,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--label", action="append", help="row label for each --pred, in order")
     p.add_argument("--gt", required=True, help="ground-truth sequence or root folder")
     p.add_argument("--table", default="all", choices=("all",) + tuple(TABLES))
-    p.add_argument("--convention", default="paper", choices=("paper", "peers"),
-                   help="units of Accel/Jitter: the paper's labels or the WHAM/GVHMR tables'")
+    p.add_argument("--convention", default=M.DEFAULT_UNIT_CONVENTION, choices=M.UNIT_CONVENTIONS,
+                   help="units of Accel/Jitter: peers (default) = WHAM/GVHMR's mm/frame^2 and 10 m/s^3, "
+                        "the magnitudes of the paper's tables; paper = the units the paper's captions name "
+                        "(m/frame^2, dm/s^3)")
     p.add_argument("--json", help="write SI and paper-unit values here")
     return p
 
@@ -205,7 +219,8 @@ def run(args) -> int:
         print("\n" + format_table(rows, t, args.convention))
     if args.json:
         Path(args.json).write_text(json.dumps(
-            {lab: {"si": r, "paper_units": to_paper(r, args.convention)} for lab, r in rows.items()}, indent=1))
+            {lab: {"si": r, "paper_units": to_paper(r, args.convention), "convention": args.convention,
+                   "units": M.UNIT_LABELS[args.convention] + ", others mm"} for lab, r in rows.items()}, indent=1))
     return 0
 
 
