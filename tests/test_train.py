@@ -60,6 +60,22 @@ def test_iteration_changes_parameters_and_logs_finite_metrics(history):
     assert int(states[-1].iteration) == 3
     assert float(metrics[0]["episode/count"]) >= 0
     assert "reward/foot_pressure_offset" in metrics[0]
+    for m in metrics:
+        c = float(m["episode/completion"])
+        assert (0.0 < c <= 1.0) if float(m["episode/count"]) > 0 else c == 0.0
+
+
+def test_episode_completion_by_hand():
+    from pmx.rl.train import episode_completion
+    # a 10-frame clip (last frame 9), cap 100 steps. Ended: a fall after 3 steps from frame 2 (could
+    # have run 7), a time-out after 4 steps from frame 5 (could run 4); a running world is ignored.
+    done = jnp.array([True, True, False])
+    length = jnp.array([3, 4, 2])
+    done_frame = jnp.array([5, 9, 4])
+    assert float(episode_completion(done, length, done_frame, 10, 100)) == pytest.approx(7 / 11)
+    # the episode-length cap bounds what an episode could run: with a cap of 4 steps, 3 of 4 and 4 of 4
+    assert float(episode_completion(done, length, done_frame, 10, 4)) == pytest.approx(7 / 8)
+    assert float(episode_completion(jnp.zeros(3, bool), length, done_frame, 10, 100)) == 0.0
 
 
 def test_iteration_compiles_once(trainer, history):

@@ -1,6 +1,6 @@
 """``python -m pmx.rl.compare RUN [RUN ...] --out curves.png``: learning curves of several training
-runs on common axes (episode length, fall fraction, episode return, |o_R - o_ref|), against env steps
-and against wall-clock time, with each run's curriculum switch marked. A RUN is a run directory
+runs on common axes (episode length, episode completion, fall fraction, episode return, |o_R - o_ref|),
+against env steps and against wall-clock time, with each run's curriculum switch marked. A RUN is a run directory
 (its ``metrics.jsonl``, or ``metrics.jsonl.gz`` where that is all it has, is read) or a ``metrics.jsonl`` / ``metrics.jsonl.gz`` file; ``--labels``
 names them (default: the run directory's or the file's name). A text summary per run is printed:
 iterations, env steps, the iteration (and seconds after the first iteration) from which the fall
@@ -19,7 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
+COMPLETION_LABEL = "episode completion (steps run / steps to the clip's end)"
 PANELS = (("episode/length", "mean episode length (steps)"),
+          ("episode/completion", COMPLETION_LABEL),
           ("episode/fall_fraction", "fraction of ended episodes that fell"),
           ("episode/return", "mean episode return"),
           ("pressure/abs_error", "|o_R - o_ref|"))
@@ -99,6 +101,7 @@ def summary(label: str, rows: list[dict], threshold: float, window: int = 1) -> 
             f"{t:.0f} s after the first iteration; {what} from {settled}; "
             f"curriculum switch at {switch[0] if switch else 'none'}; last: "
             f"length {last.get('episode/length', float('nan')):.1f}, "
+            f"completion {last.get('episode/completion', float('nan')):.3f}, "
             f"falls {last.get('episode/fall_fraction', float('nan')):.3f}, "
             f"return {last.get('episode/return', float('nan')):.2f}, "
             f"|o_R-o_ref| {last.get('pressure/abs_error', float('nan')):.3f}")

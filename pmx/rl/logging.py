@@ -39,6 +39,7 @@ class RunLogger:
                           if k.startswith("reward/") and k != "reward/step_mean")
         print(f"[it {iteration:5d}] steps {env_steps:>11,}  {row['env_steps_per_s']:>9,.0f} st/s  "
               f"ret {row.get('episode/return', float('nan')):7.3f}  len {row.get('episode/length', float('nan')):6.1f}  "
+              f"comp {row.get('episode/completion', float('nan')):.3f}  "
               f"stage {int(row.get('curriculum/stage', 1))}  |o_R-o_ref| {row.get('pressure/abs_error', float('nan')):.3f}  "
               f"kl {row.get('ppo/approx_kl', float('nan')):.4f} lr {row.get('ppo/learning_rate', float('nan')):.1e}"
               f"{'  ' + stage_msg if stage_msg else ''}\n    {terms}", flush=True)
@@ -67,16 +68,20 @@ def write_plots(run_dir: Path, o_human: np.ndarray, o_ref: np.ndarray, fps: floa
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from pmx.rl import compare
+
     run_dir = Path(run_dir)
     rows = read_metrics(run_dir)
     out = []
     if rows:
         steps = np.array([r["env_steps"] for r in rows])
-        fig, axes = plt.subplots(2, 2, figsize=(11, 7))
+        fig, axes = plt.subplots(2, 3, figsize=(15, 7))
         for ax, key, label in [(axes[0, 0], "episode/return", "mean episode return"),
                                (axes[0, 1], "episode/length", "mean episode length (steps)"),
+                               (axes[0, 2], "episode/completion", compare.COMPLETION_LABEL),
                                (axes[1, 0], "pressure/abs_error", "|o_R - o_ref|"),
-                               (axes[1, 1], "reward/step_mean", "mean reward per step")]:
+                               (axes[1, 1], "reward/step_mean", "mean reward per step"),
+                               (axes[1, 2], "episode/fall_fraction", "fraction of ended episodes that fell")]:
             ax.plot(steps, [r.get(key, np.nan) for r in rows])
             ax.set_xlabel("env steps")
             ax.set_title(label)

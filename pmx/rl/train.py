@@ -213,6 +213,8 @@ class Trainer:
         metrics.update({
             "episode/return": ep_return, "episode/length": ep_length, "episode/count": n_done.astype(jnp.float32),
             "episode/fall_fraction": jnp.sum(ex["failed"] & done) / safe,
+            "episode/completion": episode_completion(done, ex["completed_length"], ex["done_frame"],
+                                                     self.env.num_frames, self.env.max_episode_steps),
             "reward/step_mean": step_reward, "curriculum/stage": curriculum.stage.astype(jnp.float32),
             "curriculum/switched": switched.astype(jnp.float32), "curriculum/switch_metric": switch_metric,
             "curriculum/o_ref_minus_human": jnp.mean(jnp.abs(curriculum.o_ref - curriculum.o_human)),
@@ -221,6 +223,21 @@ class Trainer:
                          task=task, curriculum=curriculum, rng=key, iteration=ts.iteration + 1,
                          learning_rate=lr)
         return strong_types(new), metrics
+
+
+def episode_completion(done, completed_length, done_frame, num_frames: int, max_episode_steps: int):
+    """Training's counterpart of the evaluation's motion completion (MC): over the episodes that
+    ended (``done``), the steps they ran divided by the steps they could have run, from their start
+    frame (``done_frame - completed_length``) to the clip's last frame or the episode-length cap.
+    1 when every ended episode reached the clip's end; unlike the mean episode length it does not
+    depend on where the starts were sampled. 0 when no episode ended."""
+    length = jnp.asarray(completed_length, jnp.float32)
+    start = jnp.asarray(done_frame, jnp.int32) - jnp.asarray(completed_length, jnp.int32)
+    possible = jnp.maximum(jnp.minimum(num_frames - 1 - start, max_episode_steps), 1).astype(jnp.float32)
+    done = jnp.asarray(done, bool)
+    ran = jnp.sum(jnp.where(done, length, 0.0))
+    could = jnp.sum(jnp.where(done, possible, 0.0))
+    return jnp.where(could > 0, ran / jnp.maximum(could, 1.0), 0.0)
 
 
 def env_steps_per_iteration(cfg: PPOConfig) -> int:
