@@ -274,6 +274,30 @@ def test_start_frames_stay_in_their_bin():
     assert np.mean((frames >= 100) & (frames < 150)) > 0.9
 
 
+@pytest.mark.parametrize("num_frames,fps,bin_seconds", [(368, 50.0, 1.0), (200, 50.0, 1.0), (90, 30.0, 1.0),
+                                                         (101, 50.0, 0.5), (76, 50.0, 0.5)])
+def test_bins_partition_the_start_frames_as_failures_are_filed(num_frames, fps, bin_seconds):
+    """Every frame but the last starts episodes from exactly one bin (the old inclusive upper bound
+    gave each bin boundary frame two bins' probability), and that bin is the one a failure at that
+    frame is counted in."""
+    cfg = config.SamplingConfig(bin_seconds=bin_seconds)
+    n = commands.num_bins(num_frames, fps, cfg)
+    owners = {}
+    for b in range(n):
+        lo, hi = (int(x) for x in commands.bin_start_frames(b, num_frames, fps, cfg))
+        assert 0 <= lo < hi <= num_frames - 1
+        for f in range(lo, hi):
+            owners.setdefault(f, []).append(b)
+    assert sorted(owners) == list(range(num_frames - 1))
+    # a last bin left with only the final frame shares num_frames - 2 with its neighbour
+    shared = [f for f, bs in owners.items() if len(bs) > 1]
+    assert shared == ([] if (num_frames - 1) % (bin_seconds * fps) else [num_frames - 2])
+    for f, bs in owners.items():
+        filed = commands.update_bin_failures(jnp.zeros(n), jnp.array([True]), jnp.array([f]), fps,
+                                             dataclasses.replace(cfg, ema_alpha=1.0))
+        assert int(jnp.argmax(filed)) == bs[0]
+
+
 def test_motion_at_wrong_rate_is_refused(motion):
     import pmx.motion as pm
     slow = pm.resample_motion(motion, 30.0)

@@ -89,18 +89,28 @@ def sampling_probabilities(bin_failed: jax.Array, cfg: SamplingConfig) -> jax.Ar
     return p / jnp.sum(p)
 
 
+def bin_start_frames(b, num_frames: int, fps: float, cfg: SamplingConfig):
+    """The start frames [lo, hi) of bin ``b``: the frames f with b <= f / frames_per_bin < b + 1 (the
+    rule ``update_bin_failures`` files a failure by), so consecutive bins share no frame; the last
+    frame cannot start an episode (nothing is left to track). A last bin holding only that frame
+    (num_frames - 1 a multiple of the bin size) starts at num_frames - 2, the one frame it then
+    shares with the bin before it."""
+    frames_per_bin = cfg.bin_seconds * fps
+    lo = jnp.ceil(b * frames_per_bin).astype(jnp.int32)
+    hi = jnp.ceil((b + 1) * frames_per_bin).astype(jnp.int32)
+    hi = jnp.minimum(hi, num_frames - 1)
+    lo = jnp.minimum(lo, num_frames - 2)
+    return lo, jnp.maximum(hi, lo + 1)
+
+
 def sample_start_frame(rng: jax.Array, bin_failed: jax.Array, num_frames: int, fps: float,
                        cfg: SamplingConfig) -> jax.Array:
-    """A start frame: a bin by the adaptive probabilities, then uniform inside the bin."""
+    """A start frame: a bin by the adaptive probabilities, then uniform over the bin's start frames."""
     k_bin, k_in = jax.random.split(rng)
     probs = sampling_probabilities(bin_failed, cfg)
     b = jax.random.choice(k_bin, probs.shape[0], p=probs)
-    frames_per_bin = cfg.bin_seconds * fps
-    lo = jnp.floor(b * frames_per_bin).astype(jnp.int32)
-    hi = jnp.minimum(jnp.floor((b + 1) * frames_per_bin).astype(jnp.int32), num_frames - 1)
-    # the last frame cannot start an episode (nothing left to track)
-    hi = jnp.maximum(jnp.minimum(hi, num_frames - 2), lo)
-    return jax.random.randint(k_in, (), lo, hi + 1)
+    lo, hi = bin_start_frames(b, num_frames, fps, cfg)
+    return jax.random.randint(k_in, (), lo, hi)
 
 
 def update_bin_failures(bin_failed: jax.Array, failed: jax.Array, frame: jax.Array, fps: float,
