@@ -48,6 +48,11 @@ def _standing_params(env):
     return p.replace(bin_failed=p.bin_failed.at[0].set(1e6))
 
 
+# explicit start frames in the standing phase of the 4-s default motion (its weight shift starts at
+# frame 16; 10 steps from frame 6 end before it has moved the CoM by a millimetre)
+STANDING_FRAMES = jnp.asarray([0, 2, 4, 6], jnp.int32)   # one per world (N = 4)
+
+
 def _ref_action(env, frames):
     f = jnp.clip(frames + 1, 0, env.num_frames - 1)
     return (env.ref.joint_pos[f] - env.default_joint_pos) / env.action_scale
@@ -70,7 +75,7 @@ def rollout(env, fns):
     reference start in the standing phase of the default motion."""
     reset, step = fns
     params = _standing_params(env)
-    s0 = _exact_start(env, reset(jax.random.PRNGKey(0), params))
+    s0 = _exact_start(env, reset(jax.random.PRNGKey(0), params, STANDING_FRAMES))
     states = [s0]
     s = s0
     for _ in range(10):
@@ -98,14 +103,14 @@ def test_reset_and_step_shapes(env, rollout):
 def test_determinism_under_seed(env, fns, rollout):
     reset, step = fns
     params, states = rollout
-    again = _exact_start(env, reset(jax.random.PRNGKey(0), params))
+    again = _exact_start(env, reset(jax.random.PRNGKey(0), params, STANDING_FRAMES))
     np.testing.assert_array_equal(np.asarray(again.obs["state"]), np.asarray(states[0].obs["state"]))
     s = step(again, _ref_action(env, again.info["frame"]), params)
     np.testing.assert_array_equal(np.asarray(s.pipeline_state.qpos), np.asarray(states[1].pipeline_state.qpos))
-    noisy_a = reset(jax.random.PRNGKey(0), params)
-    noisy_b = reset(jax.random.PRNGKey(0), params)
+    noisy_a = reset(jax.random.PRNGKey(0), params, STANDING_FRAMES)
+    noisy_b = reset(jax.random.PRNGKey(0), params, STANDING_FRAMES)
     np.testing.assert_array_equal(np.asarray(noisy_a.pipeline_state.qpos), np.asarray(noisy_b.pipeline_state.qpos))
-    other = reset(jax.random.PRNGKey(1), params)
+    other = reset(jax.random.PRNGKey(1), params, STANDING_FRAMES)
     assert not np.allclose(np.asarray(other.pipeline_state.qpos), np.asarray(noisy_a.pipeline_state.qpos))
 
 

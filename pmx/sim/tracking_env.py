@@ -247,9 +247,16 @@ class VecTrackingEnv:
         else:
             self.model, self.model_axes = env.mjx_model, None
 
-    def reset(self, rng: jax.Array, params: TaskParams) -> State:
+    def reset(self, rng: jax.Array, params: TaskParams, frames: jax.Array | None = None) -> State:
+        """Reset every world; its start frame is sampled (adaptive sampling) unless ``frames`` (N,)
+        gives one per world (e.g. all 0 to evaluate whole clips in MJX)."""
         keys = jax.random.split(rng, self.num_envs)
-        return jax.vmap(self.env.reset, in_axes=(self.model_axes, 0, None))(self.model, keys, params)
+        if frames is None:
+            return jax.vmap(self.env.reset, in_axes=(self.model_axes, 0, None))(self.model, keys, params)
+        frames = jnp.asarray(frames, jnp.int32)
+        if frames.shape != (self.num_envs,):
+            raise ValueError(f"frames must have shape ({self.num_envs},), got {frames.shape}")
+        return jax.vmap(self.env.reset, in_axes=(self.model_axes, 0, None, 0))(self.model, keys, params, frames)
 
     def step(self, state: State, action: jax.Array, params: TaskParams) -> State:
         return jax.vmap(self.env.step, in_axes=(self.model_axes, 0, 0, None))(self.model, state, action, params)
