@@ -257,11 +257,12 @@ def test_adaptive_sampling_matches_numpy():
     rng = np.random.default_rng(0)
     prev = rng.random(6).astype(np.float32)
     failed = rng.random(50) < 0.3
-    frame = rng.integers(0, 300, 50)
-    got = commands.update_bin_failures(jnp.asarray(prev), jnp.asarray(failed), jnp.asarray(frame), 50.0, cfg)
+    # 251 frames at 50 fps: floor(251 / 50) + 1 = 6 bins of 250 / 6 frames
+    frame = rng.integers(0, 251, 50)
+    got = commands.update_bin_failures(jnp.asarray(prev), jnp.asarray(failed), jnp.asarray(frame), 251, 50.0, cfg)
     counts = np.zeros(6)
     for f_, fr in zip(failed, frame):
-        counts[min(fr // 50, 5)] += f_
+        counts[min(int(fr * 6 // 250), 5)] += f_
     np.testing.assert_allclose(np.asarray(got), 0.1 * counts + 0.9 * prev, rtol=1e-6)
 
     probs = np.asarray(commands.sampling_probabilities(jnp.asarray([0.0, 0.0, 1.0, 0.0]), cfg))
@@ -272,35 +273,45 @@ def test_adaptive_sampling_matches_numpy():
 
 def test_start_frames_stay_in_their_bin():
     cfg = config.SamplingConfig()
-    bins = jnp.asarray([0.0, 0.0, 50.0, 0.0])
+    bins = jnp.asarray([0.0, 0.0, 50.0, 0.0])      # 199 frames: 4 bins of 49.5 start frames
     keys = jax.random.split(jax.random.PRNGKey(3), 200)
-    frames = np.asarray(jax.vmap(lambda k: commands.sample_start_frame(k, bins, 200, 50.0, cfg))(keys))
-    assert frames.min() >= 0 and frames.max() <= 198
-    assert np.mean((frames >= 100) & (frames < 150)) > 0.9
+    frames = np.asarray(jax.vmap(lambda k: commands.sample_start_frame(k, bins, 199, 50.0, cfg))(keys))
+    assert frames.min() >= 0 and frames.max() <= 197
+    assert np.mean((frames >= 99) & (frames < 149)) > 0.9
+    with pytest.raises(ValueError, match="bins"):
+        commands.sample_start_frame(keys[0], bins, 200, 50.0, cfg)
 
 
-@pytest.mark.parametrize("num_frames,fps,bin_seconds", [(368, 50.0, 1.0), (200, 50.0, 1.0), (90, 30.0, 1.0),
-                                                         (101, 50.0, 0.5), (76, 50.0, 0.5)])
-def test_bins_partition_the_start_frames_as_failures_are_filed(num_frames, fps, bin_seconds):
-    """Every frame but the last starts episodes from exactly one bin (the old inclusive upper bound
-    gave each bin boundary frame two bins' probability), and that bin is the one a failure at that
-    frame is counted in."""
+@pytest.mark.parametrize("num_frames,fps,bin_seconds,bins", [(368, 50.0, 1.0, 8), (201, 50.0, 1.0, 5),
+                                                              (90, 30.0, 1.0, 4), (101, 50.0, 0.5, 5),
+                                                              (76, 50.0, 0.5, 4), (40, 50.0, 1.0, 1)])
+def test_bins_partition_the_start_frames_as_failures_are_filed(num_frames, fps, bin_seconds, bins):
+    """BeyondMimic's bin count; every frame but the last starts episodes from exactly one bin (the old
+    inclusive upper bound gave each bin boundary frame two bins' probability), the bins differ in
+    width by at most one frame (the old 1-s bins left a short last bin with a whole bin's
+    probability), and a failure at a frame is counted in the bin that frame starts from."""
     cfg = config.SamplingConfig(bin_seconds=bin_seconds)
     n = commands.num_bins(num_frames, fps, cfg)
-    owners = {}
+    assert n == bins == num_frames // (bin_seconds * fps) + 1
+    owners, widths = {}, []
     for b in range(n):
         lo, hi = (int(x) for x in commands.bin_start_frames(b, num_frames, fps, cfg))
         assert 0 <= lo < hi <= num_frames - 1
+        widths.append(hi - lo)
         for f in range(lo, hi):
             owners.setdefault(f, []).append(b)
     assert sorted(owners) == list(range(num_frames - 1))
-    # a last bin left with only the final frame shares num_frames - 2 with its neighbour
-    shared = [f for f, bs in owners.items() if len(bs) > 1]
-    assert shared == ([] if (num_frames - 1) % (bin_seconds * fps) else [num_frames - 2])
-    for f, bs in owners.items():
-        filed = commands.update_bin_failures(jnp.zeros(n), jnp.array([True]), jnp.array([f]), fps,
-                                             dataclasses.replace(cfg, ema_alpha=1.0))
-        assert int(jnp.argmax(filed)) == bs[0]
+    assert all(len(bs) == 1 for bs in owners.values())
+    assert max(widths) - min(widths) <= 1
+    once = dataclasses.replace(cfg, ema_alpha=1.0)
+    for f, (b,) in owners.items():
+        filed = commands.update_bin_failures(jnp.zeros(n), jnp.array([True]), jnp.array([f]), num_frames, fps, once)
+        assert int(jnp.argmax(filed)) == b and float(filed.sum()) == 1.0
+    last = commands.update_bin_failures(jnp.zeros(n), jnp.array([True]), jnp.array([num_frames - 1]), num_frames,
+                                        fps, once)
+    assert int(jnp.argmax(last)) == n - 1
+    with pytest.raises(ValueError, match="bins"):
+        commands.update_bin_failures(jnp.zeros(n + 1), jnp.array([True]), jnp.array([0]), num_frames, fps, cfg)
 
 
 def test_motion_at_wrong_rate_is_refused(motion):

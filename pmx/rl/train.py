@@ -190,7 +190,7 @@ class Trainer:
         # adaptive start sampling: failures per 1-s bin, one reduction over all steps and worlds
         bin_failed = commands.update_bin_failures(
             ts.task.bin_failed, ex["failed"].reshape(-1) & done.reshape(-1), ex["done_frame"].reshape(-1),
-            self.env.fps, self.env.cfg.sampling)
+            self.env.num_frames, self.env.fps, self.env.cfg.sampling)
 
         # PPO epochs with the normaliser the rollout acted with (so the log-prob ratios and the KL
         # compare like with like), then fold this rollout's observations into the statistics.

@@ -67,7 +67,14 @@ def frame_at(ref: MotionRef, t) -> Frame:
 
 
 def num_bins(num_frames: int, fps: float, cfg: SamplingConfig) -> int:
-    return max(1, int(np.ceil(num_frames / (cfg.bin_seconds * fps))))
+    """BeyondMimic's bin count, floor(T / frames per bin_seconds) + 1: bins of about bin_seconds."""
+    return int(num_frames // (cfg.bin_seconds * fps)) + 1
+
+
+def bin_width(num_frames: int, fps: float, cfg: SamplingConfig) -> float:
+    """Frames per bin: the num_frames - 1 possible start frames split evenly over the bins (as
+    BeyondMimic's sampler spreads its bins over the clip), so that no bin is a short remainder."""
+    return (num_frames - 1) / num_bins(num_frames, fps, cfg)
 
 
 def initial_task_params(ref: MotionRef, fps: float, cfg: SamplingConfig) -> TaskParams:
@@ -90,22 +97,22 @@ def sampling_probabilities(bin_failed: jax.Array, cfg: SamplingConfig) -> jax.Ar
 
 
 def bin_start_frames(b, num_frames: int, fps: float, cfg: SamplingConfig):
-    """The start frames [lo, hi) of bin ``b``: the frames f with b <= f / frames_per_bin < b + 1 (the
-    rule ``update_bin_failures`` files a failure by), so consecutive bins share no frame; the last
-    frame cannot start an episode (nothing is left to track). A last bin holding only that frame
-    (num_frames - 1 a multiple of the bin size) starts at num_frames - 2, the one frame it then
-    shares with the bin before it."""
-    frames_per_bin = cfg.bin_seconds * fps
-    lo = jnp.ceil(b * frames_per_bin).astype(jnp.int32)
-    hi = jnp.ceil((b + 1) * frames_per_bin).astype(jnp.int32)
-    hi = jnp.minimum(hi, num_frames - 1)
-    lo = jnp.minimum(lo, num_frames - 2)
+    """The start frames [lo, hi) of bin ``b``: the frames f with b <= f / bin_width < b + 1 (the rule
+    ``update_bin_failures`` files a failure by), so the bins partition the start frames
+    0 .. num_frames - 2 (the last frame cannot start an episode: nothing is left to track). Only a
+    bin narrower than one frame (bin_seconds * fps < 1) is widened to one frame."""
+    w = bin_width(num_frames, fps, cfg)
+    lo = jnp.minimum(jnp.ceil(b * w).astype(jnp.int32), num_frames - 2)
+    hi = jnp.minimum(jnp.ceil((b + 1) * w).astype(jnp.int32), num_frames - 1)
     return lo, jnp.maximum(hi, lo + 1)
 
 
 def sample_start_frame(rng: jax.Array, bin_failed: jax.Array, num_frames: int, fps: float,
                        cfg: SamplingConfig) -> jax.Array:
     """A start frame: a bin by the adaptive probabilities, then uniform over the bin's start frames."""
+    if bin_failed.shape[0] != num_bins(num_frames, fps, cfg):
+        raise ValueError(f"bin_failed has {bin_failed.shape[0]} bins, a {num_frames}-frame motion at "
+                         f"{fps} fps has {num_bins(num_frames, fps, cfg)}")
     k_bin, k_in = jax.random.split(rng)
     probs = sampling_probabilities(bin_failed, cfg)
     b = jax.random.choice(k_bin, probs.shape[0], p=probs)
@@ -113,13 +120,17 @@ def sample_start_frame(rng: jax.Array, bin_failed: jax.Array, num_frames: int, f
     return jax.random.randint(k_in, (), lo, hi)
 
 
-def update_bin_failures(bin_failed: jax.Array, failed: jax.Array, frame: jax.Array, fps: float,
-                        cfg: SamplingConfig) -> jax.Array:
+def update_bin_failures(bin_failed: jax.Array, failed: jax.Array, frame: jax.Array, num_frames: int,
+                        fps: float, cfg: SamplingConfig) -> jax.Array:
     """EMA of the failure counts per bin. ``failed`` (N,) bool, ``frame`` (N,) int: the frame at which
-    each environment's episode terminated (only failures count; time-outs do not). One reduction
-    over the environment axis."""
+    each environment's episode terminated (only failures count; time-outs do not), filed into bin
+    floor(frame / bin_width) (the last frame into the last bin). One reduction over the environment
+    axis."""
     n = bin_failed.shape[0]
-    b = jnp.clip((frame / (cfg.bin_seconds * fps)).astype(jnp.int32), 0, n - 1)
+    if n != num_bins(num_frames, fps, cfg):
+        raise ValueError(f"bin_failed has {n} bins, a {num_frames}-frame motion at {fps} fps has "
+                         f"{num_bins(num_frames, fps, cfg)}")
+    b = jnp.clip(jnp.floor(frame / bin_width(num_frames, fps, cfg)).astype(jnp.int32), 0, n - 1)
     counts = jax.ops.segment_sum(failed.astype(jnp.float32), b, num_segments=n)
     return cfg.ema_alpha * counts + (1.0 - cfg.ema_alpha) * bin_failed
 

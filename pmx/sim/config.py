@@ -91,7 +91,7 @@ class TerminationConfig:
 
 @dataclasses.dataclass(frozen=True)
 class SamplingConfig:
-    """BeyondMimic's adaptive start sampling over 1-s bins of the motion."""
+    """BeyondMimic's adaptive start sampling over bins of about bin_seconds (pmx.sim.commands)."""
     enabled: bool = True
     bin_seconds: float = 1.0
     ema_alpha: float = 0.001
