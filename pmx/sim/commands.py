@@ -96,6 +96,12 @@ def sampling_probabilities(bin_failed: jax.Array, cfg: SamplingConfig) -> jax.Ar
     return p / jnp.sum(p)
 
 
+def _check_bins(bin_failed: jax.Array, num_frames: int, fps: float, cfg: SamplingConfig) -> None:
+    if bin_failed.shape[0] != num_bins(num_frames, fps, cfg):
+        raise ValueError(f"bin_failed has {bin_failed.shape[0]} bins, a {num_frames}-frame motion at "
+                         f"{fps} fps has {num_bins(num_frames, fps, cfg)}")
+
+
 def bin_start_frames(b, num_frames: int, fps: float, cfg: SamplingConfig):
     """The start frames [lo, hi) of bin ``b``: the frames f with b <= f / bin_width < b + 1 (the rule
     ``update_bin_failures`` files a failure by), so the bins partition the start frames
@@ -110,9 +116,7 @@ def bin_start_frames(b, num_frames: int, fps: float, cfg: SamplingConfig):
 def sample_start_frame(rng: jax.Array, bin_failed: jax.Array, num_frames: int, fps: float,
                        cfg: SamplingConfig) -> jax.Array:
     """A start frame: a bin by the adaptive probabilities, then uniform over the bin's start frames."""
-    if bin_failed.shape[0] != num_bins(num_frames, fps, cfg):
-        raise ValueError(f"bin_failed has {bin_failed.shape[0]} bins, a {num_frames}-frame motion at "
-                         f"{fps} fps has {num_bins(num_frames, fps, cfg)}")
+    _check_bins(bin_failed, num_frames, fps, cfg)
     k_bin, k_in = jax.random.split(rng)
     probs = sampling_probabilities(bin_failed, cfg)
     b = jax.random.choice(k_bin, probs.shape[0], p=probs)
@@ -127,9 +131,7 @@ def update_bin_failures(bin_failed: jax.Array, failed: jax.Array, frame: jax.Arr
     floor(frame / bin_width) (the last frame into the last bin). One reduction over the environment
     axis."""
     n = bin_failed.shape[0]
-    if n != num_bins(num_frames, fps, cfg):
-        raise ValueError(f"bin_failed has {n} bins, a {num_frames}-frame motion at {fps} fps has "
-                         f"{num_bins(num_frames, fps, cfg)}")
+    _check_bins(bin_failed, num_frames, fps, cfg)
     b = jnp.clip(jnp.floor(frame / bin_width(num_frames, fps, cfg)).astype(jnp.int32), 0, n - 1)
     counts = jax.ops.segment_sum(failed.astype(jnp.float32), b, num_segments=n)
     return cfg.ema_alpha * counts + (1.0 - cfg.ema_alpha) * bin_failed
