@@ -76,3 +76,14 @@ def test_cli_writes_the_plot_and_a_summary(tmp_path, capsys):
     assert compare.main([str(tmp_path / "a"), "--window", "0", "--out", str(out)]) == 2
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert compare.main([str(tmp_path / "a"), "--labels", "x", "y", "--out", str(out)]) == 2
+
+
+def test_throughput_and_tail_by_hand():
+    rows = [{"iteration": i + 1, "env_steps": 100 * (i + 1), "wall_time": 10.0 + 2 * i,
+             "env_steps_per_s": [5.0, 40.0, 50.0, 60.0][i], "episode/fall_fraction": [0.9, 0.5, 0.1, 0.3][i],
+             "ppo/learning_rate": 1e-3} for i in range(4)]
+    text = compare.throughput_and_tail(rows, tail=2)
+    # median of the rows after the compiling first one: 50; overall 300 steps in 6 s: 50
+    assert "median per iteration 50, overall 50;" in text
+    assert "last 2 iterations: mean falls 0.2000;" in text
+    assert "1.0e-03 (1.0e-03 - 1.0e-03)" in text

@@ -333,6 +333,11 @@ def test_cli_default_and_info_json(tmp_path):
     assert s["pressure_source"] == "geometry"
     assert s["joint_limit_violations"]["count"] == 0
     assert abs(s["lowest_foot_height_m"]) < 1e-4
+    # the default motion keeps its feet flat on the floor most of the time (the right foot is lifted
+    # for about 20 % of it): lowest and highest sole points both at the floor, as medians
+    for side in ("left", "right"):
+        h = s["sole_height_median_m"][side]
+        assert abs(h["lowest"]) < 1e-3 and abs(h["highest"]) < 2e-3, (side, h)
     assert s["pressure_offset"]["single_left"] > 0.03 and s["pressure_offset"]["double_support"] > 0.8
     assert s["airborne_fraction"] == 0.0
 

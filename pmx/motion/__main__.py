@@ -33,6 +33,8 @@ def _print_summary(s: dict) -> None:
         f"joint limits      {lim['count']} frame-joints outside; worst {lim['worst_joint']} "
         f"margin {lim['worst_margin_rad']:+.4f} rad (frame {lim['worst_frame']})",
         f"lowest foot       {s['lowest_foot_height_m']:+.4f} m",
+        "sole points       median over frames of the lowest / highest sole point: " + "  ".join(
+            f"{side} {h['lowest']:+.4f} / {h['highest']:+.4f} m" for side, h in s["sole_height_median_m"].items()),
         f"pressure source   {s['pressure_source']}",
         f"source format     {s['source_format']}",
     ]

@@ -89,6 +89,11 @@ def sole_bottom_height(sole_pos_w) -> np.ndarray:
     return np.asarray(sole_pos_w)[..., 2].min(axis=-1) - g1.SOLE_RADIUS
 
 
+def sole_top_height(sole_pos_w) -> np.ndarray:
+    """(T, 2) height of each foot's highest sole point (a flat foot: equal to the lowest)."""
+    return np.asarray(sole_pos_w)[..., 2].max(axis=-1) - g1.SOLE_RADIUS
+
+
 def linear_velocity(x, fps: float) -> np.ndarray:
     """Time derivative along axis 0 by central differences (one-sided at the ends); zeros if T=1."""
     x = np.asarray(x, dtype=np.float64)

@@ -46,6 +46,9 @@ def motion_summary(motion: Motion, model=None) -> dict:
     c = motion.foot_contact
     kin = build.motion_kinematics(motion, model)
     bottom = kinematics.sole_bottom_height(kin.sole_pos_w)
+    # per foot and frame, the lowest and the highest sole point: a foot resting flat on the floor has
+    # both near 0; a floating foot has a lowest point above it, a tilted one a spread between them
+    top = kinematics.sole_top_height(kin.sole_pos_w)
     return {
         "frames": motion.num_frames,
         "fps": motion.fps,
@@ -58,6 +61,8 @@ def motion_summary(motion: Motion, model=None) -> dict:
                             **offset_regimes(o)},
         "joint_limit_violations": joint_limit_violations(motion, model),
         "lowest_foot_height_m": float(bottom.min()),
+        "sole_height_median_m": {side: {"lowest": float(np.median(bottom[:, i])), "highest": float(np.median(top[:, i]))}
+                                 for i, side in enumerate(("left", "right"))},
         "pressure_source": motion.metadata.get("pressure_source", "unknown"),
         "source_format": motion.metadata.get("source_format", "unknown"),
     }

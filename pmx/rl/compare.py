@@ -1,13 +1,16 @@
 """``python -m pmx.rl.compare RUN [RUN ...] --out curves.png``: learning curves of several training
-runs on common axes (episode length, episode completion, fall fraction, episode return, |o_R - o_ref|),
-against env steps and against wall-clock time, with each run's curriculum switch marked. A RUN is a run directory
-(its ``metrics.jsonl``, or ``metrics.jsonl.gz`` where that is all it has, is read) or a ``metrics.jsonl`` / ``metrics.jsonl.gz`` file; ``--labels``
-names them (default: the run directory's or the file's name). A text summary per run is printed:
-iterations, env steps, the iteration (and seconds after the first iteration) from which the fall
-fraction, averaged over the trailing ``--window`` iterations, stayed at or below ``--fall-threshold``
-for the rest of the run, and the last values. The per-iteration fall fraction of a converged policy
-still flickers around the threshold (a few falls among some hundred ended episodes), hence the window;
-``--window 1`` asks that every single iteration stays below."""
+runs on common axes (episode length, episode completion, fall fraction, episode return,
+|o_R - o_ref|; panels no run logged are left out), against env steps and against wall-clock time,
+with each run's curriculum switch marked. A RUN is a run directory (its ``metrics.jsonl``, or
+``metrics.jsonl.gz`` where that is all it has) or a ``metrics.jsonl`` / ``metrics.jsonl.gz`` file;
+``--labels`` names them (default: the run directory's or the file's name). A text summary per run
+is printed: iterations, env steps, the iteration (and seconds after the first iteration) from which
+the fall fraction, averaged over the trailing ``--window`` iterations, stayed at or below
+``--fall-threshold`` for the rest of the run, the last values, env-steps/s (median per iteration,
+overall), the mean fall fraction of the last ``--tail`` iterations and the learning rate's spread.
+The per-iteration fall fraction of a converged policy still flickers around the threshold (a few
+falls among some hundred ended episodes), hence the window; ``--window 1`` asks that every single
+iteration stays below."""
 
 from __future__ import annotations
 
@@ -89,14 +92,15 @@ def settled_iteration(rows: list[dict], threshold: float, window: int = 1) -> in
     return None if i is None else int(rows[i]["iteration"])
 
 
-def summary(label: str, rows: list[dict], threshold: float, window: int = 1) -> str:
+def summary(label: str, rows: list[dict], threshold: float, window: int = 1, tail: int = 200) -> str:
     last = rows[-1]
     t = last["wall_time"] - rows[0]["wall_time"]
     i = settled_index(rows, threshold, window)
     what = f"falls <= {threshold:g}" + (f" (mean of {window} iterations)" if window > 1 else "")
     settled = ("never" if i is None else
                f"iteration {rows[i]['iteration']} ({rows[i]['wall_time'] - rows[0]['wall_time']:.0f} s)")
-    switch = [r["iteration"] for r in rows if r.get("curriculum/switched", 0) > 0]
+    switch = [f"{r['iteration']} ({r['wall_time'] - rows[0]['wall_time']:.0f} s)"
+              for r in rows if r.get("curriculum/switched", 0) > 0]
     return (f"{label}: {last['iteration']} iterations, {last['env_steps']:,} env steps, "
             f"{t:.0f} s after the first iteration; {what} from {settled}; "
             f"curriculum switch at {switch[0] if switch else 'none'}; last: "
@@ -104,7 +108,25 @@ def summary(label: str, rows: list[dict], threshold: float, window: int = 1) -> 
             f"completion {last.get('episode/completion', float('nan')):.3f}, "
             f"falls {last.get('episode/fall_fraction', float('nan')):.3f}, "
             f"return {last.get('episode/return', float('nan')):.2f}, "
-            f"|o_R-o_ref| {last.get('pressure/abs_error', float('nan')):.3f}")
+            f"|o_R-o_ref| {last.get('pressure/abs_error', float('nan')):.3f}\n"
+            f"  {throughput_and_tail(rows, tail)}")
+
+
+def throughput_and_tail(rows: list[dict], tail: int = 200) -> str:
+    """Env-steps/s of the run (per-iteration median, and overall after the first, compiling
+    iteration, checkpoints and logging included), the mean fall fraction over the last ``tail``
+    iterations, and the learning rate's median and 5th-95th percentiles after the first 20."""
+    sps = np.array([r.get("env_steps_per_s", np.nan) for r in rows[1:]], float)
+    span = rows[-1]["wall_time"] - rows[0]["wall_time"]
+    overall = (rows[-1]["env_steps"] - rows[0]["env_steps"]) / span if span > 0 else float("nan")
+    falls = np.array([r.get("episode/fall_fraction", np.nan) for r in rows[-tail:]], float)
+    lr = np.array([r.get("ppo/learning_rate", np.nan) for r in rows[20:] or rows], float)
+    lr_txt = ("n/a" if not np.isfinite(lr).any() else
+              "{1:.1e} ({0:.1e} - {2:.1e})".format(*np.nanpercentile(lr, [5, 50, 95])))
+    med = f"{np.nanmedian(sps):,.0f}" if np.isfinite(sps).any() else "n/a"
+    return (f"env-steps/s: median per iteration {med}, overall {overall:,.0f}; "
+            f"last {min(tail, len(rows))} iterations: mean falls {np.nanmean(falls):.4f}; "
+            f"learning rate median (5th - 95th percentile) {lr_txt}")
 
 
 def plot(runs: dict[str, list[dict]], out: Path, title: str = "") -> Path:
@@ -112,13 +134,15 @@ def plot(runs: dict[str, list[dict]], out: Path, title: str = "") -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, len(PANELS), figsize=(4.2 * len(PANELS), 7), squeeze=False)
+    # panels of metrics that none of the runs logged (e.g. runs older than the metric) are left out
+    panels = [(k, n) for k, n in PANELS if any(k in r for rows in runs.values() for r in rows)] or list(PANELS)
+    fig, axes = plt.subplots(2, len(panels), figsize=(4.2 * len(panels), 7), squeeze=False)
     for label, rows in runs.items():
         steps = np.array([r["env_steps"] for r in rows], float)
         secs = np.array([r["wall_time"] for r in rows], float)
         secs -= secs[0]
         switch = [i for i, r in enumerate(rows) if r.get("curriculum/switched", 0) > 0]
-        for col, (key, name) in enumerate(PANELS):
+        for col, (key, name) in enumerate(panels):
             y = np.array([r.get(key, np.nan) for r in rows], float)
             for row_i, x in enumerate((steps, secs)):
                 ax = axes[row_i, col]
@@ -146,6 +170,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", required=True, help="PNG to write")
     p.add_argument("--title", default="")
     p.add_argument("--fall-threshold", type=float, default=0.01)
+    p.add_argument("--tail", type=int, default=200, help="iterations at the end the mean fall fraction covers")
     p.add_argument("--window", type=int, default=20,
                    help="iterations the fall fraction is averaged over for the settling rule (default 20)")
     args = p.parse_args(argv)
@@ -165,7 +190,7 @@ def main(argv=None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     for label, rows in runs.items():
-        print(summary(label, rows, args.fall_threshold, args.window))
+        print(summary(label, rows, args.fall_threshold, args.window, args.tail))
     print(f"wrote {plot(runs, Path(args.out), args.title)}")
     return 0
 

@@ -187,7 +187,7 @@ class Trainer:
               "completed_return": ex["completed_return"], "valid": ex["nan_reset"] < 0.5}
         curriculum, _ = jax.lax.scan(cur_step, ts.curriculum, xs)
 
-        # adaptive start sampling: failures per 1-s bin, one reduction over all steps and worlds
+        # adaptive start sampling: failures per bin (about 1 s), one reduction over all steps and worlds
         bin_failed = commands.update_bin_failures(
             ts.task.bin_failed, ex["failed"].reshape(-1) & done.reshape(-1), ex["done_frame"].reshape(-1),
             self.env.num_frames, self.env.fps, self.env.cfg.sampling)
