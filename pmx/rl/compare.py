@@ -22,12 +22,17 @@ from pathlib import Path
 
 import numpy as np
 
-COMPLETION_LABEL = "episode completion (steps run / steps to the clip's end)"
-PANELS = (("episode/length", "mean episode length (steps)"),
-          ("episode/completion", COMPLETION_LABEL),
-          ("episode/fall_fraction", "fraction of ended episodes that fell"),
-          ("episode/return", "mean episode return"),
-          ("pressure/abs_error", "|o_R - o_ref|"))
+# plot titles of the logged metrics (this figure and the trainer's learning_curves.png)
+METRIC_LABELS = {
+    "episode/length": "mean episode length (steps)",
+    "episode/completion": "episode completion (steps run / steps to the clip's end)",
+    "episode/fall_fraction": "fraction of ended episodes that fell",
+    "episode/return": "mean episode return",
+    "pressure/abs_error": "|o_R - o_ref|",
+    "reward/step_mean": "mean reward per step",
+}
+PANELS = tuple((k, METRIC_LABELS[k]) for k in ("episode/length", "episode/completion", "episode/fall_fraction",
+                                               "episode/return", "pressure/abs_error"))
 
 
 class RunError(ValueError):

@@ -76,12 +76,10 @@ def write_plots(run_dir: Path, o_human: np.ndarray, o_ref: np.ndarray, fps: floa
     if rows:
         steps = np.array([r["env_steps"] for r in rows])
         fig, axes = plt.subplots(2, 3, figsize=(15, 7))
-        for ax, key, label in [(axes[0, 0], "episode/return", "mean episode return"),
-                               (axes[0, 1], "episode/length", "mean episode length (steps)"),
-                               (axes[0, 2], "episode/completion", compare.COMPLETION_LABEL),
-                               (axes[1, 0], "pressure/abs_error", "|o_R - o_ref|"),
-                               (axes[1, 1], "reward/step_mean", "mean reward per step"),
-                               (axes[1, 2], "episode/fall_fraction", "fraction of ended episodes that fell")]:
+        keys = ("episode/return", "episode/length", "episode/completion",
+                "pressure/abs_error", "reward/step_mean", "episode/fall_fraction")
+        for ax, key in zip(axes.flat, keys):
+            label = compare.METRIC_LABELS[key]
             ax.plot(steps, [r.get(key, np.nan) for r in rows])
             ax.set_xlabel("env steps")
             ax.set_title(label)
