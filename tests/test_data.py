@@ -17,7 +17,7 @@ from pmx.body.smpl_tree import CONTACT_JOINTS, JOINT_INDEX, SMPL_TO_ZUP
 from pmx.data import amass, bvh, contacts, mat as matmod, motionpro
 from pmx.data.human import HumanMotion, MatGeometry
 from pmx.data.load import load_human, save_human
-from pmx.data.progress import progress
+from pmx.progress import progress
 from pmx.data.resample import resample_human
 
 UPRIGHT = R.mat_to_axis_angle(SMPL_TO_ZUP)

@@ -230,7 +230,7 @@ def conversion_jobs(inputs, out) -> list[tuple[Path, Path]]:
 
 def cmd_convert(args) -> int:
     from pmx.data.load import load_human, save_human
-    from pmx.data.progress import progress
+    from pmx.progress import progress
     jobs = conversion_jobs(args.inputs, args.out)
     t0 = time.perf_counter()
     failed, frames = [], 0

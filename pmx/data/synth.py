@@ -42,7 +42,7 @@ from pmx.data.contacts import contact_labels
 from pmx.data.human import HumanMotion, MatGeometry
 from pmx.data.motionpro import MotionProSequence, read_sequence, write_sequence
 from pmx.data.pressure_synth import PressureSynthConfig, synthesize_pressure
-from pmx.data.progress import progress
+from pmx.progress import progress
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,4 +1,5 @@
-"""A tiny progress bar on stderr for long conversions (no dependency).
+"""A tiny progress bar on stderr for long conversions (no dependency); a floor module that any
+pmx stage may import (human data conversions, motion libraries).
 
     for item in progress(items, desc="convert"):
         ...
