@@ -2,6 +2,7 @@
 
     python -m pmx.motion info FILE [--json] [--input-fps F]
     python -m pmx.motion convert IN --out OUT.npz [--fps 50] [--input-fps 60]
+    python -m pmx.motion convert DIR|FILES|GLOB ... --out OUT_DIR [--fps 50] [--input-fps 60]
     python -m pmx.motion default --out OUT.npz [--duration 6] [--fps 50]
 
 A file that cannot be read prints ``error: <file>: <problem>`` and exits with status 2.
@@ -13,9 +14,12 @@ import argparse
 import json
 import sys
 
+from pathlib import Path
+
 from pmx.control_rate import CONTROL_FPS
-from pmx.motion import readers, stats, synthetic
+from pmx.motion import library, readers, stats, synthetic
 from pmx.motion.format import MotionFileError
+from pmx.progress import progress
 
 
 def _print_summary(s: dict) -> None:
@@ -65,10 +69,45 @@ def cmd_info(args) -> int:
 
 
 def cmd_convert(args) -> int:
-    motion = readers.load_motion(args.input, fps=args.input_fps, target_fps=args.fps)
-    path = motion.save(args.out)
-    print(f"wrote {path}: {motion.num_frames} frames at {motion.fps:g} fps "
-          f"(pressure {motion.metadata.get('pressure_source', 'unknown')})")
+    if len(args.input) == 1 and Path(args.input[0]).is_file() and args.out.lower().endswith(".npz"):
+        motion = readers.load_motion(args.input[0], fps=args.input_fps, target_fps=args.fps)
+        path = motion.save(args.out)
+        print(f"wrote {path}: {motion.num_frames} frames at {motion.fps:g} fps "
+              f"(pressure {motion.metadata.get('pressure_source', 'unknown')})")
+        return 0
+    return convert_library(args.input, Path(args.out), args.input_fps, args.fps)
+
+
+def clip_line(name: str, motion, path) -> str:
+    """One clip's summary line of ``convert``: name, frames, duration, contact fractions, output."""
+    left, right = motion.foot_contact.mean(axis=0)
+    return (f"{name:<32} {motion.num_frames:6d} frames {motion.duration:8.2f} s  "
+            f"contact left {left:.3f} right {right:.3f}  -> {path}")
+
+
+def convert_library(specs, out_dir: Path, input_fps, fps) -> int:
+    """Every clip of ``specs`` to ``out_dir/<name>.npz`` (the folder structure kept); the clips that
+    fail are listed together at the end (exit status 2), none is skipped silently."""
+    files = library.motion_files(specs)
+    errors, frames, seconds = [], 0, 0.0
+    for src, name in progress(files, desc="convert"):
+        dst = out_dir / f"{name}.npz"
+        try:
+            if dst.resolve() == src.resolve():
+                raise MotionFileError(src, f"the output {dst} is the input itself")
+            motion = library.load_clip(src, input_fps, fps)
+        except MotionFileError as exc:
+            errors.append((exc.path, exc.problem))
+            continue
+        motion.save(dst)
+        frames += motion.num_frames
+        seconds += motion.duration
+        print(clip_line(name, motion, dst), flush=True)
+    done = len(files) - len(errors)
+    print(f"converted {done} of {len(files)} clips: {frames} frames, {seconds:.1f} s ({seconds / 60:.1f} min) "
+          f"at {fps:g} fps -> {out_dir}")
+    if errors:
+        raise library.MotionLibraryError(library.library_label(specs), errors, len(files))
     return 0
 
 
@@ -87,10 +126,14 @@ def make_parser() -> argparse.ArgumentParser:
     info.add_argument("--json", action="store_true", help="print JSON")
     info.add_argument("--input-fps", type=float, default=None, help="frame rate of a .csv input")
     info.set_defaults(func=cmd_info)
-    conv = sub.add_parser("convert", help="convert (and resample) a .csv / .npz motion to a pmx npz")
-    conv.add_argument("input")
+    conv = sub.add_parser("convert", help="convert (and resample) a .csv / .npz motion, or a whole library "
+                                          "(folders, files, globs), to pmx npz")
+    conv.add_argument("input", nargs="+", help="a motion file, or several files, folders (searched "
+                                               "recursively) and globs")
     conv.add_argument("--out", required=True,
-                      help="output .npz; missing parent folders are created (written atomically)")
+                      help="output .npz for one file; for a library an output folder, where each clip is "
+                           "written to <name>.npz keeping the folder structure; missing parent folders are "
+                           "created (written atomically)")
     conv.add_argument("--fps", type=float, default=CONTROL_FPS, help=f"output frame rate (default {CONTROL_FPS:g})")
     conv.add_argument("--input-fps", type=float, default=None, help="frame rate of a .csv input")
     conv.set_defaults(func=cmd_convert)

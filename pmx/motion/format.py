@@ -155,6 +155,28 @@ def array_problem(fps, joint_names, body_names, arrays: dict) -> str | None:
     return None
 
 
+def check_control_rate_motion(motion: Motion, ctrl_dt: float, where=None) -> None:
+    """``MotionFileError`` naming ``where`` (default: the motion's source file) unless ``motion`` is
+    a G1 motion at the control rate ``1 / ctrl_dt`` with at least two frames, joints and bodies in
+    the model order: what the tracking environment and the CPU evaluation can run (the one
+    definition; ``pmx.sim.reference_state.check_motion`` calls it)."""
+    if where is None:
+        meta = getattr(motion, "metadata", None) or {}
+        where = meta.get("source_file") or meta.get("source") or "the motion"
+    fps = float(motion.fps)
+    rate = 1.0 / ctrl_dt
+    if abs(fps * ctrl_dt - 1.0) > 1e-6:
+        raise MotionFileError(where, f"motion is at {fps:g} fps but the control rate is {rate:g} Hz; resample it "
+                                     f"with `python -m pmx.motion convert IN --out OUT.npz --fps {rate:g}`")
+    if tuple(motion.joint_names) != g1.JOINT_NAMES:
+        raise MotionFileError(where, "motion joints are not the G1 joints in model order (load it with pmx.motion)")
+    if tuple(motion.body_names) != g1.BODY_NAMES:
+        raise MotionFileError(where, "motion bodies are not the G1 bodies in model order (load it with pmx.motion)")
+    frames = int(motion.joint_pos.shape[0])
+    if frames < 2:
+        raise MotionFileError(where, f"motion has {frames} frame(s), at least 2 are needed")
+
+
 def save(motion: Motion, path) -> Path:
     """Write ``motion`` to ``path`` (an npz, the layout in the module docstring), atomically."""
     path = Path(path)
@@ -180,7 +202,7 @@ def save(motion: Motion, path) -> Path:
     return path
 
 
-def _names(path, data, key: str) -> tuple[str, ...]:
+def names_array(path, data, key: str) -> tuple[str, ...]:
     value = data[key]
     if value.dtype.kind not in "US" or value.ndim != 1:
         raise MotionFileError(path, f"{key} must be a 1-D array of strings, got {value.dtype} {value.shape}")
@@ -191,7 +213,7 @@ def _names(path, data, key: str) -> tuple[str, ...]:
     return names
 
 
-def _order_by_name(path, key: str, names: tuple[str, ...], expected: tuple[str, ...]) -> np.ndarray:
+def order_by_name(path, key: str, names: tuple[str, ...], expected: tuple[str, ...]) -> np.ndarray:
     """Indices that take the file's columns named ``names`` to the order ``expected``."""
     unknown = [n for n in names if n not in expected]
     missing = [n for n in expected if n not in names]
@@ -205,13 +227,8 @@ def _order_by_name(path, key: str, names: tuple[str, ...], expected: tuple[str, 
     return np.asarray([names.index(n) for n in expected])
 
 
-def load(path) -> Motion:
-    """Read and validate a motion npz (pmx or BeyondMimic layout); raises ``MotionFileError``.
-
-    Joint columns and bodies are reordered by name to ``pmx.g1.constants.JOINT_NAMES`` and
-    ``pmx.g1.constants.BODY_NAMES``. Missing ``pressure_offset`` / ``foot_contact`` are derived from the
-    foot geometry and ``metadata["derived"]`` lists them.
-    """
+def read_npz(path) -> dict[str, np.ndarray]:
+    """Every array of the npz at ``path`` (no pickles); ``MotionFileError`` if it cannot be read."""
     path = Path(path)
     if not path.is_file():
         raise MotionFileError(path, "no such file")
@@ -221,21 +238,41 @@ def load(path) -> Motion:
         raise MotionFileError(path, f"not a readable npz file ({exc})") from None
     with npz:
         try:
-            data = {k: npz[k] for k in npz.files}
+            return {k: npz[k] for k in npz.files}
         except Exception as exc:  # pickled objects, truncated members
             raise MotionFileError(path, f"cannot read arrays ({exc})") from None
 
-    missing = [k for k in BEYONDMIMIC_KEYS if k not in data]
-    if "fps" in missing:
+
+def file_fps(path, data: dict) -> float:
+    """The frame rate stored under the npz key ``fps`` (one positive number)."""
+    if "fps" not in data:
         raise MotionFileError(path, "fps missing (key 'fps' absent)")
-    if missing:
-        raise MotionFileError(path, f"missing keys {missing}")
     fps_arr = np.asarray(data["fps"])
     if fps_arr.size != 1 or fps_arr.dtype.kind not in "iuf":
         raise MotionFileError(path, f"fps must be one number, got {fps_arr.dtype} of shape {fps_arr.shape}")
     fps = float(fps_arr.reshape(()))
     if not np.isfinite(fps) or fps <= 0:
         raise MotionFileError(path, f"fps must be a positive number, got {fps}")
+    return fps
+
+
+def load(path) -> Motion:
+    """Read and validate a motion npz (pmx or BeyondMimic layout); raises ``MotionFileError``.
+
+    Joint columns and bodies are reordered by name to ``pmx.g1.constants.JOINT_NAMES`` and
+    ``pmx.g1.constants.BODY_NAMES``. Missing ``pressure_offset`` / ``foot_contact`` are derived from the
+    foot geometry and ``metadata["derived"]`` lists them.
+    """
+    return motion_from_npz_arrays(path, read_npz(path))
+
+
+def motion_from_npz_arrays(path, data: dict) -> Motion:
+    """``load`` on the arrays ``data`` already read from the npz at ``path`` (named in errors)."""
+    path = Path(path)
+    fps = file_fps(path, data)
+    missing = [k for k in BEYONDMIMIC_KEYS if k not in data]
+    if missing:
+        raise MotionFileError(path, f"missing keys {missing}")
 
     metadata: dict = {}
     if "metadata" in data:
@@ -263,15 +300,15 @@ def load(path) -> Motion:
         raise MotionFileError(path, f"body_pos_w has shape {bp.shape}, expected (T, B, 3)")
 
     if "joint_names" in data:
-        joint_order = _order_by_name(path, "joint names", _names(path, data, "joint_names"), g1.JOINT_NAMES)
+        joint_order = order_by_name(path, "joint names", names_array(path, data, "joint_names"), g1.JOINT_NAMES)
     else:
         joint_order = np.arange(g1.NUM_JOINTS)
         metadata.setdefault("joint_order", "assumed pmx.g1.constants.JOINT_NAMES (file has no joint_names)")
     if "body_names" in data:
-        names = _names(path, data, "body_names")
+        names = names_array(path, data, "body_names")
         if len(names) != bp.shape[1]:
             raise MotionFileError(path, f"{len(names)} body names for body_pos_w of shape {bp.shape}")
-        body_order = _order_by_name(path, "body names", names, g1.BODY_NAMES)
+        body_order = order_by_name(path, "body names", names, g1.BODY_NAMES)
         file_body_names = names
     else:
         if bp.shape[1] != len(g1.BODY_NAMES):

@@ -12,24 +12,16 @@ import numpy as np
 
 from pmx import rotations as R
 from pmx.g1 import constants as g1
+from pmx.motion.format import check_control_rate_motion
 from pmx.sim.commands import Frame
 from pmx.sim.config import ResetConfig
 
 
 def check_motion(motion, ctrl_dt: float) -> None:
-    """A clear error unless ``motion`` (a ``pmx.motion.Motion``) is a G1 motion at the control rate
-    with at least two frames."""
-    fps = float(motion.fps)
-    if abs(fps * ctrl_dt - 1.0) > 1e-6:
-        src = getattr(motion, "metadata", {}).get("source", "the motion")
-        raise ValueError(f"{src}: motion is at {fps:g} fps but the control rate is {1 / ctrl_dt:g} Hz; "
-                         f"resample it with `python -m pmx.motion convert IN --out OUT.npz --fps {1 / ctrl_dt:g}`")
-    if tuple(motion.joint_names) != g1.JOINT_NAMES:
-        raise ValueError("motion joints are not the G1 joints in model order (load it with pmx.motion)")
-    if tuple(motion.body_names) != g1.BODY_NAMES:
-        raise ValueError("motion bodies are not the G1 bodies in model order (load it with pmx.motion)")
-    if motion.joint_pos.shape[0] < 2:
-        raise ValueError("motion has fewer than 2 frames")
+    """A ``MotionFileError`` (a ``ValueError``) naming the motion's file unless ``motion`` (a
+    ``pmx.motion.Motion``) is a G1 motion at the control rate with at least two frames
+    (``pmx.motion.format.check_control_rate_motion``, the one definition)."""
+    check_control_rate_motion(motion, ctrl_dt)
 
 
 def soft_joint_range(jnt_range: np.ndarray, factor: float) -> jax.Array:
