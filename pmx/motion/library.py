@@ -148,21 +148,23 @@ def _name(path: Path, base: Path | None) -> str:
 
 
 def _unique_names(entries: list[tuple[Path, str]]) -> list[tuple[Path, str]]:
-    """Colliding names of different files get parent folders prefixed until they differ; as a last
-    resort (``a.csv`` beside ``a.npz``) the extension is kept."""
+    """Colliding names of different files get parent folders prefixed until they differ; where
+    that is not enough (``a.csv`` beside ``a.npz``) the extension is kept too."""
     out = [n for _, n in entries]
     for name in sorted(set(out)):
         group = [i for i, n in enumerate(out) if n == name]
         if len(group) < 2:
             continue
         deepest = max(len(entries[i][0].parent.parts) for i in group)
-        for depth in range(1, deepest + 1):
-            cand = {i: "/".join(entries[i][0].parent.parts[-depth:] + (entries[i][0].stem,)).lstrip("/")
-                    for i in group}
+        tries = [(d, "") for d in range(1, deepest + 1)] + [(d, "ext") for d in range(0, deepest + 1)]
+        for depth, ext in tries:
+            cand = {}
+            for i in group:
+                p = entries[i][0]
+                parents = p.parent.parts[max(0, len(p.parent.parts) - depth):] if depth else ()
+                cand[i] = "/".join(parents + (p.stem + (p.suffix.lower() if ext else ""),)).lstrip("/")
             if len(set(cand.values())) == len(group):
                 break
-        else:
-            cand = {i: cand[i] + entries[i][0].suffix.lower() for i in group}
         for i in group:
             out[i] = cand[i]
     return [(p, n) for (p, _), n in zip(entries, out)]
@@ -208,6 +210,10 @@ def motion_files(specs: Sequence[str | Path]) -> list[tuple[Path, str]]:
         for p, n in files:
             found.setdefault(p.resolve(), n)  # a file named twice keeps its first name
     entries = _unique_names(list(found.items()))
+    names = [n for _, n in entries]
+    clash = sorted({n for n in names if names.count(n) > 1})
+    if clash:
+        raise MotionFileError(library_label(specs), f"clip names collide after prefixing folders: {clash}")
     return sorted(entries, key=lambda e: e[1])
 
 

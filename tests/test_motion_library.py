@@ -1,0 +1,322 @@
+"""Tests of motion libraries (pmx.motion.library), the qpos-layout npz reader and `convert` of a
+library. CPU only, no MJX: FK through CPU MuJoCo on short clips."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pmx import rotations
+from pmx.control_rate import CONTROL_FPS, CTRL_DT
+from pmx.g1 import constants as g1
+from pmx.motion import __main__ as motion_cli
+from pmx.motion import load, readers
+from pmx.motion.format import MotionFileError
+from pmx.motion.library import (MotionLibrary, MotionLibraryError, clip_sha256, load_library,
+                                motion_files)
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def hands_up(request):
+    """B_HandsUp.csv (G1 Moves, 60 fps) as read: root + joints, and the full Motion at 60 fps."""
+    from conftest import data_file
+    csv = data_file("B_HandsUp.csv")
+    return csv, readers.read_unitree_csv(csv, 60.0), readers.load_motion(csv, fps=60.0)
+
+
+def _qpos_payload(traj, motion, rng, frames=None, extra_bodies=("world", "head_link")):
+    """A qpos-layout npz as holosoma writes it: qpos (root xyz, quat wxyz, joints) in float32, joints
+    in a shuffled column order named by joint_names, the bodies of a larger model in a shuffled order
+    named by body_names (pmx's 30 bodies plus others pmx does not have)."""
+    n = traj.joint_pos.shape[0] if frames is None else frames
+    jperm = rng.permutation(g1.NUM_JOINTS)
+    qpos = np.concatenate([traj.root_pos[:n], traj.root_quat[:n], traj.joint_pos[:n, jperm]], axis=1)
+    names = list(g1.BODY_NAMES) + list(extra_bodies)
+    bperm = rng.permutation(len(names))
+    pos = np.concatenate([motion.body_pos_w[:n], np.zeros((n, len(extra_bodies), 3))], axis=1)
+    quat = np.concatenate([motion.body_quat_w[:n], np.tile([1.0, 0, 0, 0], (n, len(extra_bodies), 1))], axis=1)
+    return {
+        "fps": np.asarray([motion.fps]),
+        "joint_pos": qpos.astype(np.float32),
+        "joint_vel": np.zeros((n, 6 + g1.NUM_JOINTS), np.float32),
+        "joint_names": np.asarray(g1.JOINT_NAMES)[jperm],
+        "body_names": np.asarray(names)[bperm],
+        "body_pos_w": pos[:, bperm].astype(np.float32),
+        "body_quat_w": quat[:, bperm].astype(np.float32),
+        "body_lin_vel_w": np.zeros((n, len(names), 3), np.float32),
+        "body_ang_vel_w": np.zeros((n, len(names), 3), np.float32),
+    }
+
+
+# ------------------------------------------------------------------------------ qpos-layout npz
+
+def test_qpos_npz_reproduces_csv_bodies(hands_up, tmp_path):
+    """The same clip as a qpos-layout npz (float32, joints and bodies shuffled, extra bodies) gives the
+    CSV's body poses. Tolerance 1e-5 m / rad: the qpos is rounded to float32 (6e-8 relative; measured
+    1.2e-7 m over the ~1 m chains); a wrong joint or body match, or a quaternion order, is off by cm."""
+    csv, traj, ref = hands_up
+    path = tmp_path / "hands_up_qpos.npz"
+    np.savez(path, **_qpos_payload(traj, ref, np.random.default_rng(0)))
+    m = readers.load_motion(path)
+    assert m.fps == 60.0 and m.num_frames == ref.num_frames == 442
+    assert m.metadata["source_format"] == "qpos_npz"
+    assert m.metadata["fk_bodies_checked"] == len(g1.BODY_NAMES)
+    assert sorted(m.metadata["file_bodies_ignored"]) == ["head_link", "world"]
+    err = np.abs(m.body_pos_w - ref.body_pos_w).max()
+    print(f"qpos npz vs CSV: max body position error {err:.2e} m")
+    assert err < 1e-5
+    assert rotations.quat_error_angle(m.body_quat_w.astype(np.float64), ref.body_quat_w.astype(np.float64)).max() < 1e-5
+    np.testing.assert_allclose(m.joint_pos, ref.joint_pos, atol=1e-6)
+    # resampled to the control rate, the same as the CSV resampled
+    m50 = readers.load_motion(path, target_fps=CONTROL_FPS)
+    ref50 = readers.load_motion(csv, fps=60.0, target_fps=CONTROL_FPS)
+    assert m50.num_frames == ref50.num_frames == 368
+    assert np.abs(m50.body_pos_w - ref50.body_pos_w).max() < 1e-5
+    np.testing.assert_array_equal(m50.foot_contact, ref50.foot_contact)
+
+
+def _tamper_xyzw(p):
+    q = p["joint_pos"]
+    q[:, 3:7] = q[:, [4, 5, 6, 3]]
+
+
+def _tamper_nan(p):
+    p["joint_pos"][7, 12] = np.nan
+
+
+def _tamper_columns(p):
+    p["joint_pos"] = p["joint_pos"][:, :35]
+
+
+def _tamper_qvel(p):
+    p["joint_vel"] = p["joint_vel"][:, :29]
+
+
+def _tamper_no_fps(p):
+    del p["fps"]
+
+
+def _tamper_no_body_names(p):
+    del p["body_names"]
+
+
+def _tamper_joint_names(p):
+    p["joint_names"] = np.asarray(list(p["joint_names"][:-1]) + ["tail_joint"])
+
+
+def _tamper_quat_norm(p):
+    p["joint_pos"][3, 3:7] *= 1.5
+
+
+@pytest.mark.parametrize("tamper, expected", [
+    (_tamper_xyzw, "x y z w"),
+    (_tamper_nan, "joint_pos has a non-finite value (NaN or inf) at index (7, 12) (frame 7)"),
+    (_tamper_columns, "joint_pos has shape (20, 35): expected (T, 29) joint angles"),
+    (_tamper_qvel, "joint_vel has shape (20, 29), expected (20, 35)"),
+    (_tamper_no_fps, "fps missing (key 'fps' absent)"),
+    (_tamper_no_body_names, "missing keys ['body_names']"),
+    (_tamper_joint_names, "unknown joint names ['tail_joint']"),
+    (_tamper_quat_norm, "(root quaternion) have norm 1.5 at frame 3"),
+])
+def test_qpos_npz_errors_name_file_and_problem(hands_up, tmp_path, tamper, expected):
+    _, traj, ref = hands_up
+    payload = _qpos_payload(traj, ref, np.random.default_rng(1), frames=20)
+    tamper(payload)
+    path = tmp_path / "bad.npz"
+    np.savez(path, **payload)
+    with pytest.raises(MotionFileError) as exc:
+        readers.load_motion(path)
+    assert str(exc.value).startswith(f"{path}: ") and expected in str(exc.value), str(exc.value)
+
+
+def test_qpos_npz_fps_mismatch_and_bodies_optional(hands_up, tmp_path):
+    _, traj, ref = hands_up
+    payload = _qpos_payload(traj, ref, np.random.default_rng(2), frames=20)
+    path = tmp_path / "q.npz"
+    np.savez(path, **payload)
+    with pytest.raises(MotionFileError, match="the file says fps 60, the caller says 50"):
+        readers.load_motion(path, fps=50)
+    for key in ("body_names", "body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w", "joint_vel"):
+        del payload[key]
+    np.savez(path, **payload)
+    m = readers.load_motion(path)  # qpos alone: bodies by FK, nothing to cross-check
+    assert "fk_bodies_checked" not in m.metadata
+    assert np.abs(m.body_pos_w - ref.body_pos_w[:20]).max() < 2e-5
+
+
+# ------------------------------------------------------------------------------ motion_files
+
+def _touch(root: Path, *rels: str) -> None:
+    for rel in rels:
+        (root / rel).parent.mkdir(parents=True, exist_ok=True)
+        (root / rel).write_text("")
+
+
+def test_motion_files_folders_globs_files(tmp_path):
+    lib = tmp_path / "lib"
+    _touch(lib, "dance/b.csv", "dance/a.npz", "karate/a.csv", "karate/deep/c.CSV", "notes.txt", "dance/.x.csv")
+    got = motion_files([lib])
+    assert [n for _, n in got] == ["dance/a", "dance/b", "karate/a", "karate/deep/c"]
+    assert all(p.is_absolute() for p, _ in got)
+    # a glob: names relative to the folder before its first wildcard
+    assert [n for _, n in motion_files([str(lib / "*" / "a.*")])] == ["dance/a", "karate/a"]
+    assert [n for _, n in motion_files([str(lib / "**" / "*.csv")])] == ["dance/b", "karate/a"]
+    # single files by stem; colliding stems get their folder; duplicates (folder + file) once
+    got = motion_files([lib / "karate/a.csv", lib / "dance/a.npz", lib / "dance/b.csv"])
+    assert [n for _, n in got] == ["b", "dance/a", "karate/a"]
+    got = motion_files([lib, lib / "dance/b.csv", str(lib / "dance" / "*.csv")])
+    assert len(got) == 4 and [n for _, n in got].count("dance/b") == 1
+    # the same stem with two extensions in one folder: the extension tells them apart
+    _touch(lib, "dance/b.npz")
+    assert [n for _, n in motion_files([lib / "dance/b.csv", lib / "dance/b.npz"])] == ["b.csv", "b.npz"]
+
+
+@pytest.mark.parametrize("spec, problem", [
+    ("lib/*.bvh", "the pattern matches no .csv or .npz motion file"),
+    ("lib/missing.csv", "no such file or folder"),
+    ("lib/empty", "folder holds no .csv or .npz motion file"),
+    ("lib/notes.txt", "not a motion file"),
+])
+def test_motion_files_spec_matching_nothing_is_named(tmp_path, spec, problem):
+    _touch(tmp_path / "lib", "a.csv", "notes.txt")
+    (tmp_path / "lib" / "empty").mkdir()
+    spec = str(tmp_path / spec)
+    with pytest.raises(MotionFileError) as exc:
+        motion_files([tmp_path / "lib" / "a.csv", spec])
+    assert str(exc.value) == f"{spec}: {problem}" or str(exc.value).startswith(f"{spec}: {problem}")
+
+
+# ------------------------------------------------------------------------------ load_library
+
+def _csv(path: Path, rows: np.ndarray) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savetxt(path, rows, delimiter=",", fmt="%.6f")
+    return path
+
+
+@pytest.fixture(scope="module")
+def csv_rows(hands_up):
+    csv = hands_up[0]
+    return np.loadtxt(csv, delimiter=",")
+
+
+def test_load_library_collects_every_bad_clip(tmp_path, csv_rows, hands_up):
+    lib = tmp_path / "lib"
+    _csv(lib / "good/a.csv", csv_rows[:30])
+    (lib / "bad/columns.csv").parent.mkdir(parents=True)
+    (lib / "bad/columns.csv").write_text("1.0,2.0\n")
+    _csv(lib / "bad/one_frame.csv", csv_rows[:1])
+    (lib / "bad/garbage.npz").write_bytes(b"not a zip")
+    nan = csv_rows[:30].copy()
+    nan[4, 9] = np.nan
+    _csv(lib / "bad/nan.csv", nan)
+    with pytest.raises(MotionLibraryError) as exc:
+        load_library([lib], input_fps=60, progress=False)
+    err = exc.value
+    files = sorted(Path(f).name for f, _ in err.errors)
+    assert files == ["columns.csv", "garbage.npz", "nan.csv", "one_frame.csv"]
+    msg = str(err)
+    assert msg.startswith(f"motion library {lib}: 4 of 5 clips cannot be used:")
+    problems = dict((Path(f).name, p) for f, p in err.errors)
+    assert "line 1: 2 columns" in problems["columns.csv"]
+    assert "not a readable npz" in problems["garbage.npz"]
+    assert "line 5, column 10: non-finite" in problems["nan.csv"]
+    assert "1 frame(s), at least 2" in problems["one_frame.csv"]
+    for f, p in err.errors:
+        assert f"  {f}: {p}" in msg
+    # the CLI prints the same list and exits with status 2
+    assert motion_cli.main(["convert", str(lib), "--out", str(tmp_path / "out"), "--input-fps", "60"]) == 2
+    assert (tmp_path / "out/good/a.npz").is_file()
+
+
+def test_load_library_clips_names_record_index(tmp_path, csv_rows, hands_up):
+    lib = tmp_path / "lib"
+    _csv(lib / "dance/long.csv", csv_rows[:90])
+    _csv(lib / "karate/short.csv", csv_rows[100:130])
+    # a pmx npz at 60 fps in the same library: resampled to the control rate like the CSVs
+    readers.load_motion(lib / "dance/long.csv", fps=60.0).save(lib / "npz/long60.npz")
+    a = load_library([lib], input_fps=60, progress=False)
+    assert a.names == ("dance/long", "karate/short", "npz/long60")
+    assert a.num_clips == 3 and a.fps == CONTROL_FPS
+    assert list(a.frame_counts) == [75, 25, 75]  # 89 / 60 s -> 74 intervals at 50 Hz, +1
+    np.testing.assert_allclose(a.durations, [74 * CTRL_DT, 24 * CTRL_DT, 74 * CTRL_DT])
+    assert a.max_frames == 75
+    assert a.sources[1] == str((lib / "karate/short.csv").resolve())
+    rec = a.record()
+    assert [c["name"] for c in rec["clips"]] == list(a.names)
+    assert [c["frames"] for c in rec["clips"]] == [75, 25, 75]
+    assert all(len(c["sha256"]) == 64 for c in rec["clips"])
+    assert a.index("karate/short") == 1 and a.index(a.hashes[1]) == 1
+    with pytest.raises(KeyError, match="library of 3 clips"):
+        a.index("nope")
+    # hashes: the same clips loaded again hash the same; different clips differ; the npz of the CSV
+    # at 60 fps round-trips through float32, resampled from those values: FK inputs differ in the
+    # last bits, so its content (and hash) is its own
+    b = load_library([lib], input_fps=60, progress=False)
+    assert a.hashes == b.hashes
+    assert len(set(a.hashes)) == 3
+    assert clip_sha256(a.motions[0]) == a.hashes[0]
+    m = a.motions[0]
+    assert clip_sha256(m.replace(joint_pos=m.joint_pos + np.float32(1e-3))) != a.hashes[0]
+    assert clip_sha256(m.replace(fps=60.0)) != a.hashes[0]
+
+
+def test_single_library_and_invalid_libraries(hands_up):
+    m = hands_up[2]
+    one = MotionLibrary.single(m, "hands_up", "x.csv")
+    assert one.num_clips == 1 and one.names == ("hands_up",) and one.hashes == (clip_sha256(m),)
+    assert one.max_frames == m.num_frames and one.fps == 60.0
+    with pytest.raises(ValueError, match="duplicate clip names"):
+        MotionLibrary(("a", "a"), (m, m), ("", ""), ("h", "h"))
+    with pytest.raises(ValueError, match="different frame rates"):
+        MotionLibrary(("a", "b"), (m, readers.load_motion(hands_up[0], fps=60.0, target_fps=50)), ("", ""), ("h", "i"))
+
+
+def test_env_check_is_the_motion_check(hands_up):
+    """The environment's check (pmx.sim) is the motion package's one check: same error, same file."""
+    from pmx.sim.reference_state import check_motion
+    m = hands_up[2]  # 60 fps
+    with pytest.raises(MotionFileError) as exc:
+        check_motion(m, CTRL_DT)
+    assert str(exc.value).startswith(f"{hands_up[0]}: motion is at 60 fps but the control rate is 50 Hz")
+
+
+def test_motion_imports_no_sim_or_human_data():
+    code = ("import sys, pmx.motion, pmx.motion.library, pmx.motion.__main__; "
+            "bad = sorted(m for m in sys.modules if m.startswith(('pmx.sim', 'pmx.data', 'pmx.rl', 'pmx.eval'))); "
+            "print(bad); sys.exit(1 if bad else 0)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+# ------------------------------------------------------------------------------ convert CLI
+
+def test_cli_convert_library(tmp_path, csv_rows):
+    src = tmp_path / "src"
+    _csv(src / "dance/one.csv", csv_rows[:61])
+    _csv(src / "karate/two.csv", csv_rows[200:231])
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "pmx.motion", "convert", str(src), "--out", str(out),
+                        "--input-fps", "60"], capture_output=True, text=True, cwd=REPO, timeout=120,
+                       env={**__import__("os").environ, "PMX_PROGRESS": "1"})
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.strip().splitlines()
+    assert len(lines) == 3
+    assert lines[0].split()[:5] == ["dance/one", "51", "frames", "1.00", "s"]
+    assert lines[1].split()[:5] == ["karate/two", "26", "frames", "0.50", "s"]
+    assert "contact left" in lines[0] and lines[0].endswith(str(out / "dance/one.npz"))
+    assert lines[2] == f"converted 2 of 2 clips: 77 frames, 1.5 s (0.0 min) at 50 fps -> {out}"
+    assert "convert [" in r.stderr and "2/2 100.0%" in r.stderr  # the progress bar
+    a = load(out / "dance/one.npz")
+    assert a.fps == 50.0 and a.num_frames == 51
+    ref = readers.load_motion(src / "dance/one.csv", fps=60.0, target_fps=50.0)
+    np.testing.assert_array_equal(a.body_pos_w, ref.body_pos_w)
+    # the converted folder is itself a library
+    lib = load_library([out], progress=False)
+    assert lib.names == ("dance/one", "karate/two") and list(lib.frame_counts) == [51, 26]
