@@ -23,7 +23,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
-def hands_up(request):
+def hands_up():
     """B_HandsUp.csv (G1 Moves, 60 fps) as read: root + joints, and the full Motion at 60 fps."""
     from conftest import data_file
     csv = data_file("B_HandsUp.csv")
@@ -189,7 +189,7 @@ def test_motion_files_spec_matching_nothing_is_named(tmp_path, spec, problem):
     spec = str(tmp_path / spec)
     with pytest.raises(MotionFileError) as exc:
         motion_files([tmp_path / "lib" / "a.csv", spec])
-    assert str(exc.value) == f"{spec}: {problem}" or str(exc.value).startswith(f"{spec}: {problem}")
+    assert str(exc.value).startswith(f"{spec}: {problem}"), str(exc.value)
 
 
 # ------------------------------------------------------------------------------ load_library
