@@ -1,17 +1,21 @@
 """``python -m pmx.eval``: evaluation on the CPU.
 
-    python -m pmx.eval policy --run runs/clip_psp --motion clip.npz [--motion other.npz] --trials 20 \\
-        [--seed 0] [--pushes] [--no-obs-noise] [--no-init-noise] [--reference-label "Optical MoCap"] \\
-        [--fca-labels human|any] [--json out.json] [--video trial0.mp4|.gif]
+    python -m pmx.eval policy --run runs/clip_psp --motion clip.npz [other.npz DIR 'glob*.csv' ...] \\
+        [--input-fps 60] --trials 20 [--seed 0] [--jobs N] [--pushes] [--no-obs-noise] [--no-init-noise] \\
+        [--reference-label "Optical MoCap"] [--fca-labels human|any] [--json out.json] [--video trial0.mp4|.gif]
     python -m pmx.eval table --runs runs/a runs/b (or result JSON files) [--motions clip ...] \\
-        [--format text|markdown|latex] [--group reference|policy|none]
+        [--aggregate | --per-clip] [--format text|markdown|latex] [--group reference|policy|none]
+    python -m pmx.eval worst RESULT.json [--out worst.png] [--n 10] [--by SR|MC]
     python -m pmx.eval onnx --onnx runs/clip_psp/policy/policy_beyondmimic.onnx --trials 20 [--seed 0] \\
         [--motion clip.csv --input-fps 60] [--align controller|none] [--pushes] [--no-obs-noise] \\
         [--no-init-noise] [--fca-labels human|any] [--reference-label NAME] [--json out.json]
 
-``policy`` runs a policy bundle in CPU MuJoCo (the C engine, not MJX) on motions and reports the
-paper's imitation metrics (SR, MC, FCA, RPE, RVE, WMPJPE, MJAE, PMPJPE; errors divided by MC, the
-raw values beside them in the JSON). Its JSON goes to ``--json`` or, for a run folder, to
+``policy`` runs a policy bundle in CPU MuJoCo (the C engine, not MJX) on motions (files, folders,
+globs: a motion library, ``pmx.motion.library.load_library``), each from its frame 0 with the o_ref
+the bundle holds for it, and reports the paper's imitation metrics (SR, MC, FCA, RPE, RVE, WMPJPE,
+MJAE, PMPJPE; errors divided by MC, the raw values beside them in the JSON) per clip and, over the
+clips, weighted by clip duration (``pmx.eval.library_eval``); ``--jobs`` spreads the clips over
+processes. Its JSON goes to ``--json`` or, for a run folder, to
 ``RUN/eval/<reference-label>.json``, where ``table`` finds it.
 
 ``onnx`` drives the robot through a BeyondMimic-layout ONNX file alone (``python -m pmx.rl.onnx_export
@@ -50,7 +54,9 @@ def _default_json(run: str, label: str) -> Path | None:
 
 
 def cmd_policy(args) -> int:
-    from pmx.eval.rollout import CpuEvaluator, EvalSettings
+    from pmx.eval.library_eval import AGGREGATE_LABEL, evaluate_library
+    from pmx.eval.rollout import EvalSettings, contact_label_source
+    from pmx.motion.library import load_library
     if args.video:
         from pmx.eval.video import check_video_path
         try:
@@ -58,6 +64,9 @@ def cmd_policy(args) -> int:
         except ValueError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
+    if args.jobs < 1:
+        print(f"error: --jobs must be at least 1, got {args.jobs}", file=sys.stderr)
+        return 2
     try:
         bundle = load_bundle(args.run)
     except (FileNotFoundError, ValueError) as e:
@@ -65,40 +74,52 @@ def cmd_policy(args) -> int:
         return 2
     settings = EvalSettings(trials=args.trials, seed=args.seed, init_noise=not args.no_init_noise,
                             obs_noise=not args.no_obs_noise, pushes=args.pushes, fca_labels=args.fca_labels)
-    print(f"[pmx.eval] {args.run}: policy {bundle.meta.get('policy')}, {settings.trials} trials per motion, "
-          f"seed {settings.seed}, init noise {settings.init_noise}, obs noise {settings.obs_noise}, "
-          f"pushes {settings.pushes}, FCA labels {settings.fca_labels}", flush=True)
+    try:
+        library = load_library(args.motion, input_fps=args.input_fps, progress=not args.quiet)
+    except (MotionFileError, ValueError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"[pmx.eval] {args.run}: policy {bundle.meta.get('policy')}, {library.num_clips} clip(s), "
+          f"{settings.trials} trials per clip, seed {settings.seed}, init noise {settings.init_noise}, obs noise "
+          f"{settings.obs_noise}, pushes {settings.pushes}, FCA labels {settings.fca_labels}, {args.jobs} job(s)",
+          flush=True)
+    for name, motion in zip(library.names, library.motions):
+        src, human = contact_label_source(motion)
+        fca = src if (human or settings.fca_labels == "any") else f"unavailable for FCA ({src}-derived; --fca-labels any uses them)"
+        print(f"[pmx.eval] {name}: {motion.num_frames} frames; contact labels {fca}", flush=True)
+    try:
+        out = evaluate_library(bundle, library, settings, jobs=args.jobs,
+                               trial_progress=not args.quiet and args.jobs == 1, keep_first_trial=bool(args.video),
+                               report=lambda line: print(line, flush=True))
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     results = {"run": str(args.run), "policy": bundle.meta.get("policy"), "reference": args.reference_label,
-               "settings": {k: v for k, v in vars(args).items() if k != "func"}, "motions": {}}
-    rows = []
-    for i, path in enumerate(args.motion):
-        try:
-            motion = load_motion(path, fps=args.input_fps, target_fps=CONTROL_FPS)
-            ev = CpuEvaluator(bundle, motion, settings)
-        except (MotionFileError, ValueError, FileNotFoundError) as e:
-            print(f"error: {e}", file=sys.stderr)
-            return 2
-        print(f"[pmx.eval] {path}: {motion.num_frames} frames; contact labels "
-              f"{'from ' + ev.label_source if ev.fca_available else 'unavailable for FCA (' + ev.label_source + '-derived; --fca-labels any uses them)'}",
-              flush=True)
-        out = ev.evaluate(progress=not args.quiet, keep_trial=0 if (args.video and i == 0) else None)
-        if "rollout" in out:
-            from pmx.eval.video import render_frames, write_video
-            roll = out.pop("rollout")
-            contact = roll["foot_contact"]
-            frames = render_frames(roll["qpos"], ev.reference_qpos(), width=args.video_width,
-                                   height=args.video_height, quality=args.video_quality,
-                                   stride=args.video_stride,
-                                   caption=lambda t: f"t {t * CTRL_DT:5.2f} s   contact L{int(contact[t][0])} R{int(contact[t][1])}")
-            write_video(frames, args.video, fps=CONTROL_FPS / args.video_stride)
-            print(f"[pmx.eval] video of trial 0 ({'fell' if roll['fell'] else 'completed'}, "
-                  f"{frames.shape[0]} frames) -> {args.video}", flush=True)
-        results["motions"][str(path)] = out
-        rows.append((str(path), out["summary"]))
-    print("\n" + f"{'motion':40s} " + " ".join(f"{c:>7s}" for c in COLUMNS))
-    for name, s in rows:
-        print(f"{os.path.basename(name)[:40]:40s} " + " ".join(f"{_fmt(s.get(c)):>7s}" for c in COLUMNS))
-    print("(errors divided by MC as in the paper; raw values in the JSON as <name>_raw)")
+               "settings": {k: v for k, v in vars(args).items() if k != "func"}, **out,
+               "library": library.record()}
+    first = next(iter(results["motions"].values()))
+    if "rollout" in first:
+        from pmx.eval.video import render_frames, write_video
+        from pmx.motion.kinematics import make_qpos
+        roll = first.pop("rollout")
+        m0 = library.motions[0]
+        ref_qpos = make_qpos(m0.body_pos_w[:, 0], m0.body_quat_w[:, 0], m0.joint_pos)
+        contact = roll["foot_contact"]
+        frames = render_frames(roll["qpos"], ref_qpos, width=args.video_width,
+                               height=args.video_height, quality=args.video_quality,
+                               stride=args.video_stride,
+                               caption=lambda t: f"t {t * CTRL_DT:5.2f} s   contact L{int(contact[t][0])} R{int(contact[t][1])}")
+        write_video(frames, args.video, fps=CONTROL_FPS / args.video_stride)
+        print(f"[pmx.eval] video of trial 0 of {first['name']} ({'fell' if roll['fell'] else 'completed'}, "
+              f"{frames.shape[0]} frames) -> {args.video}", flush=True)
+    print("\n" + f"{'clip':40s} " + " ".join(f"{c:>7s}" for c in COLUMNS))
+    for r in results["motions"].values():
+        print(f"{r['name'][-40:]:40s} " + " ".join(f"{_fmt(r['summary'].get(c)):>7s}" for c in COLUMNS))
+    if library.num_clips > 1:
+        s = results["aggregate"]["summary"]
+        print(f"{AGGREGATE_LABEL:40s} " + " ".join(f"{_fmt(s.get(c)):>7s}" for c in COLUMNS))
+    print("(errors divided by MC as in the paper; raw values in the JSON as <name>_raw; the aggregate weights "
+          "each clip's value by its duration)")
     dest = Path(args.json) if args.json else _default_json(args.run, args.reference_label)
     if dest is not None:
         dest.parent.mkdir(parents=True, exist_ok=True)
@@ -111,11 +132,27 @@ def cmd_policy(args) -> int:
 def cmd_table(args) -> int:
     from pmx.eval import table
     try:
-        rows = table.build_rows(args.runs, args.motions, args.labels)
+        mode = "aggregate" if args.aggregate else "clips" if args.per_clip else "mean"
+        rows = table.build_rows(args.runs, args.motions, args.labels, mode=mode)
     except (FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(table.format_table(rows, args.format, args.group))
+    return 0
+
+
+def cmd_worst(args) -> int:
+    from pmx.eval.worst import plot_worst, worst_clips
+    from pmx.eval.table import load_result
+    try:
+        clips = worst_clips(load_result(args.result), args.n, args.by)
+        out = plot_worst(args.result, args.out, args.n, args.by)
+    except (FileNotFoundError, ValueError, KeyError) as e:
+        print(f"error: {args.result}: {e}", file=sys.stderr)
+        return 2
+    for name, sr, mc in clips:
+        print(f"{name[-40:]:40s} SR {sr:.3f}  MC {mc:.3f}")
+    print(f"[pmx.eval] {len(clips)} worst clips by {args.by} -> {out}")
     return 0
 
 
@@ -162,13 +199,16 @@ def make_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     pp = sub.add_parser("policy", help="evaluate a policy bundle in CPU MuJoCo")
     pp.add_argument("--run", required=True, help="run directory (with policy/) or a policy bundle folder")
-    pp.add_argument("--motion", action="append", required=True, help="motion file (repeat for several)")
+    pp.add_argument("--motion", action="extend", nargs="+", required=True,
+                    help="motion files, folders (searched recursively for .csv/.npz) or globs; repeatable")
+    pp.add_argument("--jobs", type=int, default=1,
+                    help="worker processes over the clips (results identical to --jobs 1)")
     pp.add_argument("--input-fps", type=float, help="frame rate of .csv motions")
     _add_trial_args(pp)
     pp.add_argument("--reference-label", default="reference",
                     help="name of the reference source in tables (e.g. 'Optical MoCap', 'FRAPPE++')")
     pp.add_argument("--json", help="result file (default RUN/eval/<reference-label>.json for a run folder)")
-    pp.add_argument("--video", help="render trial 0 of the first motion, policy beside reference (.mp4 or .gif)")
+    pp.add_argument("--video", help="render trial 0 of the first clip, policy beside reference (.mp4 or .gif)")
     pp.add_argument("--video-width", type=int, default=480)
     pp.add_argument("--video-height", type=int, default=360)
     pp.add_argument("--video-stride", type=int, default=2, help="render every k-th control step (2: a 25 fps video)")
@@ -180,10 +220,20 @@ def make_parser() -> argparse.ArgumentParser:
     pt.add_argument("--runs", nargs="+", required=True, help="run folders (their eval/*.json) or result JSON files")
     pt.add_argument("--motions", nargs="*", help="only these motions (path, file name or stem)")
     pt.add_argument("--labels", nargs="+", help="one Control Policy name per --runs entry (default: the policy of each result)")
+    rows = pt.add_mutually_exclusive_group()
+    rows.add_argument("--aggregate", action="store_true",
+                      help="each result's duration-weighted aggregate over its clips (library evaluation)")
+    rows.add_argument("--per-clip", action="store_true", help="one row per result and clip")
     pt.add_argument("--format", choices=("text", "markdown", "latex"), default="text")
     pt.add_argument("--group", choices=("reference", "policy", "none"), default="reference",
                     help="rows compared within (best/second marks): same reference, same policy, or all")
     pt.set_defaults(func=cmd_table)
+    pw = sub.add_parser("worst", help="bar chart of the clips with the lowest SR/MC in a library evaluation")
+    pw.add_argument("result", help="a `python -m pmx.eval policy` result JSON")
+    pw.add_argument("--out", default="worst.png", help="image file (png, pdf, svg)")
+    pw.add_argument("--n", type=int, default=10, help="how many clips")
+    pw.add_argument("--by", choices=("SR", "MC"), default="SR", help="rank by this metric (ties by the other)")
+    pw.set_defaults(func=cmd_worst)
     po = sub.add_parser("onnx", help="drive the robot through a BeyondMimic-layout ONNX file alone (onnxruntime)")
     po.add_argument("--onnx", required=True, help="policy_beyondmimic.onnx (python -m pmx.rl.onnx_export RUN --format beyondmimic)")
     po.add_argument("--motion", help="motion file to judge against (default: the clip baked into the file)")

@@ -7,7 +7,8 @@ Three groups:
 * **Imitation metrics of the paper** (one trial of the robot against its reference; Sec.
   "Pressure-Guided Humanoid Motion Imitation / Metrics"): ``success``, ``motion_completion``,
   ``foot_contact_accuracy``, ``root_position_error`` (RPE), ``root_velocity_error`` (RVE),
-  ``wmpjpe``, ``mjae``, ``pmpjpe``, ``normalize_by_mc``, ``trial_metrics``, ``aggregate``.
+  ``wmpjpe``, ``mjae``, ``pmpjpe``, ``normalize_by_mc``, ``trial_metrics``, ``aggregate`` and, over
+  the clips of a library, ``duration_weighted``.
 * **Motion-capture metrics** (MotionPRO tables; REFERENCE section 3): ``mpjpe``, ``pmpjpe`` /
   ``pa_mpjpe``, ``pve``, ``accel_error``, ``wmpjpe_chunks`` (W-MPJPE), ``wampjpe`` (WA-MPJPE),
   ``rte``, ``jitter``, ``foot_sliding``, ``wbce``, ``gmpjpe``, ``gtraj``, ``lpm``, and
@@ -420,6 +421,29 @@ def aggregate(trials: list[dict], per_trial_normalization: bool = False) -> dict
             out[k] = float(np.mean(norm))
         else:
             out[k] = normalize_by_mc(out[k + "_raw"], out["MC"])
+    return out
+
+
+def duration_weighted(summaries: list[dict], durations) -> dict:
+    """The library's aggregate of per-clip ``aggregate`` summaries: every metric (SR, MC, FCA and
+    each error, MC-normalised ``X`` and ``X_raw`` alike) is the mean over clips weighted by the clip's
+    duration (seconds), ``sum_c d_c v_c / sum_c d_c`` over the clips that have the value (FCA: the
+    clips with contact labels). So SR is the fraction of the library's motion time on clips whose
+    trials succeed, MC the expected fraction of the library's time tracked before a fall.
+    ``n_trials`` is the total, ``n_clips`` the number of clips, ``duration_s`` their total."""
+    d = [float(x) for x in durations]
+    if len(d) != len(summaries) or not summaries:
+        raise ValueError(f"duration_weighted needs one duration per summary (got {len(d)} for {len(summaries)})")
+    if any(not (x > 0) for x in d):
+        raise ValueError(f"clip durations must be positive, got {d}")
+    out: dict = {"n_clips": len(summaries), "n_trials": int(sum(int(s.get("n_trials", 0)) for s in summaries)),
+                 "duration_s": float(sum(d))}
+    keys = ["SR", "MC", "FCA"] + [k + sfx for k in IMITATION_ERRORS for sfx in ("", "_raw")]
+    for k in keys:
+        pairs = [(w, float(s[k])) for w, s in zip(d, summaries)
+                 if s.get(k) is not None and not math.isnan(float(s[k]))]
+        w = sum(p[0] for p in pairs)
+        out[k] = sum(p[0] * p[1] for p in pairs) / w if pairs else (None if k == "FCA" else float("nan"))
     return out
 
 

@@ -27,7 +27,7 @@ import mujoco
 import numpy as np
 
 from pmx.eval import metrics as M
-from pmx.rl.bundle import PolicyBundle
+from pmx.rl.bundle import PolicyBundle, clip_o_ref
 from pmx.sim import config as env_config
 from pmx.g1 import constants as g1
 from pmx.g1 import scene as g1_scene
@@ -75,9 +75,13 @@ def check_bundle(bundle: PolicyBundle, source: str, ctrl_dt: float = env_config.
 
 
 class CpuEvaluator:
-    """Runs trials of one bundle on one motion (a ``pmx.motion.Motion`` at the control rate)."""
+    """Runs trials of one bundle on one motion (a ``pmx.motion.Motion`` at the control rate).
 
-    def __init__(self, bundle: PolicyBundle, motion, settings: EvalSettings = EvalSettings()):
+    ``o_ref``: the clip's (T,) pressure reference of the policy observation; by default the one the
+    bundle's training ended with for this clip (``pmx.rl.bundle.clip_o_ref``; ``self.o_ref_match``
+    says how it was found)."""
+
+    def __init__(self, bundle: PolicyBundle, motion, settings: EvalSettings = EvalSettings(), o_ref=None):
         cfg = env_config.default()
         check_bundle(bundle, bundle.meta.get("motion", "bundle"), cfg.ctrl_dt)
         if settings.fca_labels not in ("human", "any"):
@@ -105,8 +109,13 @@ class CpuEvaluator:
         self.n_substeps = cfg.n_substeps
         self.default = np.asarray(bundle.meta["default_joint_pos"], np.float32)
         self.scale = np.asarray(bundle.meta["action_scale"], np.float32)
-        o_ref = bundle.o_ref if bundle.o_ref.shape[0] == self.num_frames else motion.pressure_offset
+        if o_ref is None:
+            o_ref, self.o_ref_match = clip_o_ref(bundle, motion)
+        else:
+            self.o_ref_match = "given"
         self.o_ref = np.asarray(o_ref, np.float32)
+        if self.o_ref.shape != (self.num_frames,):
+            raise ValueError(f"o_ref has shape {self.o_ref.shape}, the motion {self.num_frames} frames")
         soft = soft_joint_range(idx.jnt_range, cfg.rewards.soft_joint_limit_factor)
         self._ref_np = jax.tree_util.tree_map(np.asarray, ref)   # per-step lookups in numpy
         self._ee = tuple(int(i) for i in idx.end_effectors)

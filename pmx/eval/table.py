@@ -4,6 +4,10 @@ files that ``python -m pmx.eval policy`` writes.
 Each JSON holds one policy evaluated on one or more motions of one reference source. A row's value
 is the mean over the selected motions of the per-motion summaries (SR: fraction of successful
 trials; MC, FCA: means over trials; error metrics divided by MC per motion, as the paper does).
+``mode="aggregate"`` takes instead the library's duration-weighted aggregate
+(``pmx.eval.metrics.duration_weighted``; recomputed over the selected motions from their recorded
+durations when ``motions`` is given), ``mode="clips"`` gives one row per (result, clip), marks
+compared between the rows of the same clip.
 Within each group of rows that share a reference (or a policy, ``group="policy"``) the best value
 of each column is marked first and the second best second, like the paper's cell colours: ``*`` / ``+``
 in text, bold / italic in Markdown, ``\\cellcolor{First}`` / ``\\cellcolor{Second}`` in LaTeX.
@@ -56,18 +60,23 @@ def _motion_matches(key: str, wanted: str) -> bool:
     return key == wanted or Path(key).stem == Path(wanted).stem or Path(key).name == wanted
 
 
+def _select(data: dict, path, motions=None) -> list[str]:
+    keys = list(data["motions"])
+    if not motions:
+        return keys
+    sel = []
+    for m in motions:
+        hit = [k for k in keys if _motion_matches(k, m) or data["motions"][k].get("name") == m]
+        if not hit:
+            raise ValueError(f"{path}: motion {m!r} was not evaluated in this run (it has "
+                             f"{[data['motions'][k].get('name', Path(k).name) for k in keys]})")
+        sel += [k for k in hit if k not in sel]
+    return sel
+
+
 def row_values(data: dict, path, motions=None) -> dict:
     """Mean of each column over the selected motions (None where no motion has the value)."""
-    keys = list(data["motions"])
-    if motions:
-        sel = []
-        for m in motions:
-            hit = [k for k in keys if _motion_matches(k, m)]
-            if not hit:
-                raise ValueError(f"{path}: motion {m!r} was not evaluated in this run (it has "
-                                 f"{[Path(k).name for k in keys]})")
-            sel += hit
-        keys = sel
+    keys = _select(data, path, motions)
     out = {}
     for c in COLUMNS:
         vals = [data["motions"][k]["summary"].get(c) for k in keys]
@@ -77,9 +86,36 @@ def row_values(data: dict, path, motions=None) -> dict:
     return out
 
 
-def build_rows(paths, motions=None, labels=None) -> list[dict]:
-    """One row per result JSON; ``labels`` (one per entry of ``paths``) replaces the policy's name in
-    the rows of that entry (e.g. two PBHC runs that differ in one setting)."""
+def aggregate_values(data: dict, path, motions=None) -> dict:
+    """The duration-weighted aggregate row of a library result: the stored ``aggregate`` or, for
+    selected ``motions``, ``metrics.duration_weighted`` of their summaries and recorded durations.
+    A result of one motion (e.g. written before library evaluation) is its own aggregate."""
+    from pmx.eval.metrics import duration_weighted
+    keys = _select(data, path, motions)
+    stored = data.get("aggregate")
+    if not motions and isinstance(stored, dict) and isinstance(stored.get("summary"), dict):
+        summary = stored["summary"]
+    elif len(keys) == 1:
+        summary = data["motions"][keys[0]]["summary"]
+    else:
+        missing = [k for k in keys if "duration_s" not in data["motions"][k]]
+        if missing:
+            raise ValueError(f"{path}: no duration recorded for {missing} (a result written before library "
+                             f"evaluation): its duration-weighted aggregate is unknown; drop --aggregate")
+        summary = duration_weighted([data["motions"][k]["summary"] for k in keys],
+                                    [data["motions"][k]["duration_s"] for k in keys])
+    out = {c: (None if summary.get(c) is None else float(summary[c])) for c in COLUMNS}
+    out["n_motions"] = len(keys)
+    return out
+
+
+def build_rows(paths, motions=None, labels=None, mode: str = "mean") -> list[dict]:
+    """One row per result JSON (``mode`` "mean": the mean over its motions; "aggregate": its
+    duration-weighted aggregate) or one per result and clip ("clips"); ``labels`` (one per entry of
+    ``paths``) replaces the policy's name in the rows of that entry (e.g. two PBHC runs that differ
+    in one setting)."""
+    if mode not in ("mean", "aggregate", "clips"):
+        raise ValueError(f"unknown row mode {mode!r} (mean | aggregate | clips)")
     paths = list(paths)
     if labels is not None and len(labels) != len(paths):
         raise ValueError(f"{len(labels)} labels for {len(paths)} runs: give one label per run")
@@ -89,8 +125,15 @@ def build_rows(paths, motions=None, labels=None) -> list[dict]:
             data = load_result(path)
             policy = str(data.get("policy", "?"))
             name = labels[i] if labels is not None else POLICY_NAMES.get(policy, policy)
-            rows.append({"reference": str(data.get("reference", "reference")), "policy": name,
-                         "file": str(path), **row_values(data, path, motions)})
+            base = {"reference": str(data.get("reference", "reference")), "policy": name, "file": str(path)}
+            if mode == "clips":
+                for k in _select(data, path, motions):
+                    clip = str(data["motions"][k].get("name", Path(k).stem))
+                    rows.append({**base, "clip": clip, **row_values(data, path, [k])})
+            elif mode == "aggregate":
+                rows.append({**base, **aggregate_values(data, path, motions)})
+            else:
+                rows.append({**base, **row_values(data, path, motions)})
     return rows
 
 
@@ -99,7 +142,7 @@ def rank_marks(rows: list[dict], group: str = "reference") -> list[dict]:
     marks = [dict.fromkeys(COLUMNS, 0) for _ in rows]
     groups: dict[str, list[int]] = {}
     for i, r in enumerate(rows):
-        groups.setdefault(r[group] if group != "none" else "", []).append(i)
+        groups.setdefault((r[group] if group != "none" else "", r.get("clip")), []).append(i)
     for idx in groups.values():
         if len(idx) < 2:
             continue
@@ -126,39 +169,45 @@ def _cell(v, mark: int, fmt: str) -> str:
 
 
 def format_table(rows: list[dict], fmt: str = "text", group: str = "reference") -> str:
+    """The table of ``build_rows``' rows; rows of ``mode="clips"`` get a Clip column (marks and
+    separators per group and clip)."""
     if fmt not in ("text", "markdown", "latex"):
         raise ValueError(f"unknown table format {fmt!r} (text | markdown | latex)")
-    rows = sorted(rows, key=lambda r: (r[group] if group != "none" else "", r["reference"], policy_rank(r["policy"])))
+    key = (lambda r: (r[group] if group != "none" else "", r.get("clip") or ""))
+    rows = sorted(rows, key=lambda r: (*key(r), r["reference"], policy_rank(r["policy"])))
     marks = rank_marks(rows, group)
     arrows = {c: "↑" if HIGHER_IS_BETTER.get(c, False) else "↓" for c in COLUMNS}
+    clips = any("clip" in r for r in rows)
+    heads = ["Reference"] + (["Clip"] if clips else []) + ["Control Policy"]
+    labels = [[r["reference"]] + ([r.get("clip", "")] if clips else []) + [r["policy"]] for r in rows]
     lines = []
     if fmt == "text":
-        w0 = max([len("Reference")] + [len(r["reference"]) for r in rows])
-        w1 = max([len("Control Policy")] + [len(r["policy"]) for r in rows])
-        lines.append(f"{'Reference':{w0}s}  {'Control Policy':{w1}s}  " + "  ".join(f"{c + arrows[c]:>8s}" for c in COLUMNS))
+        widths = [max([len(h)] + [len(lab[j]) for lab in labels]) for j, h in enumerate(heads)]
+        lines.append("  ".join(f"{h:{w}s}" for h, w in zip(heads, widths)) + "  "
+                     + "  ".join(f"{c + arrows[c]:>8s}" for c in COLUMNS))
         prev = None
-        for r, m in zip(rows, marks):
-            if group != "none" and prev is not None and r[group] != prev:
+        for r, lab, m in zip(rows, labels, marks):
+            if group != "none" and prev is not None and key(r) != prev:
                 lines.append("-" * len(lines[0]))
-            prev = r[group] if group != "none" else None
-            lines.append(f"{r['reference']:{w0}s}  {r['policy']:{w1}s}  "
+            prev = key(r) if group != "none" else None
+            lines.append("  ".join(f"{x:{w}s}" for x, w in zip(lab, widths)) + "  "
                          + "  ".join(f"{_cell(r[c], m[c], fmt):>8s}" for c in COLUMNS))
         lines.append("(* best, + second best within each group; errors divided by MC as in the paper)")
     elif fmt == "markdown":
-        lines.append("| Reference | Control Policy | " + " | ".join(c + " " + arrows[c] for c in COLUMNS) + " |")
-        lines.append("| --- | --- | " + " | ".join("---:" for _ in COLUMNS) + " |")
-        for r, m in zip(rows, marks):
-            lines.append(f"| {r['reference']} | {r['policy']} | " + " | ".join(_cell(r[c], m[c], fmt) for c in COLUMNS) + " |")
+        lines.append("| " + " | ".join(heads) + " | " + " | ".join(c + " " + arrows[c] for c in COLUMNS) + " |")
+        lines.append("| " + " | ".join("---" for _ in heads) + " | " + " | ".join("---:" for _ in COLUMNS) + " |")
+        for r, lab, m in zip(rows, labels, marks):
+            lines.append("| " + " | ".join(lab) + " | " + " | ".join(_cell(r[c], m[c], fmt) for c in COLUMNS) + " |")
     else:
         hdr = {True: "$\\uparrow$", False: "$\\downarrow$"}
-        lines += ["\\begin{tabular}{ll" + "c" * len(COLUMNS) + "}", "\\toprule",
-                  "Reference & Control Policy & " + " & ".join(f"{c} {hdr[HIGHER_IS_BETTER.get(c, False)]}" for c in COLUMNS) + " \\\\",
+        lines += ["\\begin{tabular}{" + "l" * len(heads) + "c" * len(COLUMNS) + "}", "\\toprule",
+                  " & ".join(heads) + " & " + " & ".join(f"{c} {hdr[HIGHER_IS_BETTER.get(c, False)]}" for c in COLUMNS) + " \\\\",
                   "\\midrule"]
         prev = None
-        for r, m in zip(rows, marks):
-            if group != "none" and prev is not None and r[group] != prev:
+        for r, lab, m in zip(rows, labels, marks):
+            if group != "none" and prev is not None and key(r) != prev:
                 lines.append("\\midrule")
-            prev = r[group] if group != "none" else None
-            lines.append(f"{r['reference']} & {r['policy']} & " + " & ".join(_cell(r[c], m[c], fmt) for c in COLUMNS) + " \\\\")
+            prev = key(r) if group != "none" else None
+            lines.append(" & ".join(lab) + " & " + " & ".join(_cell(r[c], m[c], fmt) for c in COLUMNS) + " \\\\")
         lines += ["\\bottomrule", "\\end{tabular}"]
     return "\n".join(lines)

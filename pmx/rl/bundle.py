@@ -165,3 +165,64 @@ def load_bundle(path: Path) -> PolicyBundle:
                             meta=meta, reference=reference)
     except (KeyError, ValueError, OSError) as e:
         raise ValueError(f"{directory}: corrupt or incomplete policy bundle ({e})") from e
+
+
+# --- the o_ref of one clip (the evaluator's lookup; bundles of a library and older one-clip bundles)
+
+NOT_IN_LIBRARY = "not in the training library: the clip's own o_ref"
+
+
+def clip_o_ref(bundle: PolicyBundle, motion, name: str | None = None, source=None) -> tuple[np.ndarray, str]:
+    """The (T,) o_ref the bundle's training ended with for ``motion`` (a ``Motion`` at the control
+    rate), and how it was found.
+
+    A library bundle (``o_ref`` (C, T_max), ``policy.json["library"]["clips"]``) finds the clip by
+    ``pmx.motion.library.clip_sha256(motion)`` ("hash"), else by its clip ``name`` ("name"); its row
+    is cut to the clip's frames. A bundle written before libraries (``o_ref`` (T,), no "library")
+    is a one-clip library whose clip is ``policy.json["motion"]``: it matches by the file's SHA-256
+    (``motion_sha256``, when recorded and ``source`` names the file: "file hash"), else by frame count
+    ("frame count"). Anything else gets the clip's own ``pressure_offset`` and a reason starting with
+    ``NOT_IN_LIBRARY``. A library matched by hash or name whose frame count differs from the clip's
+    cannot give it a row: that is a not-in-library answer with the two counts."""
+    own = np.asarray(motion.pressure_offset, np.float32)
+    n = int(motion.num_frames)
+    o_ref = np.asarray(bundle.o_ref, np.float32)
+    meta = bundle.meta
+    where = f"policy bundle of {meta.get('motion', '?')}"
+    if o_ref.ndim == 1:
+        if "library" in meta:
+            raise ValueError(f"{where}: policy.json records a library but o_ref is one clip's {o_ref.shape}")
+        sha = meta.get("motion_sha256")
+        if sha and source is not None and Path(source).is_file():
+            if file_sha256(source) != sha:
+                return own, f"{NOT_IN_LIBRARY} (the file's SHA-256 is not the bundle's motion_sha256)"
+            if o_ref.shape[0] != n:
+                return own, (f"{NOT_IN_LIBRARY} (the training file, but {n} frames where training had "
+                             f"{o_ref.shape[0]}: another --input-fps?)")
+            return o_ref.copy(), "file hash"
+        if o_ref.shape[0] == n:
+            return o_ref.copy(), "frame count"
+        return own, f"{NOT_IN_LIBRARY} (the bundle's clip has {o_ref.shape[0]} frames, this one {n})"
+    if o_ref.ndim != 2:
+        raise ValueError(f"{where}: o_ref has shape {o_ref.shape}, expected (T,) or (clips, T_max)")
+    library = meta.get("library")
+    clips = library.get("clips") if isinstance(library, dict) else None
+    if not isinstance(clips, list):
+        raise ValueError(f"{where}: o_ref is per clip {o_ref.shape} but policy.json has no library record "
+                         f"(library.clips)")
+    if len(clips) != o_ref.shape[0]:
+        raise ValueError(f"{where}: o_ref has {o_ref.shape[0]} rows, the library record {len(clips)} clips")
+    from pmx.motion.library import clip_sha256
+    sha = clip_sha256(motion)
+    how, hit = "hash", [i for i, c in enumerate(clips) if c.get("sha256") == sha]
+    if not hit and name is not None:
+        how, hit = "name", [i for i, c in enumerate(clips) if c.get("name") == name]
+    if not hit:
+        return own, NOT_IN_LIBRARY
+    i = hit[0]
+    frames = int(clips[i]["frames"])
+    if frames != n:
+        return own, f"{NOT_IN_LIBRARY} (its clip {clips[i].get('name')!r} has {frames} frames, this one {n})"
+    if frames > o_ref.shape[1]:
+        raise ValueError(f"{where}: clip {clips[i].get('name')!r} has {frames} frames, o_ref rows {o_ref.shape[1]}")
+    return o_ref[i, :n].copy(), how

@@ -1,0 +1,119 @@
+"""CPU-MuJoCo evaluation of one policy bundle over the clips of a motion library, in worker processes.
+
+Every clip is evaluated from its frame 0 by ``pmx.eval.rollout.CpuEvaluator`` with the o_ref the
+bundle's training ended with for that clip (``pmx.rl.bundle.clip_o_ref``: by content hash, then by
+name; a clip the policy never saw uses its own o_ref and says so). Trial ``i`` of every clip is
+seeded by ``(settings.seed, i)`` alone, so a clip's result depends on nothing but the clip, the bundle
+and the settings: ``jobs`` worker processes (spawned, each with its own copy of the bundle; clips
+handed out longest first) give exactly what one process gives. The library's aggregate is
+``pmx.eval.metrics.duration_weighted`` of the per-clip summaries.
+
+``library`` is a ``pmx.motion.library.MotionLibrary`` (``names``, ``motions``, ``sources``,
+``hashes``, ``durations``).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import multiprocessing
+import time
+from typing import Callable
+
+import numpy as np
+
+from pmx.eval import metrics as M
+from pmx.eval.rollout import CpuEvaluator, EvalSettings
+from pmx.rl.bundle import PolicyBundle, clip_o_ref
+
+AGGREGATE_LABEL = "all clips, duration-weighted"
+
+
+@dataclasses.dataclass(frozen=True)
+class ClipTask:
+    """One clip of the library and the o_ref it is evaluated with."""
+    index: int
+    name: str
+    source: str
+    sha256: str
+    duration_s: float
+    motion: object                 # pmx.motion.Motion at the control rate
+    o_ref: np.ndarray              # (T,) float32
+    o_ref_match: str               # how clip_o_ref found it
+    keep_trial: int | None = None  # also return this trial's rollout (videos)
+
+
+def clip_tasks(bundle: PolicyBundle, library, keep_first_trial: bool = False) -> list[ClipTask]:
+    """The library's clips in library order, each with its bundle o_ref (``clip_o_ref``)."""
+    tasks = []
+    for i, (name, motion, source, sha, dur) in enumerate(zip(library.names, library.motions, library.sources,
+                                                             library.hashes, np.asarray(library.durations))):
+        o_ref, how = clip_o_ref(bundle, motion, name=name, source=source)
+        tasks.append(ClipTask(i, str(name), str(source), str(sha), float(dur), motion, o_ref, how,
+                              0 if (keep_first_trial and i == 0) else None))
+    return tasks
+
+
+def evaluate_clip(bundle: PolicyBundle, task: ClipTask, settings: EvalSettings, progress: bool = False) -> dict:
+    """``CpuEvaluator.evaluate`` of one clip plus what identifies it (name, source, frames, fps,
+    duration, content hash, how its o_ref was found)."""
+    ev = CpuEvaluator(bundle, task.motion, settings, o_ref=task.o_ref)
+    out = ev.evaluate(progress=progress, keep_trial=task.keep_trial)
+    out.update(name=task.name, source=task.source, frames=int(task.motion.num_frames),
+               fps=float(task.motion.fps), duration_s=task.duration_s, sha256=task.sha256, o_ref=task.o_ref_match)
+    return out
+
+
+_WORKER_BUNDLE: PolicyBundle | None = None
+
+
+def _init_worker(bundle: PolicyBundle) -> None:
+    global _WORKER_BUNDLE
+    _WORKER_BUNDLE = bundle
+
+
+def _worker(task: ClipTask, settings: EvalSettings) -> tuple[int, dict]:
+    return task.index, evaluate_clip(_WORKER_BUNDLE, task, settings, progress=False)
+
+
+def evaluate_library(bundle: PolicyBundle, library, settings: EvalSettings, jobs: int = 1,
+                     trial_progress: bool = False, keep_first_trial: bool = False,
+                     report: Callable[[str], None] | None = print) -> dict:
+    """Evaluate every clip; returns ``{"motions": {source: per-clip result}, "aggregate": {...}}``
+    with the per-clip results in library order (``evaluate_clip``) and the duration-weighted
+    aggregate (``summary``: ``metrics.duration_weighted``). ``jobs`` > 1 spreads the clips over that
+    many spawned processes; ``report`` gets one line per finished clip (None: silent);
+    ``trial_progress`` prints every trial (one process only)."""
+    if int(jobs) < 1:
+        raise ValueError(f"jobs must be at least 1, got {jobs}")
+    tasks = clip_tasks(bundle, library, keep_first_trial)
+    if not tasks:
+        raise ValueError("the motion library has no clips")
+    results: dict[int, dict] = {}
+    t0 = time.perf_counter()
+
+    def done(i: int, out: dict) -> None:
+        results[i] = out
+        if report is not None:
+            s = out["summary"]
+            report(f"[pmx.eval] clip {len(results)}/{len(tasks)} {out['name']}: SR {s['SR']:.3f} MC {s['MC']:.3f} "
+                   f"({out['frames']} frames, o_ref {out['o_ref']}; {time.perf_counter() - t0:.1f} s)")
+
+    jobs = min(int(jobs), len(tasks))
+    if jobs == 1:
+        for task in tasks:
+            done(task.index, evaluate_clip(bundle, task, settings, progress=trial_progress))
+    else:
+        order = sorted(tasks, key=lambda t: -t.motion.num_frames)   # longest first: the pool ends together
+        ctx = multiprocessing.get_context("spawn")                   # no fork of a process running XLA threads
+        with concurrent.futures.ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker,
+                                                    initargs=(bundle,)) as pool:
+            futures = [pool.submit(_worker, task, settings) for task in order]
+            for fut in concurrent.futures.as_completed(futures):
+                done(*fut.result())
+    per_clip = [results[t.index] for t in tasks]
+    summary = M.duration_weighted([r["summary"] for r in per_clip], [t.duration_s for t in tasks])
+    summary["seconds"] = time.perf_counter() - t0
+    return {"motions": {r["source"]: r for r in per_clip},
+            "aggregate": {"label": AGGREGATE_LABEL, "weights": "clip duration (s)", "jobs": jobs,
+                          "clips": [r["name"] for r in per_clip], "summary": summary}}
