@@ -56,7 +56,6 @@ def _default_json(run: str, label: str) -> Path | None:
 def cmd_policy(args) -> int:
     from pmx.eval.library_eval import AGGREGATE_LABEL, evaluate_library
     from pmx.eval.rollout import EvalSettings, contact_label_source
-    from pmx.motion.library import load_library
     if args.video:
         from pmx.eval.video import check_video_path
         try:
@@ -74,6 +73,7 @@ def cmd_policy(args) -> int:
         return 2
     settings = EvalSettings(trials=args.trials, seed=args.seed, init_noise=not args.no_init_noise,
                             obs_noise=not args.no_obs_noise, pushes=args.pushes, fca_labels=args.fca_labels)
+    from pmx.motion.library import load_library
     try:
         library = load_library(args.motion, input_fps=args.input_fps, progress=not args.quiet)
     except (MotionFileError, ValueError, FileNotFoundError) as e:
