@@ -137,6 +137,12 @@ def test_clip_o_ref_of_a_library_bundle(tmp_path, bundle_dir, clips):
     o_ref, how = clip_o_ref(lib, c, name="b_long")   # b's name, another length: no row fits
     assert how.startswith(NOT_IN_LIBRARY) and f"{t_max} frames" in how
     np.testing.assert_array_equal(o_ref, c.pressure_offset)
+    # a one-clip library whose o_ref is stored flat (T,) is that clip's row
+    one = {"clips": rec["clips"][:1]}
+    flat = dataclasses.replace(lib, o_ref=row_a.astype(np.float32), meta=dict(lib.meta, library=one))
+    assert clip_o_ref(flat, a)[1] == "hash" and clip_o_ref(flat, b)[1] == NOT_IN_LIBRARY
+    with pytest.raises(ValueError, match="2 rows, the library record 1 clips"):
+        clip_o_ref(dataclasses.replace(lib, meta=dict(lib.meta, library=one)), a)
     # a per-clip o_ref without the library record is a named error
     meta = dict(lib.meta)
     del meta["library"]

@@ -89,6 +89,8 @@ def evaluate_library(bundle: PolicyBundle, library, settings: EvalSettings, jobs
     tasks = clip_tasks(bundle, library, keep_first_trial)
     if not tasks:
         raise ValueError("the motion library has no clips")
+    if len({t.source for t in tasks}) != len(tasks):
+        raise ValueError(f"the motion library names a source file twice: {[t.source for t in tasks]}")
     results: dict[int, dict] = {}
     t0 = time.perf_counter()
 

@@ -181,7 +181,7 @@ def clip_o_ref(bundle: PolicyBundle, motion, name: str | None = None, source=Non
     is cut to the clip's frames. A bundle written before libraries (``o_ref`` (T,), no "library")
     is a one-clip library whose clip is ``policy.json["motion"]``: it matches by the file's SHA-256
     (``motion_sha256``, when recorded and ``source`` names the file: "file hash"), else by frame count
-    ("frame count"). Anything else gets the clip's own ``pressure_offset`` and a reason starting with
+    ("frame count"); a flat ``(T,)`` o_ref with a library record is that record's one clip. Anything else gets the clip's own ``pressure_offset`` and a reason starting with
     ``NOT_IN_LIBRARY``. A library matched by hash or name whose frame count differs from the clip's
     cannot give it a row: that is a not-in-library answer with the two counts."""
     own = np.asarray(motion.pressure_offset, np.float32)
@@ -189,9 +189,9 @@ def clip_o_ref(bundle: PolicyBundle, motion, name: str | None = None, source=Non
     o_ref = np.asarray(bundle.o_ref, np.float32)
     meta = bundle.meta
     where = f"policy bundle of {meta.get('motion', '?')}"
+    if o_ref.ndim == 1 and "library" in meta:
+        o_ref = o_ref[None]   # a one-clip library stored flat: its record must then hold one clip
     if o_ref.ndim == 1:
-        if "library" in meta:
-            raise ValueError(f"{where}: policy.json records a library but o_ref is one clip's {o_ref.shape}")
         sha = meta.get("motion_sha256")
         if sha and source is not None and Path(source).is_file():
             if file_sha256(source) != sha:
