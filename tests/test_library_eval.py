@@ -114,6 +114,19 @@ def test_clip_o_ref_of_a_bundle_written_before_libraries(real_data):
     assert clip_o_ref(recorded, clip, source=real_data("B_HandsUp_training.npz"))[1].startswith(NOT_IN_LIBRARY)
 
 
+def test_clip_o_ref_of_a_one_clip_bundle_with_its_recorded_reference(bundle, clips):
+    from pmx.rl.bundle import tracked_reference
+    a, b = clips.motions
+    rec = dataclasses.replace(bundle, reference=tracked_reference(a))
+    o_ref, how = clip_o_ref(rec, a)
+    assert how == "recorded reference" and np.array_equal(o_ref, bundle.o_ref)
+    # the same length, other content: the frame count alone would have matched
+    moved = a.replace(body_pos_w=a.body_pos_w + np.float32(0.01))
+    o_ref, how = clip_o_ref(rec, moved)
+    assert how == f"{NOT_IN_LIBRARY} (not the reference recorded in the bundle)" and clip_o_ref(bundle, moved)[1] == "frame count"
+    assert clip_o_ref(rec, b)[1].startswith(NOT_IN_LIBRARY)
+
+
 def test_clip_o_ref_of_a_library_bundle(tmp_path, bundle_dir, clips):
     import shutil
     a, b = clips.motions

@@ -180,8 +180,8 @@ def clip_o_ref(bundle: PolicyBundle, motion, name: str | None = None, source=Non
     ``pmx.motion.library.clip_sha256(motion)`` ("hash"), else by its clip ``name`` ("name"); its row
     is cut to the clip's frames. A bundle written before libraries (``o_ref`` (T,), no "library")
     is a one-clip library whose clip is ``policy.json["motion"]``: it matches by the file's SHA-256
-    (``motion_sha256``, when recorded and ``source`` names the file: "file hash"), else by frame count
-    ("frame count"); a flat ``(T,)`` o_ref with a library record is that record's one clip. Anything else gets the clip's own ``pressure_offset`` and a reason starting with
+    (``motion_sha256``, when recorded and ``source`` names the file: "file hash"), else by the clip it
+    recorded (``reference/*``, when present: "recorded reference"), else by frame count ("frame count"); a flat ``(T,)`` o_ref with a library record is that record's one clip. Anything else gets the clip's own ``pressure_offset`` and a reason starting with
     ``NOT_IN_LIBRARY``. A library matched by hash or name whose frame count differs from the clip's
     cannot give it a row: that is a not-in-library answer with the two counts."""
     own = np.asarray(motion.pressure_offset, np.float32)
@@ -200,6 +200,16 @@ def clip_o_ref(bundle: PolicyBundle, motion, name: str | None = None, source=Non
                 return own, (f"{NOT_IN_LIBRARY} (the training file, but {n} frames where training had "
                              f"{o_ref.shape[0]}: another --input-fps?)")
             return o_ref.copy(), "file hash"
+        if bundle.reference is not None:   # the clip as training saw it: compare the content
+            ref = bundle.reference
+            same = ref["joint_pos"].shape[0] == n and all(
+                np.allclose(a, ref[k], rtol=0.0, atol=1e-5) for k, a in tracked_reference(motion).items()
+                if k in ("joint_pos", "body_pos_w", "body_quat_w"))
+            if not same:
+                return own, f"{NOT_IN_LIBRARY} (not the reference recorded in the bundle)"
+            if o_ref.shape[0] != n:
+                raise ValueError(f"{where}: o_ref has {o_ref.shape[0]} frames, its recorded reference {n}")
+            return o_ref.copy(), "recorded reference"
         if o_ref.shape[0] == n:
             return o_ref.copy(), "frame count"
         return own, f"{NOT_IN_LIBRARY} (the bundle's clip has {o_ref.shape[0]} frames, this one {n})"
