@@ -200,8 +200,8 @@ def clip_o_ref(bundle: PolicyBundle, motion, name: str | None = None, source=Non
                 return own, (f"{NOT_IN_LIBRARY} (the training file, but {n} frames where training had "
                              f"{o_ref.shape[0]}: another --input-fps?)")
             return o_ref.copy(), "file hash"
-        if bundle.reference is not None:   # the clip as training saw it: compare the content
-            ref = bundle.reference
+        ref = getattr(bundle, "reference", None)
+        if ref is not None:   # the clip as training saw it: compare the content
             same = ref["joint_pos"].shape[0] == n and all(
                 np.allclose(a, ref[k], rtol=0.0, atol=1e-5) for k, a in tracked_reference(motion).items()
                 if k in ("joint_pos", "body_pos_w", "body_quat_w"))
