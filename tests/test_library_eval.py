@@ -18,48 +18,18 @@ import pytest
 from pmx.eval import metrics as M
 from pmx.eval.rollout import EvalSettings
 from pmx.motion import default_motion, load_motion
-from pmx.motion.library import clip_sha256
+from pmx.motion.library import clip_sha256, load_library
 from pmx.rl.bundle import NOT_IN_LIBRARY, clip_o_ref, file_sha256, load_bundle
 
 RESULTS = Path(__file__).resolve().parents[1] / "experiments" / "results" / "psp_vs_beyondmimic_gpu"
 SETTINGS = EvalSettings(trials=2, seed=3)   # noisy trials: the two differ, and so do the clips
 
 
-@dataclasses.dataclass(frozen=True)
-class _Library:
-    """Test stand-in for ``pmx.motion.library.MotionLibrary`` (the fields the evaluator reads)."""
-    names: tuple
-    motions: tuple
-    sources: tuple
-
-    @property
-    def hashes(self):
-        return tuple(clip_sha256(m) for m in self.motions)
-
-    @property
-    def durations(self):
-        return np.array([m.num_frames / m.fps for m in self.motions])
-
-    @property
-    def num_clips(self):
-        return len(self.motions)
-
-    def record(self):
-        return {"clips": [{"name": n, "frames": m.num_frames, "sha256": h, "source": s}
-                          for n, m, h, s in zip(self.names, self.motions, self.hashes, self.sources)]}
-
-
-def _load_library(specs, input_fps=None, progress=True):
-    paths = sorted(Path(p) for p in specs)
-    return _Library(tuple(p.stem for p in paths), tuple(load_motion(p, fps=input_fps) for p in paths),
-                    tuple(str(p) for p in paths))
-
-
 @pytest.fixture(scope="module")
 def clips(tmp_path_factory):
     d = tmp_path_factory.mktemp("clips")
     paths = [default_motion(duration=0.3).save(d / "a_short.npz"), default_motion(duration=0.5).save(d / "b_long.npz")]
-    return _load_library(paths)
+    return load_library(paths, progress=False)
 
 
 @pytest.fixture(scope="module")
@@ -188,7 +158,7 @@ def test_library_aggregate_is_the_duration_weighted_mean_of_its_clips(one_job, c
     assert [r["name"] for r in per] == ["a_short", "b_long"] and list(out["motions"]) == list(clips.sources)
     assert [r["o_ref"] for r in per] == ["frame count", f"{NOT_IN_LIBRARY} (the bundle's clip has "
                                          f"{clips.motions[0].num_frames} frames, this one {clips.motions[1].num_frames})"]
-    d = np.array([r["frames"] / r["fps"] for r in per])
+    d = np.array([(r["frames"] - 1) / r["fps"] for r in per])   # Motion.duration: the time of the last frame
     assert d[0] != d[1] and np.allclose(d, [r["duration_s"] for r in per])
     agg = out["aggregate"]["summary"]
     for k in ("SR", "MC", "RPE", "RVE", "WMPJPE", "MJAE", "PMPJPE", "RPE_raw", "MJAE_raw"):
@@ -213,14 +183,11 @@ def test_jobs_give_the_same_results(one_job, bundle, clips):
     assert two["aggregate"]["jobs"] == 2 and sorted(line.split()[3] for line in lines) == ["a_short:", "b_long:"]
 
 
-def test_cli_library_json_table_and_worst(monkeypatch, tmp_path, clips, bundle_dir, one_job, capsys):
+def test_cli_library_json_table_and_worst(tmp_path, clips, bundle_dir, one_job, capsys):
     """``pmx.eval policy`` over two clips writes per-clip results and the aggregate; ``table`` reads
-    them per clip and as the aggregate; ``worst`` plots them. (``load_library`` is the stand-in above
-    until pmx.motion.library's is merged.)"""
-    import pmx.motion.library as library_module
+    them per clip and as the aggregate; ``worst`` plots them."""
     from pmx.eval import __main__ as cli
     from pmx.eval import table
-    monkeypatch.setattr(library_module, "load_library", _load_library, raising=False)
     dest = tmp_path / "lib.json"
     rc = cli.main(["policy", "--run", str(bundle_dir), "--motion", *clips.sources, "--trials", "2",
                    "--seed", "3", "--quiet", "--json", str(dest), "--reference-label", "synthetic"])
