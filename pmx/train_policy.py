@@ -1,10 +1,13 @@
 """``python -m pmx.train_policy``: train a PSP, BeyondMimic or PBHC tracking policy for the G1 in MJX.
 
     python -m pmx.train_policy --motion clip.npz --policy psp --num-envs 4096 --iterations 2000 --out runs/clip_psp
+    python -m pmx.train_policy --motion ../shared/data/g1_moves --input-fps 30 ...   # a motion library
     python -m pmx.train_policy ... --resume          # continue bit-for-bit from the last checkpoint
 
-Without ``--motion`` it trains on pmx's bundled synthetic default motion (``pmx.motion.default_motion``).
-The run directory receives ``config.json``, ``metrics.jsonl``, TensorBoard events (``tb/``), orbax
+``--motion`` takes one or more files, folders or globs: one policy is trained on all their clips
+(docs/training.md, "Motion libraries"). Without ``--motion`` it trains on pmx's bundled synthetic
+default motion (``pmx.motion.default_motion``). The run directory receives ``config.json``,
+``metrics.jsonl`` (and ``clips.jsonl`` for a library), TensorBoard events (``tb/``), orbax
 checkpoints (``checkpoints/``), the exported policy bundle (``policy/``) and PNG plots.
 """
 
@@ -22,17 +25,20 @@ import numpy as np
 
 from pmx.cli import add_dataclass_args, dataclass_from_args, option
 from pmx.control_rate import CONTROL_FPS
-from pmx.motion import MotionFileError, default_motion, load_motion
+from pmx.motion import MotionFileError, default_motion
+from pmx.motion.library import MotionLibrary, load_library
 from pmx.rl import curriculum as cur
 from pmx.rl.bundle import save_bundle
 from pmx.rl.logging import RunLogger, write_plots
 from pmx.rl.ppo_config import PPOConfig
-from pmx.rl.train import Trainer, env_steps_per_iteration, restore
+from pmx.rl.train import (LIBRARY_FILE, Trainer, check_library, env_steps_per_iteration, restore,
+                          save_library_record)
 from pmx.run.checkpoint import Checkpointer, CheckpointError
 from pmx.run.stop import StopRequest
 from pmx.sim import config as env_config
 from pmx.g1 import constants as g1
 from pmx.sim import observations
+from pmx.sim.commands import reference_bytes
 from pmx.sim.tracking_env import TrackingEnv
 
 
@@ -55,8 +61,10 @@ TRACKING_FLAGS = ("alpha",)                 # --tracking-alpha (pbhc)
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m pmx.train_policy", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--motion", help="motion file (.npz pmx/BeyondMimic or Unitree .csv); default: bundled synthetic motion")
-    p.add_argument("--input-fps", type=float, help="frame rate of a .csv motion")
+    p.add_argument("--motion", nargs="+", help="motion files (.npz pmx/BeyondMimic or Unitree .csv), folders "
+                                              "(searched recursively) or globs: one clip or a motion library; "
+                                              "default: bundled synthetic motion")
+    p.add_argument("--input-fps", type=float, help="frame rate of .csv motions")
     p.add_argument("--policy", choices=["psp", "beyondmimic", "pbhc"], default="psp",
                    help="psp: BeyondMimic + pressure reward and curriculum; beyondmimic; pbhc: KungfuBot's "
                         "rewards with adaptive tracking factors (docs/pbhc.md)")
@@ -99,18 +107,24 @@ def configs(args):
 
 
 def build(args):
+    """``(library, motion_src, env, ppo, ccfg)``: ``motion_src`` names what ``--motion`` gave (one
+    resolved path for one file, as runs before motion libraries recorded it; else the list)."""
     if args.motion:
-        motion = load_motion(args.motion, fps=args.input_fps, target_fps=CONTROL_FPS)
-        motion_src = str(Path(args.motion).resolve())
+        library = load_library(args.motion, input_fps=args.input_fps)
+        srcs = [str(Path(m).resolve()) for m in args.motion]
+        motion_src = srcs[0] if len(srcs) == 1 else srcs
     else:
-        motion = default_motion()
         motion_src = "pmx.motion.default_motion()"
+        library = MotionLibrary.single(default_motion(), "default_motion", motion_src)
+    if abs(library.fps - CONTROL_FPS) > 1e-6:
+        raise ValueError(f"motion library at {library.fps:g} fps, the control rate is {CONTROL_FPS:g}")
     env_cfg, ppo, ccfg = configs(args)
-    env = TrackingEnv(motion, env_cfg)
-    return motion, motion_src, env, ppo, ccfg
+    env = TrackingEnv(library, env_cfg)
+    return library, motion_src, env, ppo, ccfg
 
 
-# the config.json entries that --resume requires to be unchanged
+# the config.json entries that --resume requires to be unchanged (the library is compared clip by
+# clip first, pmx.rl.train.check_library)
 RESUME_KEYS = ("motion", "policy", "num_frames", "ppo", "curriculum", "rewards", "scene")
 
 
@@ -124,16 +138,18 @@ def resume_mismatch(old: dict, new: dict) -> str | None:
 
 
 def run_config(args, motion_src, env, ppo, ccfg) -> dict:
-    return {"motion": motion_src, "policy": args.policy, "num_frames": env.num_frames, "fps": env.fps,
+    return {"motion": motion_src, "library": env.library.record(), "input_fps": args.input_fps,
+            "policy": args.policy, "num_frames": env.num_frames, "fps": env.fps,
             "ppo": dataclasses.asdict(ppo), "curriculum": dataclasses.asdict(ccfg),
             "rewards": {"weights": env.cfg.rewards.weights, "stds": env.cfg.rewards.stds},
             "adaptive_tracking": dataclasses.asdict(env.cfg.tracking), "critic_terms": list(env.critic_terms),
             "scene": dataclasses.asdict(env.cfg.scene), "friction": list(env.cfg.randomization.friction)}
 
 
-def bundle_metadata(env: TrackingEnv, ppo: PPOConfig, policy: str, motion_src: str) -> dict:
+def bundle_metadata(env: TrackingEnv, ppo: PPOConfig, policy: str, motion_src, input_fps: float | None = None) -> dict:
     return {
         "robot": "unitree_g1_29dof", "policy": policy, "motion": motion_src,
+        "library": env.library.record(), "input_fps": input_fps,
         "joint_names": list(g1.JOINT_NAMES), "body_names": list(g1.BODY_NAMES),
         "default_joint_pos": [float(x) for x in np.asarray(env.default_joint_pos)],
         "action_scale": [float(x) for x in np.asarray(env.action_scale)],
@@ -152,7 +168,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     run_dir = Path(args.out)
     try:
-        motion, motion_src, env, ppo, ccfg = build(args)
+        library, motion_src, env, ppo, ccfg = build(args)
     except (MotionFileError, ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -162,7 +178,17 @@ def main(argv=None) -> int:
         if not cfg_file.is_file():
             print(f"error: {cfg_file}: no run to resume", file=sys.stderr)
             return 2
-        key = resume_mismatch(json.loads(cfg_file.read_text()), cfg_dict)
+        old_cfg = json.loads(cfg_file.read_text())
+        try:   # the clips first: a named error saying which differ
+            stored = run_dir / "checkpoints" / LIBRARY_FILE
+            if stored.is_file():
+                check_library(json.loads(stored.read_text()), cfg_dict["library"], stored)
+            if "library" in old_cfg:
+                check_library(old_cfg["library"], cfg_dict["library"], cfg_file)
+        except CheckpointError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        key = resume_mismatch(old_cfg, cfg_dict)
         if key is not None:
             print(f"error: {cfg_file}: --resume with a different {key!r} than the run was started with", file=sys.stderr)
             return 2
@@ -175,12 +201,17 @@ def main(argv=None) -> int:
 
     dev = jax.devices()[0]
     n_dev = len(jax.local_devices())
-    print(f"[pmx] {args.policy} on {motion_src}: {env.num_frames} frames at {env.fps:g} fps, "
+    mem = reference_bytes(env.ref)
+    what = (f"{motion_src}: {env.num_frames} frames at {env.fps:g} fps" if library.num_clips == 1 else
+            f"a library of {library.num_clips} clips ({library.durations.sum():.1f} s in all, {library.frame_counts.min()}"
+            f"-{library.max_frames} frames at {env.fps:g} fps)")
+    print(f"[pmx] {args.policy} on {what}; reference on device {mem / 2 ** 20:.1f} MiB, "
           f"{ppo.num_envs} envs on {n_dev} x {dev.device_kind}; compiling the training iteration ...", flush=True)
     t0 = time.perf_counter()
     trainer = Trainer(env, ppo, ccfg)
     ts = trainer.init()
     ckpt = Checkpointer(run_dir / "checkpoints", mismatch_hint="different --num-envs or motion?")
+    save_library_record(ckpt.directory, cfg_dict["library"])
     start = 0
     if args.resume:
         try:
@@ -192,7 +223,8 @@ def main(argv=None) -> int:
         print(f"[pmx] resumed from iteration {start}", flush=True)
         for p in ckpt.remove_unfinished():
             print(f"[pmx] removed {p}: a checkpoint whose save was cut short", flush=True)
-    logger = RunLogger(run_dir, append=args.resume, resume_from=start if args.resume else None)
+    logger = RunLogger(run_dir, append=args.resume, resume_from=start if args.resume else None,
+                       clip_names=library.names)
 
     per_iter = env_steps_per_iteration(ppo)
     it = start
@@ -226,7 +258,7 @@ def main(argv=None) -> int:
             ckpt.save(it, ts)   # the state after the last completed iteration is consistent
         final = ckpt.final_note()
         where = f"the export of iteration {it}"
-        plots = export(run_dir, ts, env, ppo, args.policy, motion_src)
+        plots = export(run_dir, ts, env, ppo, args.policy, motion_src, args.input_fps)
     except KeyboardInterrupt:   # a second request (or one from outside the handlers): stop now
         logger.close()
         print(f"\n[pmx] stopped at once during {where}; {ckpt.final_note()}", file=sys.stderr)
@@ -242,12 +274,14 @@ def main(argv=None) -> int:
     return 0
 
 
-def export(run_dir: Path, ts, env, ppo, policy: str, motion_src: str) -> list[Path]:
-    """The policy bundle and the PNG plots of a training state (at the end and on interruption)."""
+def export(run_dir: Path, ts, env, ppo, policy: str, motion_src, input_fps: float | None = None) -> list[Path]:
+    """The policy bundle and the PNG plots of a training state (at the end and on interruption).
+    The bundle records the library's first clip (``reference/*``, what the BeyondMimic-layout ONNX
+    bakes in by default; ``--clip`` exports another, ``pmx.rl.onnx_export``)."""
     cur_state = jax.device_get(ts.curriculum)
+    meta = dict(bundle_metadata(env, ppo, policy, motion_src, input_fps), reference_clip=env.library.names[0])
     save_bundle(run_dir / "policy", jax.device_get(ts.params.policy), jax.device_get(ts.normalizer),
-                bundle_metadata(env, ppo, policy, motion_src), cur_state.o_human, cur_state.o_ref,
-                reference=jax.device_get(env.ref), reference_fps=env.fps)
+                meta, cur_state.o_human, cur_state.o_ref, reference=env.library.motions[0], reference_fps=env.fps)
     try:
         from pmx.rl.onnx_export import export_onnx
         export_onnx(run_dir)
@@ -255,7 +289,8 @@ def export(run_dir: Path, ts, env, ppo, policy: str, motion_src: str) -> list[Pa
     except ImportError:
         print("[pmx] the onnx package is not installed: no policy.onnx / policy_beyondmimic.onnx "
               "(python -m pmx.rl.onnx_export RUN [--format beyondmimic] later)")
-    return write_plots(run_dir, np.asarray(cur_state.o_human), np.asarray(cur_state.o_ref), env.fps)
+    return write_plots(run_dir, np.asarray(cur_state.o_human), np.asarray(cur_state.o_ref), env.fps,
+                       env.library.names, env.clip_frames)
 
 
 if __name__ == "__main__":

@@ -53,16 +53,21 @@ def _standing_params(env):
 STANDING_FRAMES = jnp.asarray([0, 2, 4, 6], jnp.int32)   # one per world (N = 4)
 
 
+def _clip0(env):
+    """The one clip of the env's (one-clip library) reference, in the (T, ...) layout."""
+    return jax.tree_util.tree_map(lambda x: x[0], env.ref.replace(clip_frames=None))
+
+
 def _ref_action(env, frames):
     f = jnp.clip(frames + 1, 0, env.num_frames - 1)
-    return (env.ref.joint_pos[f] - env.default_joint_pos) / env.action_scale
+    return (_clip0(env).joint_pos[f] - env.default_joint_pos) / env.action_scale
 
 
 def _exact_start(env, s):
     """The reset state with the reference-state noise removed (root pose, joints and velocities
     exactly those of the reference at each world's start frame)."""
     f = s.info["frame"]
-    ref = env.ref
+    ref = _clip0(env)
     qpos = jnp.concatenate([ref.root_pos_w[f], ref.root_quat_w[f], ref.joint_pos[f]], axis=-1)
     ang_b = R.quat_rotate_inv(ref.root_quat_w[f], ref.root_ang_vel_w[f])
     qvel = jnp.concatenate([ref.root_lin_vel_w[f], ang_b, ref.joint_vel[f]], axis=-1)
@@ -154,7 +159,7 @@ def test_nan_guard_terminates_and_resets(env, fns, rollout):
 
 # ------------------------------------------------------------------------------------ rewards
 def _view_from_ref(env, t):
-    f = commands.frame_at(env.ref, t)
+    f = commands.frame_at(env.ref, t, 0)
     return f, RobotView(
         body_pos_w=f.body_pos_w, body_quat_w=f.body_quat_w, body_lin_vel_w=f.body_lin_vel_w,
         body_ang_vel_w=f.body_ang_vel_w, joint_pos=f.joint_pos, joint_vel=f.joint_vel,
@@ -258,20 +263,28 @@ def test_each_termination_fires_when_forced(env):
 
 # ---------------------------------------------------------------------- reference and task
 def test_frame_is_the_reference_at_one_index(env, motion):
-    """``frame_at`` indexes every ``MotionRef`` field (the one field list), clipped into [0, T-1];
-    the pressure reference is no reference field: the env starts TaskParams.o_ref from the motion
-    file's ``pressure_offset`` and reads it only from TaskParams."""
+    """``frame_at`` indexes every ``MotionRef`` field (the one field list), clipped into [0, T-1],
+    of a one-clip reference and of clip 0 of the env's one-clip library alike; the pressure
+    reference is no reference field: the env starts TaskParams.o_ref from the motion file's
+    ``pressure_offset`` and reads it only from TaskParams."""
+    single = commands.motion_ref_from_motion(motion)
     ref, last = env.ref, env.ref.num_frames - 1
+    assert ref.num_clips == 1 and ref.num_frames == single.num_frames == motion.num_frames
+    fields = [f.name for f in dataclasses.fields(commands.MotionRef) if f.name != "clip_frames"]
     for t, want in ((7, 7), (-3, 0), (last + 5, last)):
-        f = commands.frame_at(ref, jnp.asarray(t))
-        assert isinstance(f, commands.Frame)
-        for field in dataclasses.fields(commands.MotionRef):
-            got, full = np.asarray(getattr(f, field.name)), np.asarray(getattr(ref, field.name))
+        f = commands.frame_at(ref, jnp.asarray(t), 0)
+        g = commands.frame_at(single, jnp.asarray(t))
+        assert isinstance(f, commands.Frame) and f.clip_frames is None
+        for name in fields:
+            got, full = np.asarray(getattr(f, name)), np.asarray(getattr(single, name))
             np.testing.assert_array_equal(got, full[want])
+            np.testing.assert_array_equal(np.asarray(getattr(g, name)), full[want])
+    with pytest.raises(ValueError, match="clip index"):
+        commands.frame_at(ref, 0)
     assert "pressure_offset" not in {field.name for field in dataclasses.fields(commands.MotionRef)}
     params = env.initial_params()
-    np.testing.assert_array_equal(np.asarray(params.o_ref), np.asarray(motion.pressure_offset, np.float32))
-    assert params.bin_failed.shape == (commands.num_bins(ref.num_frames, env.fps, env.cfg.sampling),)
+    np.testing.assert_array_equal(np.asarray(params.o_ref), np.asarray(motion.pressure_offset, np.float32)[None])
+    assert params.bin_failed.shape == (1, commands.num_bins(ref.num_frames, env.fps, env.cfg.sampling))
 
 
 # ------------------------------------------------------------------------------- sampling
@@ -282,13 +295,16 @@ def test_adaptive_sampling_matches_numpy():
     failed = rng.random(50) < 0.3
     # 251 frames at 50 fps: floor(251 / 50) + 1 = 6 bins of 250 / 6 frames
     frame = rng.integers(0, 251, 50)
-    got = commands.update_bin_failures(jnp.asarray(prev), jnp.asarray(failed), jnp.asarray(frame), 251, 50.0, cfg)
+    table = commands.clip_table([251], 50.0, cfg)
+    got = commands.update_bin_failures(jnp.asarray(prev)[None], jnp.asarray(failed), jnp.zeros(50, jnp.int32),
+                                       jnp.asarray(frame), table, cfg)
     counts = np.zeros(6)
     for f_, fr in zip(failed, frame):
         counts[min(int(fr * 6 // 250), 5)] += f_
-    np.testing.assert_allclose(np.asarray(got), 0.1 * counts + 0.9 * prev, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(got)[0], 0.1 * counts + 0.9 * prev, rtol=1e-6)
 
-    probs = np.asarray(commands.sampling_probabilities(jnp.asarray([0.0, 0.0, 1.0, 0.0]), cfg))
+    probs = np.asarray(commands.sampling_probabilities(jnp.asarray([0.0, 0.0, 1.0, 0.0]), 4,
+                                                       np.float32(cfg.uniform_ratio / 4), cfg))
     assert probs.sum() == pytest.approx(1.0)
     # a failure in bin 2 makes bin 2 and the bins just before it likelier than the one after
     assert probs[2] > probs[3] and probs[1] > probs[3] and probs[0] < probs[1]
@@ -296,13 +312,15 @@ def test_adaptive_sampling_matches_numpy():
 
 def test_start_frames_stay_in_their_bin():
     cfg = config.SamplingConfig()
-    bins = jnp.asarray([0.0, 0.0, 50.0, 0.0])      # 199 frames: 4 bins of 49.5 start frames
+    bins = jnp.asarray([[0.0, 0.0, 50.0, 0.0]])      # 199 frames: 4 bins of 49.5 start frames
+    params = commands.TaskParams(o_ref=jnp.zeros((1, 199)), bin_failed=bins)
+    table = commands.clip_table([199], 50.0, cfg)
     keys = jax.random.split(jax.random.PRNGKey(3), 200)
-    frames = np.asarray(jax.vmap(lambda k: commands.sample_start_frame(k, bins, 199, 50.0, cfg))(keys))
-    assert frames.min() >= 0 and frames.max() <= 197
+    clips, frames = (np.asarray(x) for x in jax.vmap(lambda k: commands.sample_start(k, params, table, cfg))(keys))
+    assert (clips == 0).all() and frames.min() >= 0 and frames.max() <= 197
     assert np.mean((frames >= 99) & (frames < 149)) > 0.9
-    with pytest.raises(ValueError, match="bins"):
-        commands.sample_start_frame(keys[0], bins, 200, 50.0, cfg)
+    with pytest.raises(ValueError, match="bin_failed"):
+        commands.sample_start(keys[0], params, commands.clip_table([300], 50.0, cfg), cfg)
 
 
 @pytest.mark.parametrize("num_frames,fps,bin_seconds,bins", [(368, 50.0, 1.0, 8), (201, 50.0, 1.0, 5),
@@ -318,7 +336,8 @@ def test_bins_partition_the_start_frames_as_failures_are_filed(num_frames, fps, 
     assert n == bins == num_frames // (bin_seconds * fps) + 1
     owners, widths = {}, []
     for b in range(n):
-        lo, hi = (int(x) for x in commands.bin_start_frames(b, num_frames, fps, cfg))
+        lo, hi = (int(x) for x in commands.bin_start_frames(b, num_frames, np.float32(
+            commands.bin_width(num_frames, fps, cfg))))
         assert 0 <= lo < hi <= num_frames - 1
         widths.append(hi - lo)
         for f in range(lo, hi):
@@ -327,14 +346,16 @@ def test_bins_partition_the_start_frames_as_failures_are_filed(num_frames, fps, 
     assert all(len(bs) == 1 for bs in owners.values())
     assert max(widths) - min(widths) <= 1
     once = dataclasses.replace(cfg, ema_alpha=1.0)
+    table = commands.clip_table([num_frames], fps, cfg)
+    zero = jnp.array([0])
     for f, (b,) in owners.items():
-        filed = commands.update_bin_failures(jnp.zeros(n), jnp.array([True]), jnp.array([f]), num_frames, fps, once)
+        filed = commands.update_bin_failures(jnp.zeros((1, n)), jnp.array([True]), zero, jnp.array([f]), table, once)[0]
         assert int(jnp.argmax(filed)) == b and float(filed.sum()) == 1.0
-    last = commands.update_bin_failures(jnp.zeros(n), jnp.array([True]), jnp.array([num_frames - 1]), num_frames,
-                                        fps, once)
+    last = commands.update_bin_failures(jnp.zeros((1, n)), jnp.array([True]), zero, jnp.array([num_frames - 1]),
+                                        table, once)[0]
     assert int(jnp.argmax(last)) == n - 1
-    with pytest.raises(ValueError, match="bins"):
-        commands.update_bin_failures(jnp.zeros(n + 1), jnp.array([True]), jnp.array([0]), num_frames, fps, cfg)
+    with pytest.raises(ValueError, match="bin_failed"):
+        commands.update_bin_failures(jnp.zeros((1, n + 1)), jnp.array([True]), zero, jnp.array([0]), table, cfg)
 
 
 def test_motion_at_wrong_rate_is_refused(motion):

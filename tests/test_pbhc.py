@@ -218,7 +218,7 @@ def test_pbhc_rewards_on_the_reference_and_with_adapted_factors():
     from pmx.sim.tracking_env import TrackingEnv
     env = TrackingEnv(default_motion(duration=2.0), config.pbhc())
     cfg, dt = env.cfg.rewards, env.cfg.ctrl_dt
-    f = commands.frame_at(env.ref, 0)
+    f = commands.frame_at(env.ref, 0, 0)
     assert bool(np.all(np.asarray(f.foot_contact)))
     view = RobotView(body_pos_w=f.body_pos_w, body_quat_w=f.body_quat_w, body_lin_vel_w=f.body_lin_vel_w,
                      body_ang_vel_w=f.body_ang_vel_w, joint_pos=f.joint_pos, joint_vel=f.joint_vel,

@@ -206,10 +206,11 @@ def test_o_ref_has_one_owner_that_the_env_reads(history):
     assert task_params(states[3]).o_ref is states[3].curriculum.o_ref
     assert not [p for p in paths if p.startswith(".task")]
     info = jax.device_get(states[3].env_state.info)
-    o_ref = np.asarray(states[2].curriculum.o_ref)
-    frame = np.clip(info["frame"], 0, o_ref.shape[0] - 1)
-    np.testing.assert_array_equal(info["o_ref"], o_ref[frame])
-    assert np.any(o_ref[frame] != np.asarray(states[2].curriculum.o_human)[frame])
+    o_ref = np.asarray(states[2].curriculum.o_ref)          # (C, T), one clip here
+    assert o_ref.shape[0] == 1 and (info["clip"] == 0).all()
+    frame = np.clip(info["frame"], 0, o_ref.shape[1] - 1)
+    np.testing.assert_array_equal(info["o_ref"], o_ref[info["clip"], frame])
+    assert np.any(o_ref[0, frame] != np.asarray(states[2].curriculum.o_human)[0, frame])
 
 
 def _old_layout(ts) -> dict:
@@ -240,6 +241,102 @@ def test_old_layout_checkpoint_resumes_or_fails_by_name(trainer, history, tmp_pa
     ck.manager.save(2, args=ocp.args.StandardSave(bad), force=True)
     with pytest.raises(CheckpointError, match=r"ck/2: .*\.task\.o_ref is not a copy of \.curriculum\.o_ref"):
         restore(Checkpointer(tmp_path / "ck"), states[0], step=2)
+
+
+# Metrics of the three iterations of ``history`` as main's single-motion code computed them before
+# motion libraries (recorded on the 2-core CPU dev box, jax 0.9.2, 2026-12-16; /tmp script running this
+# module's trainer fixture): sha256 of the JSON of the metrics (float.hex, sorted keys) per iteration,
+# and of the state's bytes after each. The one-clip library must reproduce them bit for bit.
+MAIN_RECORD = {"jax": "0.9.2", "backend": "cpu",
+               "metrics": ["a29f4c24e7069666b15c7fd5", "ccc510f65e918b42ce1980c4", "c6af3a2ca6f0632c0e96b8cd"],
+               "episode/return": ["-0x1.a0accc0000000p-5", None, "-0x1.3680160000000p+0"],
+               "state": [{"params": "9c6d52b574bc937c", "o_ref": "322501c126e6a239", "bin_failed": "374708fff7719dd5",
+                          "frame": "33e5a89959326aaf", "record_sum": "efb1d2a95b96ad8b"},
+                         {"params": "138cbdd388158e57", "o_ref": "f3ffbdcfd2d145f9", "bin_failed": "f7a156d0a17c75f2",
+                          "frame": "92ea0e0fa03b5601", "record_sum": "fc53e7ad38c44780"},
+                         {"params": "db174786dfa6d836", "o_ref": "1169b7385ce16bc3", "bin_failed": "a6ec8fa21066169e",
+                          "frame": "3c5bd7776fa040cd", "record_sum": "f73566088f0df238"}]}
+
+
+@pytest.mark.skipif(jax.__version__ != MAIN_RECORD["jax"] or jax.default_backend() != MAIN_RECORD["backend"],
+                    reason="main's values were recorded with jax 0.9.2 on the CPU; XLA's float results differ elsewhere")
+def test_single_clip_library_reproduces_main_bit_for_bit(history):
+    """A single motion is a one-clip library: the clip axis, the per-clip sampler, the per-clip
+    curriculum and the per-clip metrics leave every number of a fixed-seed run as it was."""
+    import hashlib
+
+    def digest(x):
+        return hashlib.sha256(np.ascontiguousarray(np.asarray(x)).ravel().tobytes()).hexdigest()[:16]
+
+    states, metrics, _ = history
+    for i, m in enumerate(metrics):
+        scalars = {k: float(v).hex() for k, v in sorted(jax.device_get(m).items()) if not k.startswith("clip/")}
+        if MAIN_RECORD["episode/return"][i] is not None:
+            assert scalars["episode/return"] == MAIN_RECORD["episode/return"][i]
+        assert hashlib.sha256(json.dumps(scalars, sort_keys=True).encode()).hexdigest()[:24] == MAIN_RECORD["metrics"][i]
+        ts = states[i + 1]
+        got = {"params": digest(np.concatenate([np.ravel(x) for x in jax.tree_util.tree_leaves(ts.params)])),
+               "o_ref": digest(ts.curriculum.o_ref), "bin_failed": digest(ts.bin_failed),
+               "frame": digest(ts.env_state.info["frame"]), "record_sum": digest(ts.curriculum.record_sum)}
+        assert got == MAIN_RECORD["state"][i], i
+
+
+def _pre_library_layout(ts) -> dict:
+    """The flat arrays of ``ts`` as a checkpoint written before motion libraries stored them: o_ref,
+    o_human (T,), bin_failed (n_bins,), no clip_failed, no clip index in the worlds' info."""
+    from pmx.rl.train import CLIP_INFO_KEYS
+    flat = Checkpointer._flat(ts)
+    old = {k: v for k, v in flat.items() if k not in CLIP_INFO_KEYS and k != ".clip_failed"}
+    for k in (".curriculum.o_ref", ".curriculum.o_human", ".bin_failed"):
+        old[k] = flat[k][0]
+    return old
+
+
+def test_pre_library_checkpoint_migrates_to_a_one_clip_library(history, tmp_path):
+    states, *_ = history
+    old = _pre_library_layout(states[2])
+    assert old[".curriculum.o_ref"].ndim == 1 and old[".bin_failed"].ndim == 1
+    ck = Checkpointer(tmp_path / "ck")
+    ck.manager.save(2, args=ocp.args.StandardSave(old), force=True)
+    restored, step = restore(Checkpointer(tmp_path / "ck"), states[0])
+    assert step == 2 and _leaves_equal(restored, states[2])
+    # and the layout before o_ref had one owner, also single-clip, migrates through both steps
+    both = {k: v for k, v in old.items() if k != ".bin_failed"}
+    both.update({".task.o_ref": old[".curriculum.o_ref"], ".task.bin_failed": old[".bin_failed"]})
+    ck.manager.save(3, args=ocp.args.StandardSave(both), force=True)
+    restored, step = restore(Checkpointer(tmp_path / "ck"), states[0], step=3)
+    assert step == 3 and _leaves_equal(restored, states[2])
+
+
+def test_library_mismatch_names_the_clips():
+    from pmx.rl.train import LibraryMismatchError, check_library
+    a = {"clips": [{"name": "dance/a", "frames": 100, "sha256": "1" * 64, "source": "x"},
+                   {"name": "b", "frames": 50, "sha256": "2" * 64, "source": "y"},
+                   {"name": "c", "frames": 70, "sha256": "3" * 64, "source": "z"}]}
+    check_library(a, json.loads(json.dumps(a)), "run")   # the same library passes
+    b = {"clips": [dict(a["clips"][0], frames=101), dict(a["clips"][1], sha256="9" * 64),
+                   {"name": "d", "frames": 10, "sha256": "4" * 64, "source": "w"}]}
+    with pytest.raises(LibraryMismatchError, match=r"run: --resume with another motion library than the run's "
+                                                   r"\(3 clips\): clip 'c' only in the run's library; clip 'd' is new; "
+                                                   r"clip 'dance/a' has 101 frames, the run's 100; clip 'b' has other "
+                                                   r"content"):
+        check_library(a, b, "run")
+    with pytest.raises(LibraryMismatchError, match="another order"):
+        check_library(a, {"clips": a["clips"][::-1]}, "run")
+
+
+def test_cli_resume_with_another_library_is_a_named_error(tmp_path):
+    """The library is checked before anything compiles: the run's config.json records a library
+    whose clip differs from the one given now (here the default motion)."""
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"motion": "pmx.motion.default_motion()", "library": {"clips": [
+        {"name": "default_motion", "frames": 12, "sha256": "0" * 64, "source": "pmx.motion.default_motion()"}]}}))
+    proc = subprocess.run([sys.executable, "-m", "pmx.train_policy", "--out", str(run), "--resume",
+                           "--num-envs", "8", "--iterations", "1"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert f"{run / 'config.json'}: --resume with another motion library" in proc.stderr
+    assert "clip 'default_motion' has 301 frames, the run's 12" in proc.stderr
 
 
 def test_corrupt_checkpoint_is_a_clear_error(history, tmp_path):

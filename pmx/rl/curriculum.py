@@ -7,6 +7,15 @@ per cent are kept, their recorded o_R is averaged per motion frame (o*), and the
 toward it by EMA, o_ref <- (1 - kappa) o_ref + kappa o*, on the frames that some kept episode
 covered (other frames keep their value exactly). The finished environments' records are cleared.
 
+Motion libraries: o_ref and o_human are (C, T_max), one row per clip; an environment's record row
+(T_max,) is indexed by its frame within its own clip, and the clip of each finished episode
+(``info["done_clip"]``) is passed to ``finish_episodes``. Episodes are ranked against the finished
+episodes of the same clip only (returns of different clips are not comparable: clips differ in
+difficulty and length), o* of a clip comes from that clip's kept episodes, and each clip whose kept
+count reaches ``min_episodes`` moves on its covered frames. All of it is one jitted reduction over
+the environments (a sort by (clip, return) and a (C, N) x (N, T) product), no loop over clips. The
+stage switch is library-wide. With one clip every step equals the single-clip rule exactly.
+
 Everything is a pure, jit-able function over ``CurriculumState`` (a flax struct pytree) with arrays
 of shape (N,) per call, so a trainer can run ``step_update`` inside ``jax.lax.scan`` over rollout
 steps. ``CurriculumConfig`` is a frozen (hashable) dataclass: close over it or pass it as a static
@@ -31,8 +40,8 @@ the environment's ``brax`` State after ``VecTrackingEnv.step``):
    fresh episode's empty row. The reset state of the fresh episode itself carries no measured o_R
    and is never recorded; the new episode's record starts with its first stepped frame.
 
-Percentile selection: among the D finished episodes of a call, k = clip(ceil(D * top_percentile /
-100), 1, D) (so a single finished episode keeps itself). Ties are inclusive: every finished episode
+Percentile selection (per clip): among the D finished episodes of a clip in a call, k = clip(ceil(D *
+top_percentile / 100), 1, D) (so a single finished episode keeps itself). Ties are inclusive: every finished episode
 whose return is >= the k-th largest return is kept (the kept set can exceed k when returns tie at the
 cut, and the result does not depend on the order of the environments). The update happens only when
 the number kept is >= ``min_episodes``.
@@ -94,11 +103,11 @@ class CurriculumConfig:
 
 @struct.dataclass
 class CurriculumState:
-    """Curriculum pytree. N environments, T motion frames."""
+    """Curriculum pytree. N environments, C clips of at most T motion frames."""
     stage: jax.Array          # () int32, 1 or 2
-    o_ref: jax.Array          # (T,) float32 current reference
-    o_human: jax.Array        # (T,) float32 the human reference (never changes)
-    record_sum: jax.Array     # (N, T) float32 sum of o_R per motion frame in the current episode
+    o_ref: jax.Array          # (C, T) float32 current reference per clip and frame
+    o_human: jax.Array        # (C, T) float32 the human reference (never changes)
+    record_sum: jax.Array     # (N, T) float32 sum of o_R per frame (of the world's clip) in the current episode
     record_count: jax.Array   # (N, T) int32 number of recorded o_R per motion frame
     ep_length: jax.Array      # (N,) int32 steps of the current episode seen by ``step_update``
     updates: jax.Array        # () int32 number of EMA updates applied
@@ -116,13 +125,19 @@ class CurriculumState:
     def num_frames(self) -> int:
         return self.record_sum.shape[1]
 
+    @property
+    def num_clips(self) -> int:
+        return self.o_ref.shape[0]
+
 
 def init(o_human, num_envs: int) -> CurriculumState:
-    """Stage 1, o_ref = o_human, empty records."""
+    """Stage 1, o_ref = o_human ((C, T), or (T,) for one clip), empty records."""
     o_human = jnp.asarray(o_human, jnp.float32)
-    if o_human.ndim != 1:
-        raise ValueError(f"o_human must be (T,), got shape {o_human.shape}")
-    t = o_human.shape[0]
+    if o_human.ndim == 1:
+        o_human = o_human[None]
+    if o_human.ndim != 2:
+        raise ValueError(f"o_human must be (C, T) or (T,), got shape {o_human.shape}")
+    t = o_human.shape[1]
     i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
     f32 = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
     return CurriculumState(
@@ -157,36 +172,56 @@ def keep_count(d, top_percentile: float, num_envs: int):
     return jnp.ceil(d.astype(jnp.float32) * (top_percentile / 100.0)).astype(jnp.int32)
 
 
-def select_top(done, episode_return, top_percentile: float):
-    """(N,) bool: the finished episodes kept by the percentile rule (ties inclusive; see module
-    docstring). Non-finished entries never take part; non-finite returns are never kept."""
+def select_top(done, episode_return, top_percentile: float, clip=None, num_clips: int = 1):
+    """(N,) bool: the finished episodes kept by the percentile rule within each clip (``clip`` (N,)
+    int, default all 0; ties inclusive; see module docstring). Non-finished entries never take part;
+    non-finite returns are never kept. One sort of the environments by (clip, -return): each clip's
+    candidates are then a contiguous run, largest return first, and its cut is the k_c-th of them."""
     done = jnp.asarray(done, bool)
     ret = jnp.asarray(episode_return, jnp.float32)
+    n = done.shape[0]
+    clip = jnp.zeros((n,), jnp.int32) if clip is None else jnp.asarray(clip, jnp.int32)
     cand = done & jnp.isfinite(ret)
-    d = jnp.sum(cand.astype(jnp.int32))
-    k = jnp.clip(keep_count(d, top_percentile, done.shape[0]), 1, jnp.maximum(d, 1))
-    desc = -jnp.sort(-jnp.where(cand, ret, -jnp.inf))   # finished returns first, largest first
-    cut = desc[k - 1]
-    return cand & (ret >= cut) & (d > 0)
+    d = jax.ops.segment_sum(cand.astype(jnp.int32), clip, num_segments=num_clips)   # (C,)
+    k = jnp.clip(keep_count(d, top_percentile, n), 1, jnp.maximum(d, 1))
+    group = jnp.where(cand, clip, num_clips)             # non-candidates sort after every clip
+    _, neg = jax.lax.sort((group, jnp.where(cand, -ret, jnp.inf)), num_keys=2)
+    first = jnp.cumsum(d) - d                           # where each clip's run starts
+    cut = -neg[jnp.clip(first + k - 1, 0, n - 1)]       # (C,) the k_c-th largest return of clip c
+    return cand & (ret >= cut[clip]) & (d[clip] > 0)
 
 
-def finish_episodes(state: CurriculumState, done, episode_return, cfg: CurriculumConfig) -> CurriculumState:
+def clip_sums(weight, clip, num_clips: int, table):
+    """(C, T): sum over environments of ``weight`` (N,) x ``table`` (N, T) per clip, one product of
+    the (C, N) clip-weight matrix with the table. For one clip it is ``weight @ table`` itself."""
+    if num_clips == 1:
+        return (weight @ table)[None]
+    w = jax.nn.one_hot(clip, num_clips, dtype=jnp.float32) * weight[:, None]   # (N, C)
+    return w.T @ table
+
+
+def finish_episodes(state: CurriculumState, done, episode_return, cfg: CurriculumConfig,
+                    clip=None) -> CurriculumState:
     """End the episodes with ``done`` (N,) bool, whose returns are ``episode_return`` (N,)
-    (``info["completed_return"]``): in stage 2 move o_ref toward the per-frame mean o_R of the best
-    ones, in both stages clear their records (rows of running episodes are kept) and add them to the
-    switch statistics."""
+    (``info["completed_return"]``) and clips ``clip`` (N,) (``info["done_clip"]``, default all 0):
+    in stage 2 move each clip's o_ref toward the per-frame mean o_R of the best of its episodes, in
+    both stages clear their records (rows of running episodes are kept) and add them to the switch
+    statistics."""
     done = jnp.asarray(done, bool)
     ret = jnp.asarray(episode_return, jnp.float32)
-    keep = select_top(done, ret, cfg.top_percentile)
-    n_keep = jnp.sum(keep.astype(jnp.int32))
+    n_clips = state.num_clips
+    clip = jnp.zeros(done.shape, jnp.int32) if clip is None else jnp.asarray(clip, jnp.int32)
+    keep = select_top(done, ret, cfg.top_percentile, clip, n_clips)
+    n_keep = jax.ops.segment_sum(keep.astype(jnp.int32), clip, num_segments=n_clips)   # (C,)
     kf = keep.astype(jnp.float32)
-    s = kf @ state.record_sum                                   # (T,) sum over kept envs
-    c = kf @ state.record_count.astype(jnp.float32)             # (T,) their counts
+    s = clip_sums(kf, clip, n_clips, state.record_sum)                        # (C, T) sums over kept envs
+    c = clip_sums(kf, clip, n_clips, state.record_count.astype(jnp.float32))  # (C, T) their counts
     covered = c > 0
     o_star = s / jnp.where(covered, c, 1.0)
-    do_update = (state.stage == 2) & (n_keep >= cfg.min_episodes) & cfg.enabled
+    do_clip = (state.stage == 2) & (n_keep >= cfg.min_episodes) & cfg.enabled   # (C,)
+    do_update = jnp.any(do_clip)
     moved = (1.0 - cfg.kappa) * state.o_ref + cfg.kappa * o_star
-    o_ref = jnp.where(do_update & covered, moved, state.o_ref)
+    o_ref = jnp.where(do_clip[:, None] & covered, moved, state.o_ref)
 
     fin = done & jnp.isfinite(ret)
     clear = done[:, None]
@@ -196,19 +231,20 @@ def finish_episodes(state: CurriculumState, done, episode_return, cfg: Curriculu
         record_count=jnp.where(clear, 0, state.record_count),
         ep_length=jnp.where(done, 0, state.ep_length),
         updates=state.updates + do_update.astype(jnp.int32),
-        kept_episodes=state.kept_episodes + jnp.where(do_update, n_keep, 0),
+        kept_episodes=state.kept_episodes + jnp.sum(jnp.where(do_clip, n_keep, 0)),
         stats_return=state.stats_return + jnp.sum(jnp.where(fin, ret, 0.0)),
         stats_steps=state.stats_steps + jnp.sum(jnp.where(fin, state.ep_length, 0).astype(jnp.float32)),
         stats_episodes=state.stats_episodes + jnp.sum(fin.astype(jnp.float32)))
 
 
 def step_update(state: CurriculumState, frame, o_robot, done, completed_return, cfg: CurriculumConfig,
-                valid=None) -> CurriculumState:
+                valid=None, clip=None) -> CurriculumState:
     """One environment step: count it, ``record`` o_R (N,) at ``frame`` (N,) in every world (the
     finished episodes' terminal transitions included), then ``finish_episodes`` for ``done`` (N,).
     ``frame`` must be the transition's frame (``info["done_frame"]``), ``o_robot`` the transition's
     o_R (``metrics["pressure/o_robot"]``); ``valid`` (N,) bool (default all) masks worlds whose
-    physics went non-finite. Use ``step_inputs`` to pull these out of the env State. Scan-safe.
+    physics went non-finite; ``clip`` (N,) the transition's clip (``info["done_clip"]``, default 0).
+    Use ``step_inputs`` to pull these out of the env State. Scan-safe.
     A no-op when ``cfg.enabled`` is False."""
     if not cfg.enabled:
         return state
@@ -216,15 +252,15 @@ def step_update(state: CurriculumState, frame, o_robot, done, completed_return, 
     valid = jnp.ones((n,), bool) if valid is None else jnp.asarray(valid, bool)
     state = state.replace(ep_length=state.ep_length + 1)
     state = record(state, frame, o_robot, valid)
-    return finish_episodes(state, done, completed_return, cfg)
+    return finish_episodes(state, done, completed_return, cfg, clip)
 
 
 def step_inputs(env_state):
-    """(frame, o_robot, done, completed_return, valid) of a batched ``VecTrackingEnv`` State after
-    ``step``, per the ordering convention in the module docstring."""
+    """(frame, o_robot, done, completed_return, valid, clip) of a batched ``VecTrackingEnv`` State
+    after ``step``, per the ordering convention in the module docstring."""
     info, metrics = env_state.info, env_state.metrics
     return (info["done_frame"], metrics["pressure/o_robot"], env_state.done > 0.5,
-            info["completed_return"], info["nan_reset"] < 0.5)
+            info["completed_return"], info["nan_reset"] < 0.5, info["done_clip"])
 
 
 def mean_metric(state: CurriculumState, cfg: CurriculumConfig) -> jax.Array:
@@ -251,4 +287,4 @@ def maybe_switch(state: CurriculumState, mean_metric, iteration, cfg: Curriculum
 
 
 __all__ = ["CurriculumConfig", "CurriculumState", "SWITCH_METRICS", "init", "record", "keep_count", "select_top",
-           "finish_episodes", "step_update", "step_inputs", "mean_metric", "reset_stats", "maybe_switch"]
+           "clip_sums", "finish_episodes", "step_update", "step_inputs", "mean_metric", "reset_stats", "maybe_switch"]

@@ -4,9 +4,10 @@ a KL-adaptive learning rate). Brax provides the networks, the PPO loss with GAE,
 statistics and the acting step; the loop is ours because the curriculum acts between iterations.
 The host only logs and checkpoints.
 
-Each value that the reward reads and training changes has one owner in ``TrainingState``: o_ref (T,)
-is ``curriculum.o_ref`` (the pressure curriculum moves it), the tracking factors are
-``tracking.sigma`` (PBHC), the adaptive-sampling statistics are ``bin_failed``. The environment gets
+Each value that the reward reads and training changes has one owner in ``TrainingState``: o_ref
+(C, T) is ``curriculum.o_ref`` (the pressure curriculum moves it), the tracking factors are
+``tracking.sigma`` (PBHC), the adaptive-sampling statistics are ``bin_failed`` (C, n_bins) and
+``clip_failed`` (C,) (C clips of the motion library, 1 for a single motion). The environment gets
 them as ``TaskParams``, built from the owners at the start of each rollout (``task_params``)
 and never stored, so nothing is copied back and a checkpoint holds each value once."""
 
@@ -33,7 +34,8 @@ from pmx.sim import commands
 from pmx.sim.tracking_env import BoundEnv, TrackingEnv, VecTrackingEnv
 
 NORMALIZER_STD_MIN = 1e-2   # as rsl_rl's eps: an observation that barely varies is not blown up 1e6-fold
-EXTRA_FIELDS = ("truncation", "done_frame", "completed_return", "completed_length", "failed", "nan_reset")
+EXTRA_FIELDS = ("truncation", "done_frame", "done_clip", "completed_return", "completed_length", "failed",
+                "nan_reset")
 
 
 @struct.dataclass
@@ -42,7 +44,7 @@ class TrainingState:
     opt_state: optax.OptState
     normalizer: running_statistics.RunningStatisticsState
     env_state: State
-    bin_failed: jax.Array               # (n_bins,) adaptive-sampling failure statistics
+    bin_failed: jax.Array               # (C, n_bins) adaptive-sampling failure statistics per clip
     curriculum: cur.CurriculumState     # owns o_ref, the pressure reference the reward reads
     rng: jax.Array
     iteration: jax.Array
@@ -50,12 +52,13 @@ class TrainingState:
     # PBHC's adaptive tracking factors, owner of the sigma the reward reads (empty, no leaves, for
     # fixed-factor runs)
     tracking: adapt.AdaptiveTrackingState = None
+    clip_failed: jax.Array = None       # (C,) EMA of each clip's failure rate (the clip draw)
 
 
 def task_params(ts: TrainingState) -> commands.TaskParams:
     """The environment's ``TaskParams`` of a training state: views of the owned arrays, no copies."""
     return commands.TaskParams(o_ref=ts.curriculum.o_ref, bin_failed=ts.bin_failed,
-                               tracking_sigma=dict(ts.tracking.sigma))
+                               tracking_sigma=dict(ts.tracking.sigma), clip_failed=ts.clip_failed)
 
 
 # Checkpoints written before o_ref had one owner also stored the environment's TaskParams
@@ -68,7 +71,36 @@ def migrate_checkpoint(stored: dict, where) -> dict:
     """The flat arrays of a checkpoint (``Checkpointer.restore``'s ``migrate``) in this layout. An
     older checkpoint's ``.task`` copies are dropped after checking that they equal their owners (a
     ``CheckpointError`` naming ``where`` and the array otherwise); its ``.task.bin_failed`` becomes
-    ``.bin_failed``. A checkpoint of this layout is returned as it is."""
+    ``.bin_failed``. A single-clip checkpoint written before motion libraries gets the clip axis
+    (``migrate_single_clip``). A checkpoint of this layout is returned as it is."""
+    return migrate_single_clip(_migrate_task_params(stored, where))
+
+
+# the worlds' clip index and the clip of their last transition (motion libraries)
+CLIP_INFO_KEYS = (".env_state.info['clip']", ".env_state.info['done_clip']")
+
+
+def migrate_single_clip(stored: dict) -> dict:
+    """A checkpoint written before motion libraries (one clip: ``.curriculum.o_ref`` / ``o_human``
+    (T,), ``.bin_failed`` (n_bins,), no clip state) as the one-clip library it is: o_ref, o_human
+    and bin_failed get a leading clip axis of 1, ``.clip_failed`` is the zero (1,) it starts as (it
+    does not enter a one-clip draw) and every world's clip (``info['clip']``, ``info['done_clip']``)
+    is 0. The records (N, T) keep their layout. Returned as it is when it already has a clip axis."""
+    o_ref = stored.get(".curriculum.o_ref")
+    if o_ref is None or np.ndim(o_ref) != 1:
+        return stored
+    out = dict(stored)
+    for k in (".curriculum.o_ref", ".curriculum.o_human", ".bin_failed"):
+        if k in out:
+            out[k] = np.asarray(out[k])[None]
+    out.setdefault(".clip_failed", np.zeros((1,), np.float32))
+    n = np.shape(stored.get(".env_state.info['frame']", np.zeros(0)))
+    for k in CLIP_INFO_KEYS:
+        out.setdefault(k, np.zeros(n, np.int32))
+    return out
+
+
+def _migrate_task_params(stored: dict, where) -> dict:
     if not any(k.startswith(OLD_TASK_PREFIX) for k in stored):
         return stored
     out = {k: v for k, v in stored.items() if not k.startswith(OLD_TASK_PREFIX)}
@@ -164,7 +196,8 @@ class Trainer:
             curriculum=cur.init(task.o_ref, self.cfg.num_envs),
             rng=k_run, iteration=jnp.zeros((), jnp.int32),
             learning_rate=jnp.asarray(self.cfg.learning_rate, jnp.float32),
-            tracking=adapt.init(self.env.cfg.rewards, self.env.cfg.tracking, self.env.adaptive_terms))))
+            tracking=adapt.init(self.env.cfg.rewards, self.env.cfg.tracking, self.env.adaptive_terms),
+            clip_failed=task.clip_failed)))
 
     # -------------------------------------------------------------------------------- iteration
     def _rollout(self, ts: TrainingState, key):
@@ -239,16 +272,22 @@ class Trainer:
         # step info["frame"] / info["o_robot"] already belong to the reset world).
         def cur_step(c, x):
             return cur.step_update(c, x["frame"], x["o_robot"], x["done"], x["completed_return"],
-                                   self.curriculum_cfg, valid=x["valid"]), None
+                                   self.curriculum_cfg, valid=x["valid"], clip=x["clip"]), None
 
         xs = {"frame": ex["done_frame"], "o_robot": step_metrics["pressure/o_robot"], "done": done,
-              "completed_return": ex["completed_return"], "valid": ex["nan_reset"] < 0.5}
+              "completed_return": ex["completed_return"], "valid": ex["nan_reset"] < 0.5, "clip": ex["done_clip"]}
         curriculum, _ = jax.lax.scan(cur_step, ts.curriculum, xs)
 
-        # adaptive start sampling: failures per bin (about 1 s), one reduction over all steps and worlds
+        # adaptive start sampling: failures per clip and bin (about 1 s), one reduction over all steps
+        # and worlds; each clip's failure rate over the episodes of it that ended (the clip draw)
+        fell = ex["failed"] & done
+        sampling = self.env.cfg.sampling
         bin_failed = commands.update_bin_failures(
-            ts.bin_failed, ex["failed"].reshape(-1) & done.reshape(-1), ex["done_frame"].reshape(-1),
-            self.env.num_frames, self.env.fps, self.env.cfg.sampling)
+            ts.bin_failed, fell.reshape(-1), ex["done_clip"].reshape(-1), ex["done_frame"].reshape(-1),
+            self.env.table, sampling)
+        clip_failed = (commands.update_clip_failures(ts.clip_failed, fell, done, ex["done_clip"], sampling)
+                       if self.env.num_clips > 1 else ts.clip_failed)
+        clip_falls, clip_episodes = commands.clip_counts(fell, done, ex["done_clip"], self.env.num_clips)
 
         # PPO epochs with the normaliser the rollout acted with (so the log-prob ratios and the KL
         # compare like with like), then fold this rollout's observations into the statistics.
@@ -277,25 +316,37 @@ class Trainer:
             "episode/return": ep_return, "episode/length": ep_length, "episode/count": n_done.astype(jnp.float32),
             "episode/fall_fraction": jnp.sum(ex["failed"] & done) / safe,
             "episode/completion": episode_completion(done, ex["completed_length"], ex["done_frame"],
-                                                     self.env.num_frames, self.env.max_episode_steps),
+                                                     self.env.table.frames, self.env.max_episode_steps,
+                                                     ex["done_clip"]),
             "reward/step_mean": step_reward, "curriculum/stage": curriculum.stage.astype(jnp.float32),
             "curriculum/switched": switched.astype(jnp.float32), "curriculum/switch_metric": switch_metric,
-            "curriculum/o_ref_minus_human": jnp.mean(jnp.abs(curriculum.o_ref - curriculum.o_human)),
+            "curriculum/o_ref_minus_human": jnp.sum(jnp.where(self._valid_frames, jnp.abs(
+                curriculum.o_ref - curriculum.o_human), 0.0)) / float(self.env.table.frames.sum()),
+            # per clip (C,) arrays: RunLogger writes them to clips.jsonl, not to the scalar row
+            "clip/falls": clip_falls, "clip/episodes": clip_episodes, "clip/failure_rate_ema": clip_failed,
         })
         new = ts.replace(params=params, opt_state=opt_state, normalizer=normalizer, env_state=env_state,
                          bin_failed=bin_failed, curriculum=curriculum, rng=key, iteration=ts.iteration + 1,
-                         learning_rate=lr, tracking=tracking)
+                         learning_rate=lr, tracking=tracking, clip_failed=clip_failed)
         return strong_types(new), metrics
 
+    @property
+    def _valid_frames(self):
+        """(C, T_max) bool: the frames each clip has (the rest is padding)."""
+        return jnp.asarray(np.arange(self.env.num_frames)[None] < self.env.table.frames[:, None])
 
-def episode_completion(done, completed_length, done_frame, num_frames: int, max_episode_steps: int):
+
+def episode_completion(done, completed_length, done_frame, num_frames, max_episode_steps: int, clip=None):
     """Training's counterpart of the evaluation's motion completion (MC): over the episodes that
     ended (``done``), the steps they ran divided by the steps they could have run, from their start
     frame (``done_frame - completed_length``) to the clip's last frame or the episode-length cap.
+    ``num_frames``: the clip's frame count, or (C,) frame counts of a library, indexed by ``clip``.
     1 when every ended episode reached the clip's end; unlike the mean episode length it does not
     depend on where the starts were sampled. 0 when no episode ended."""
     length = jnp.asarray(completed_length, jnp.float32)
     start = jnp.asarray(done_frame, jnp.int32) - jnp.asarray(completed_length, jnp.int32)
+    if np.ndim(num_frames) == 1:
+        num_frames = jnp.asarray(num_frames, jnp.int32)[jnp.zeros_like(start) if clip is None else clip]
     possible = jnp.maximum(jnp.minimum(num_frames - 1 - start, max_episode_steps), 1).astype(jnp.float32)
     done = jnp.asarray(done, bool)
     ran = jnp.sum(jnp.where(done, length, 0.0))
@@ -306,3 +357,51 @@ def episode_completion(done, completed_length, done_frame, num_frames: int, max_
 def env_steps_per_iteration(cfg: PPOConfig) -> int:
     return cfg.num_envs * cfg.unroll_length
 
+
+
+# ------------------------------------------------------------------------------- motion library
+LIBRARY_FILE = "library.json"   # beside the checkpoints: the library.record() of the run
+
+
+class LibraryMismatchError(CheckpointError):
+    """A resume (or a checkpoint) with another motion library than the run's."""
+
+
+def library_differences(old: dict, new: dict) -> list[str]:
+    """What differs between two ``MotionLibrary.record()`` dicts, clip by clip (by name): clips
+    only in one, other frame counts or content hashes, another order."""
+    o = {c["name"]: c for c in old.get("clips", [])}
+    n = {c["name"]: c for c in new.get("clips", [])}
+    out = [f"clip {k!r} only in the run's library" for k in o if k not in n]
+    out += [f"clip {k!r} is new" for k in n if k not in o]
+    for k in o:
+        if k in n:
+            if int(o[k]["frames"]) != int(n[k]["frames"]):
+                out.append(f"clip {k!r} has {n[k]['frames']} frames, the run's {o[k]['frames']}")
+            elif o[k].get("sha256") and n[k].get("sha256") and o[k]["sha256"] != n[k]["sha256"]:
+                out.append(f"clip {k!r} has other content (sha256 {n[k]['sha256'][:12]}..., the run's "
+                           f"{o[k]['sha256'][:12]}...)")
+    if not out and list(o) != list(n):
+        out.append("the clips are in another order")
+    return out
+
+
+def check_library(old: dict, new: dict, where) -> None:
+    """A ``LibraryMismatchError`` naming ``where`` and the differing clips unless the library record
+    ``new`` is the run's ``old``."""
+    diff = library_differences(old, new)
+    if diff:
+        more = f" (and {len(diff) - 8} more)" if len(diff) > 8 else ""
+        raise LibraryMismatchError(f"{where}: --resume with another motion library than the run's "
+                                   f"({len(old.get('clips', []))} clips): {'; '.join(diff[:8])}{more}")
+
+
+def save_library_record(directory, record: dict) -> None:
+    """Write the run's library record beside its checkpoints (once; an existing one is kept, the
+    resume has checked it)."""
+    import json
+    from pathlib import Path
+    path = Path(directory) / LIBRARY_FILE
+    if not path.is_file():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(record, indent=1))

@@ -115,13 +115,19 @@ class TerminationConfig:
 
 @dataclasses.dataclass(frozen=True)
 class SamplingConfig:
-    """BeyondMimic's adaptive start sampling over bins of about bin_seconds (pmx.sim.commands)."""
+    """BeyondMimic's adaptive start sampling over bins of about bin_seconds (pmx.sim.commands), per
+    clip of a motion library; the clip itself is drawn with probability proportional to its
+    duration times (clip_uniform + its failure rate), the rate an EMA over iterations at
+    clip_ema_alpha (docs/environment.md, "Motion libraries")."""
     enabled: bool = True
     bin_seconds: float = 1.0
     ema_alpha: float = 0.001
     uniform_ratio: float = 0.1
     kernel_size: int = 1
     kernel_lambda: float = 0.8
+    clip_uniform: float = option(0.1, "motion library: a clip's weight is its duration x (this + its failure "
+                                      "rate); large values sample clips by duration alone")
+    clip_ema_alpha: float = option(0.1, "motion library: EMA rate per iteration of each clip's failure rate")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,6 +1,7 @@
 """G1 motion tracking in MJX with foot-pressure sensing (BeyondMimic + PSP's pressure reward).
 
-A pure-functional, Brax-compatible environment: ``reset(model, rng, params)`` and
+A pure-functional, Brax-compatible environment over one motion or a motion library (each world tracks
+one clip of the library at a time, drawn at every reset; docs/environment.md, "Motion libraries"): ``reset(model, rng, params)`` and
 ``step(model, state, action, params)`` act on ONE world and return ``brax.envs.base.State``;
 ``VecTrackingEnv`` vmaps them over N worlds (per-world randomised models). The task parameters
 ``params`` (pressure reference o_ref(t), adaptive-sampling statistics, PBHC's tracking factors) come
@@ -10,9 +11,11 @@ starting values (``initial_params``: o_ref from the motion file's ``pressure_off
 Action (29,): joint position targets = default (+ per-episode offset) + action_scale * action.
 Observations: ``obs["state"]`` (policy) and ``obs["privileged_state"]`` (critic), term order in
 ``pmx.sim.observations``. ``state.info`` keys:
-  rng, frame (motion frame index t), start_frame, step, last_action, joint_offset, push_countdown,
+  rng, clip (the world's clip of the library, int32), frame (frame index t within that clip),
+  start_frame, step, last_action, joint_offset, push_countdown,
   o_robot (o_R), o_ref (value used at this step), foot_contact (robot, (2,) bool), truncation,
-  failed (the episode that ended at this step fell), done_frame (its last frame),
+  failed (the episode that ended at this step fell), done_frame / done_clip (its last frame and its
+  clip),
   episode_return (running), completed_return / completed_length (return and length in steps of the
   episode that ended at this step, 0 elsewhere),
   nan_reset (1 when this world was reset because its physics went non-finite).
@@ -30,8 +33,10 @@ from mujoco import mjx
 from pmx.g1 import constants as g1
 from pmx.g1 import scene as g1_scene
 from pmx.sim import observations, rewards, terminations
-from pmx.sim.commands import (MotionRef, TaskParams, frame_at, initial_task_params,
-                              motion_ref_from_motion, sample_start_frame)
+from pmx.motion.format import Motion
+from pmx.motion.library import MotionLibrary
+from pmx.sim.commands import (MotionRef, TaskParams, clip_table, frame_at, initial_task_params, library_ref,
+                              pad_frames, sample_start)
 from pmx.sim.config import EnvConfig
 from pmx.sim.quantities import SceneIndex, relative_reference, robot_pressure, robot_view
 from pmx.sim.randomize import randomize_model
@@ -39,21 +44,39 @@ from pmx.sim.reference_state import check_motion, reference_state, reset_keys, s
 
 
 class TrackingEnv:
-    """One-world G1 tracking environment over a fixed reference motion."""
+    """One-world G1 tracking environment over a fixed reference: a ``Motion`` (a one-clip library)
+    or a ``MotionLibrary``."""
 
-    def __init__(self, motion, cfg: EnvConfig = EnvConfig(), mj_model: mujoco.MjModel | None = None):
-        check_motion(motion, cfg.ctrl_dt)
-        fps = float(motion.fps)
+    def __init__(self, motion: Motion | MotionLibrary, cfg: EnvConfig = EnvConfig(),
+                 mj_model: mujoco.MjModel | None = None):
+        if isinstance(motion, MotionLibrary):
+            library = motion
+        else:
+            src = str(motion.metadata.get("source", "motion"))
+            library = MotionLibrary.single(motion, name=src.rsplit("/", 1)[-1].rsplit(".", 1)[0] or "motion",
+                                           source=src)
+        for name, m in zip(library.names, library.motions):
+            try:
+                check_motion(m, cfg.ctrl_dt)
+            except ValueError as e:
+                raise ValueError(f"clip {name!r}: {e}") from None
+        self.library = library
+        fps = library.fps
         self.cfg = cfg
         self.fps = fps
         self.mj_model = mj_model if mj_model is not None else g1_scene.load_model("train", cfg.scene)
         self.mjx_model = mjx.put_model(self.mj_model)
         template = mjx.make_data(self.mjx_model)
         self.idx = SceneIndex.from_model(self.mj_model, np.asarray(template._impl.contact.efc_address))
-        self.ref: MotionRef = motion_ref_from_motion(motion)
-        # the motion file's o_ref: only the starting value of TaskParams.o_ref (initial_params)
-        self.o_human = np.asarray(motion.pressure_offset, np.float32)
-        self.num_frames = self.ref.num_frames
+        self.ref: MotionRef = library_ref(library.motions)
+        self.num_clips = library.num_clips
+        self.clip_frames = np.asarray(library.frame_counts, int)        # (C,)
+        self.table = clip_table(self.clip_frames, fps, cfg.sampling)    # the sampler's per-clip constants
+        # the motion files' o_ref (C, T_max), padded by each clip's last value: only the starting value
+        # of TaskParams.o_ref (initial_params)
+        self.num_frames = self.ref.num_frames                           # T_max
+        self.o_human = np.stack([pad_frames(np.asarray(m.pressure_offset, np.float32), self.num_frames)
+                                 for m in library.motions])
         self.n_substeps = cfg.n_substeps
         self.max_episode_steps = int(round(cfg.terminations.episode_length_s / cfg.ctrl_dt))
         self.default_joint_pos = jnp.asarray([g1.DEFAULT_JOINT_POS[j] for j in g1.JOINT_NAMES], jnp.float32)
@@ -71,19 +94,20 @@ class TrackingEnv:
 
     def initial_params(self) -> TaskParams:
         """The motion's o_ref, empty sampling statistics and (PBHC) the initial tracking factors."""
-        params = initial_task_params(self.o_human, self.fps, self.cfg.sampling)
+        params = initial_task_params(self.o_human, self.table, self.cfg.sampling)
         return params.replace(tracking_sigma=rewards.initial_tracking_sigma(self.cfg.rewards, self.adaptive_terms))
 
-    def _reference_state(self, model, rng, params: TaskParams, frame=None):
-        """Reference-state initialisation with noise at a sampled (or given) start frame."""
+    def _reference_state(self, model, rng, params: TaskParams, frame=None, clip=None):
+        """Reference-state initialisation with noise at a sampled (or given) clip and start frame."""
         if frame is None:
-            frame = sample_start_frame(reset_keys(rng)[0], params.bin_failed, self.num_frames, self.fps,
-                                       self.cfg.sampling)
-        qpos, qvel = reference_state(frame_at(self.ref, frame), rng, self.cfg.reset, self.jnt_soft_range)
-        return frame, qpos, qvel
+            s_clip, frame = sample_start(reset_keys(rng)[0], params, self.table, self.cfg.sampling)
+            clip = s_clip if clip is None else clip
+        clip = jnp.zeros((), jnp.int32) if clip is None else jnp.asarray(clip, jnp.int32)
+        qpos, qvel = reference_state(frame_at(self.ref, frame, clip), rng, self.cfg.reset, self.jnt_soft_range)
+        return clip, frame, qpos, qvel
 
-    def _obs(self, view, frame, joint_default, last_action, o_ref, o_robot, rng):
-        ctx = observations.context(view, frame_at(self.ref, frame), self.idx, joint_default, last_action,
+    def _obs(self, view, clip, frame, joint_default, last_action, o_ref, o_robot, rng):
+        ctx = observations.context(view, frame_at(self.ref, frame, clip), self.idx, joint_default, last_action,
                                    o_ref, o_robot)
         return {"state": observations.build(ctx, self.policy_terms, self.cfg.noise, rng),
                 "privileged_state": observations.build(ctx, self.critic_terms)}
@@ -92,36 +116,38 @@ class TrackingEnv:
         lo, hi = self.cfg.randomization.push_interval_s
         return jax.random.randint(rng, (), int(lo / self.cfg.ctrl_dt), int(hi / self.cfg.ctrl_dt) + 1)
 
-    def _fresh(self, model, rng, params: TaskParams, frame=None):
+    def _fresh(self, model, rng, params: TaskParams, frame=None, clip=None):
         """Data, obs and per-episode info of a newly initialised world (no physics step)."""
         k_init, k_off, k_push, k_obs, k_next = jax.random.split(rng, 5)
-        frame, qpos, qvel = self._reference_state(model, k_init, params, frame)
+        clip, frame, qpos, qvel = self._reference_state(model, k_init, params, frame, clip)
         rc = self.cfg.randomization
         offset = (jax.random.uniform(k_off, (g1.NUM_JOINTS,), minval=-rc.joint_default_offset,
                                      maxval=rc.joint_default_offset) if rc.enabled else jnp.zeros(g1.NUM_JOINTS))
         joint_default = self.default_joint_pos + offset
         data = mjx.make_data(model)
-        data = data.replace(qpos=qpos, qvel=qvel, ctrl=frame_at(self.ref, frame).joint_pos)
+        ref = frame_at(self.ref, frame, clip)
+        data = data.replace(qpos=qpos, qvel=qvel, ctrl=ref.joint_pos)
         data = mjx.kinematics(model, data)
         data = mjx.com_pos(model, data)
         view = robot_view(data, self.idx, self.cfg.rewards.undesired_contact_force)
-        o_ref = params.o_ref[frame]
+        o_ref = params.o_ref[clip, frame]
         zeros = jnp.zeros(g1.NUM_JOINTS)
-        obs = self._obs(view, frame, joint_default, zeros, o_ref, o_ref, k_obs)
+        obs = self._obs(view, clip, frame, joint_default, zeros, o_ref, o_ref, k_obs)
         info = {
-            "rng": k_next, "frame": jnp.asarray(frame, jnp.int32), "start_frame": jnp.asarray(frame, jnp.int32),
+            "rng": k_next, "clip": clip, "frame": jnp.asarray(frame, jnp.int32), "start_frame": jnp.asarray(frame, jnp.int32),
             "step": jnp.zeros((), jnp.int32), "last_action": zeros, "joint_offset": offset,
             "push_countdown": self._push_interval(k_push), "o_robot": o_ref, "o_ref": o_ref,
-            "foot_contact": frame_at(self.ref, frame).foot_contact,
+            "foot_contact": ref.foot_contact,
             "episode_return": jnp.zeros(()),
         }
         return data, obs, info
 
     # --------------------------------------------------------------------------------- interface
-    def reset(self, model, rng: jax.Array, params: TaskParams, frame=None) -> State:
-        data, obs, info = self._fresh(model, rng, params, frame)
+    def reset(self, model, rng: jax.Array, params: TaskParams, frame=None, clip=None) -> State:
+        """A fresh world at a sampled clip and start frame, or at ``frame`` of ``clip`` (default 0)."""
+        data, obs, info = self._fresh(model, rng, params, frame, clip)
         info.update({"truncation": jnp.zeros(()), "failed": jnp.zeros((), bool),
-                     "done_frame": info["frame"], "completed_return": jnp.zeros(()),
+                     "done_frame": info["frame"], "done_clip": info["clip"], "completed_return": jnp.zeros(()),
                      "completed_length": jnp.zeros((), jnp.int32),
                      "nan_reset": jnp.zeros(())})
         metrics = self._zero_metrics()
@@ -161,13 +187,15 @@ class TrackingEnv:
         data = data.replace(ctrl=ctrl)
         data = jax.lax.fori_loop(0, self.n_substeps, lambda _, d: mjx.step(model, d), data)
 
+        clip = info["clip"]
         frame = info["frame"] + 1
         step = info["step"] + 1
-        ref = frame_at(self.ref, frame)
+        clip_frames = self.ref.clip_frames[clip]
+        ref = frame_at(self.ref, frame, clip)
         view = robot_view(data, self.idx, cfg.rewards.undesired_contact_force)
         rel = relative_reference(view, ref, self.idx.anchor)
         o_robot, contact = robot_pressure(view.foot_force, cfg.pressure.contact_force, cfg.pressure.k)
-        o_ref = params.o_ref[jnp.clip(frame, 0, self.num_frames - 1)]
+        o_ref = params.o_ref[clip, jnp.clip(frame, 0, clip_frames - 1)]
         tracked = tuple(int(i) for i in self.idx.tracked)
         rctx = rewards.RewardContext(robot=view, ref=ref, rel=rel, anchor=self.idx.anchor, tracked=tracked,
                                      action=action, last_action=info["last_action"],
@@ -180,13 +208,13 @@ class TrackingEnv:
                                                       tuple(int(i) for i in self.idx.end_effectors),
                                                       cfg.terminations)
         finite = terminations.physics_ok(data) & jnp.isfinite(reward)
-        time_out = (frame >= self.num_frames - 1) | (step >= self.max_episode_steps)
+        time_out = (frame >= clip_frames - 1) | (step >= self.max_episode_steps)   # the world's clip ends
         failed = fell | ~finite
         done = failed | time_out
         reward = jnp.where(finite, reward, 0.0)
         episode_return = info["episode_return"] + reward
 
-        obs = self._obs(view, frame, joint_default, action, o_ref, o_robot, k_obs)
+        obs = self._obs(view, clip, frame, joint_default, action, o_ref, o_robot, k_obs)
         new_info = dict(info, rng=rng, frame=frame, step=step, last_action=action,
                         push_countdown=countdown, o_robot=o_robot, o_ref=o_ref, foot_contact=contact,
                         episode_return=episode_return)
@@ -199,7 +227,7 @@ class TrackingEnv:
         new_info = pick(dict(r_info, rng=rng), {k: new_info[k] for k in r_info})
         new_info.update({
             "truncation": (time_out & ~failed).astype(jnp.float32),
-            "failed": failed, "done_frame": frame, "completed_return": jnp.where(done, episode_return, 0.0),
+            "failed": failed, "done_frame": frame, "done_clip": clip, "completed_return": jnp.where(done, episode_return, 0.0),
             "completed_length": jnp.where(done, step, 0),
             "nan_reset": (~finite).astype(jnp.float32),
         })
@@ -228,16 +256,23 @@ class VecTrackingEnv:
         else:
             self.model, self.model_axes = env.mjx_model, None
 
-    def reset(self, rng: jax.Array, params: TaskParams, frames: jax.Array | None = None) -> State:
-        """Reset every world; its start frame is sampled (adaptive sampling) unless ``frames`` (N,)
-        gives one per world (e.g. all 0 to evaluate whole clips in MJX)."""
+    def reset(self, rng: jax.Array, params: TaskParams, frames: jax.Array | None = None,
+              clips: jax.Array | None = None) -> State:
+        """Reset every world; its clip and start frame are sampled (adaptive sampling) unless
+        ``frames`` (N,) gives one per world (e.g. all 0 to evaluate whole clips in MJX), in the clips
+        ``clips`` (N,) (default clip 0)."""
         keys = jax.random.split(rng, self.num_envs)
         if frames is None:
+            if clips is not None:
+                raise ValueError("clips without frames: give the start frame of each world too")
             return jax.vmap(self.env.reset, in_axes=(self.model_axes, 0, None))(self.model, keys, params)
         frames = jnp.asarray(frames, jnp.int32)
-        if frames.shape != (self.num_envs,):
-            raise ValueError(f"frames must have shape ({self.num_envs},), got {frames.shape}")
-        return jax.vmap(self.env.reset, in_axes=(self.model_axes, 0, None, 0))(self.model, keys, params, frames)
+        clips = jnp.zeros((self.num_envs,), jnp.int32) if clips is None else jnp.asarray(clips, jnp.int32)
+        for name, a in (("frames", frames), ("clips", clips)):
+            if a.shape != (self.num_envs,):
+                raise ValueError(f"{name} must have shape ({self.num_envs},), got {a.shape}")
+        return jax.vmap(self.env.reset, in_axes=(self.model_axes, 0, None, 0, 0))(self.model, keys, params,
+                                                                                  frames, clips)
 
     def step(self, state: State, action: jax.Array, params: TaskParams) -> State:
         return jax.vmap(self.env.step, in_axes=(self.model_axes, 0, 0, None))(self.model, state, action, params)
