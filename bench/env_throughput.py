@@ -1,6 +1,8 @@
 """Throughput of the G1 tracking environment vs raw physics of the same scene (a benchmark, not a test).
 
     python -m bench.env_throughput --envs 1024 4096 8192 --steps 100 [--json OUT]
+    python -m bench.env_throughput --envs 4096 --skip-raw --motion CLIP.csv --input-fps 30 \
+        --compare-library ../shared/data/g1_moves          # one clip vs a motion library, one process
 
 For each environment count it measures, in one process on one device:
   * raw physics: ``vmap`` of 4 ``mjx.step`` substeps (one 50 Hz control step) inside ``scan``, PD
@@ -9,7 +11,9 @@ For each environment count it measures, in one process on one device:
     rewards incl. the pressure term, terminations, auto-reset with reference-state initialisation,
     per-world randomised models) inside ``scan``, small random actions;
 and prints env-steps/s (control steps x worlds per second), physics steps/s, the ratio and the
-jit compile time of each program.
+jit compile time of each program. ``--motion`` takes files, folders or globs (a motion library);
+``--compare-library`` also measures the environment over that library at each environment count
+and prints its env-steps/s relative to ``--motion``'s, with the device memory of both references.
 """
 
 from __future__ import annotations
@@ -26,8 +30,10 @@ import numpy as np
 from mujoco import mjx
 
 from pmx.control_rate import CONTROL_FPS
-from pmx.motion import default_motion, load_motion
+from pmx.motion import default_motion
+from pmx.motion.library import MotionLibrary, load_library
 from pmx.sim import config as env_config
+from pmx.sim.commands import reference_bytes
 from pmx.sim.tracking_env import TrackingEnv, VecTrackingEnv
 
 
@@ -78,7 +84,10 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--envs", type=int, nargs="+", default=[1024, 4096, 8192])
     p.add_argument("--steps", type=int, default=100, help="control steps per timed rollout")
-    p.add_argument("--motion", help="motion file (default: pmx's bundled synthetic motion)")
+    p.add_argument("--motion", nargs="+", help="motion files, folders or globs (default: pmx's bundled synthetic motion)")
+    p.add_argument("--input-fps", type=float, help="frame rate of .csv motions")
+    p.add_argument("--compare-library", nargs="+", metavar="SPEC",
+                   help="also measure the environment over this motion library (files, folders, globs)")
     p.add_argument("--policy", choices=["psp", "beyondmimic"], default="psp")
     p.add_argument("--skip-raw", action="store_true")
     p.add_argument("--iterations", type=int, help="solver iterations (default: the scene's)")
@@ -86,7 +95,9 @@ def main(argv=None):
     p.add_argument("--json", help="write the results here")
     args = p.parse_args(argv)
 
-    motion = load_motion(args.motion, target_fps=CONTROL_FPS) if args.motion else default_motion()
+    motion = (load_library(args.motion, input_fps=args.input_fps) if args.motion
+              else MotionLibrary.single(default_motion(), "default_motion"))
+    assert abs(motion.fps - CONTROL_FPS) < 1e-6
     cfg = env_config.psp() if args.policy == "psp" else env_config.beyondmimic()
     scene = cfg.scene
     if args.iterations:
@@ -95,10 +106,18 @@ def main(argv=None):
         scene = dataclasses.replace(scene, ls_iterations=args.ls_iterations)
     cfg = dataclasses.replace(cfg, scene=scene)
     env = TrackingEnv(motion, cfg)
+    lib_env = (TrackingEnv(load_library(args.compare_library, input_fps=args.input_fps), cfg)
+               if args.compare_library else None)
     dev = jax.devices()[0]
     print(f"device: {dev.device_kind} ({dev.platform}), jax {jax.__version__}, host {platform.node()}")
     print(f"scene: nv={env.mj_model.nv} contact pairs={env.mj_model.npair} "
           f"iterations={env.mj_model.opt.iterations}/{env.mj_model.opt.ls_iterations} dt={env.mj_model.opt.timestep}")
+    for name, e in (("--motion", env), ("--compare-library", lib_env)):
+        if e is not None:
+            lib = e.library
+            print(f"{name}: {lib.num_clips} clip(s), {lib.durations.sum():.1f} s, {lib.frame_counts.min()}-"
+                  f"{lib.max_frames} frames; reference on device {reference_bytes(e.ref) / 2 ** 20:.2f} MiB "
+                  f"(padded to {lib.max_frames} frames)")
     rows = []
     header = f"{'envs':>6} | {'raw env-steps/s':>15} | {'env env-steps/s':>15} | {'ratio':>5} | {'phys steps/s':>12} | {'compile raw/env s':>17} | done/nan"
     print(header)
@@ -116,9 +135,19 @@ def main(argv=None):
         print(f"{n:>6} | {raw:>15,.0f} | {row['env_steps_per_s']:>15,.0f} | {row['ratio'] or float('nan'):>5.2f} | "
               f"{raw * env.n_substeps:>12,.0f} | {row.get('raw_compile_s', float('nan')):>7.1f} / {c:>7.1f} | "
               f"{done_frac:.3f}/{nans:.0f}", flush=True)
+        if lib_env is not None:
+            c, t, done_frac, nans = bench_env(lib_env, n, args.steps)
+            row.update(library_compile_s=c, library_env_steps_per_s=n * args.steps / t,
+                       library_clips=lib_env.num_clips, library_reference_bytes=reference_bytes(lib_env.ref),
+                       library_done_fraction=done_frac, library_nan_resets=nans)
+            row["library_ratio"] = row["library_env_steps_per_s"] / row["env_steps_per_s"]
+            print(f"{'':>6}   library of {lib_env.num_clips} clips: {row['library_env_steps_per_s']:>12,.0f} "
+                  f"env-steps/s = {row['library_ratio']:.3f} x the single reference (compile {c:.1f} s, "
+                  f"done/nan {done_frac:.3f}/{nans:.0f})", flush=True)
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"device": dev.device_kind, "jax": jax.__version__, "rows": rows}, f, indent=1)
+            json.dump({"device": dev.device_kind, "jax": jax.__version__, "reference_bytes": reference_bytes(env.ref),
+                       "rows": rows}, f, indent=1)
 
 
 if __name__ == "__main__":

@@ -176,3 +176,45 @@ def test_cli_errors_name_the_problem(tmp_path, capsys, clip_path):
     assert "the run was trained on 368" in capsys.readouterr().err
     assert ox.main([run, "--motion", str(clip_path)]) == 2
     assert "belong to --format beyondmimic" in capsys.readouterr().err
+
+
+def test_library_bundle_pads_o_ref_and_exports_any_clip(tmp_path, capsys):
+    """A motion-library bundle: o_ref rows (C, T_max) padded by each clip's last value, the library
+    record in policy.json; the BeyondMimic ONNX bakes the first clip by default (from the bundle),
+    ``--clip`` another (loaded from its recorded source, checked by content hash), and an unknown
+    name is an error listing the clips. The exported file runs on its single clip."""
+    from pmx.eval.reference_bundle import reference_following_bundle
+    from pmx.motion import save as save_motion
+    from pmx.motion.library import MotionLibrary, clip_sha256
+    base, motion = reference_following_bundle(tmp_path / "base")
+    short = motion.replace(**{k: getattr(motion, k)[:40] for k in (
+        "joint_pos", "joint_vel", "body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w",
+        "pressure_offset", "foot_contact")})
+    files = [tmp_path / "long.npz", tmp_path / "short.npz"]
+    save_motion(motion, files[0])
+    save_motion(short, files[1])
+    lib = MotionLibrary(names=("long", "short"), motions=(motion, short), sources=tuple(str(f) for f in files),
+                        hashes=(clip_sha256(motion), clip_sha256(short)))
+    t = motion.num_frames
+    o = np.stack([motion.pressure_offset, np.concatenate([short.pressure_offset, np.full(t - 40, 7.0)])])
+    meta = dict(base.meta, motion=[str(f) for f in files], library=lib.record(), reference_clip="long",
+                kp=[g1.kp(j) for j in g1.JOINT_NAMES], kd=[g1.kd(j) for j in g1.JOINT_NAMES])
+    save_bundle(tmp_path / "run" / "policy", _params_of(base), _Norm(160), meta, o, o + 0.0, reference=motion)
+    bundle = load_bundle(tmp_path / "run")
+    assert bundle.o_ref.shape == (2, t) and bundle.meta["library"]["clips"][1]["frames"] == 40
+    np.testing.assert_array_equal(bundle.o_ref[1, 40:], short.pressure_offset[-1])   # not the 7.0 given
+    np.testing.assert_array_equal(bundle.o_ref_human[0], motion.pressure_offset)
+    rows = [g1.BODY_NAMES.index(n) for n in g1.TRACKED_BODIES]
+    first = ox.export_onnx(tmp_path / "run", tmp_path / "long.onnx", fmt="beyondmimic")
+    other = ox.export_onnx(tmp_path / "run", tmp_path / "short.onnx", fmt="beyondmimic", clip="short")
+    for path, clip in ((first, motion), (other, short)):
+        sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        assert sess.get_modelmeta().custom_metadata_map["pmx_num_frames"] == str(clip.num_frames)
+        out = _run(sess, np.zeros((1, 160), np.float32), 10 ** 4)       # clamped to the clip's last frame
+        np.testing.assert_array_equal(out["body_pos_w"][0], clip.body_pos_w[-1, rows])
+    assert ox.main([str(tmp_path / "run"), "--format", "beyondmimic", "--clip", "nope",
+                    "--out", str(tmp_path / "n.onnx")]) == 2
+    assert "'nope' is not a clip of the run's motion library; its 2 clips: long, short" in capsys.readouterr().err
+    save_motion(short.replace(joint_pos=short.joint_pos + 0.01), files[1])   # the source changed since
+    with pytest.raises(ValueError, match="not the run's clip 'short'"):
+        ox.export_onnx(tmp_path / "run", tmp_path / "x.onnx", fmt="beyondmimic", clip="short")

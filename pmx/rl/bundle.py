@@ -17,6 +17,12 @@ control rate, after resampling) for the tracked bodies: ``reference/joint_pos`` 
 by ``policy.json``'s ``reference_body_names`` (``pmx.g1.constants.TRACKED_BODIES``), frame rate
 ``reference_fps``. The BeyondMimic-layout ONNX export (``pmx.rl.onnx_export``) bakes it in.
 ``load_bundle`` and ``PolicyBundle.act`` need only numpy.
+
+Motion libraries (bundles of runs since libraries): ``policy.json["library"]`` is the training
+library's ``MotionLibrary.record()`` (clip names, frame counts, content hashes, sources), ``o_ref_human``
+and ``o_ref`` are (C, T_max) float32, one row per clip in library order, each row padded past its
+clip's frames by repeating the clip's last value; ``reference/*`` holds the library's first clip
+(``policy.json["reference_clip"]``). A bundle without "library" is of one clip with (T,) arrays.
 """
 
 from __future__ import annotations
@@ -63,6 +69,18 @@ def tracked_reference(reference, body_names=g1.BODY_NAMES, tracked=g1.TRACKED_BO
     return out
 
 
+def pad_clip_rows(rows: np.ndarray, frames: list[int], what: str = "o_ref") -> np.ndarray:
+    """(C, T_max) per-clip values with each row's entries past its clip's ``frames`` replaced by the
+    clip's last valid value (a clear error unless there is one row per clip, long enough)."""
+    rows = np.atleast_2d(np.asarray(rows, np.float32)).copy()
+    if rows.shape[0] != len(frames) or rows.shape[1] < max(frames):
+        raise ValueError(f"{what} has shape {rows.shape}, the library's {len(frames)} clips of at most "
+                         f"{max(frames)} frames need ({len(frames)}, >= {max(frames)})")
+    for i, f in enumerate(frames):
+        rows[i, f:] = rows[i, f - 1]
+    return rows
+
+
 def _flatten_mlp(policy_params) -> list[tuple[np.ndarray, np.ndarray]]:
     """Dense layers of Brax's policy network in order: the activated hidden layers
     (``MLP_0/hidden_i``) and the linear output layer (``Dense_0``, the action mean)."""
@@ -89,7 +107,9 @@ def save_bundle(directory: Path, policy_params, normalizer, metadata: dict, o_re
     """Write ``policy.npz`` and ``policy.json``. ``reference``: the clip the policy was trained on,
     at the control rate, all bodies in ``pmx.g1.constants.BODY_NAMES`` order (the env's ``MotionRef`` or a
     ``Motion``); its tracked bodies are stored (see the module doc). ``reference_fps`` defaults to
-    ``1 / metadata["ctrl_dt"]``."""
+    ``1 / metadata["ctrl_dt"]``. With ``metadata["library"]`` (a ``MotionLibrary.record()``),
+    ``o_ref_human`` / ``o_ref`` are (C, T_max), one row per clip; each row is stored padded past its
+    clip's frame count by its last valid value."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     layers = _flatten_mlp(policy_params)
@@ -102,6 +122,10 @@ def save_bundle(directory: Path, policy_params, normalizer, metadata: dict, o_re
     std = np.asarray(normalizer.std["state"]) if hasattr(normalizer, "std") else np.ones(layers[0][0].shape[0])
     arrays["obs_mean"], arrays["obs_std"] = mean.astype(np.float32), std.astype(np.float32)
     arrays["o_ref_human"], arrays["o_ref"] = np.asarray(o_ref_human, np.float32), np.asarray(o_ref, np.float32)
+    if "library" in metadata:
+        frames = [int(c["frames"]) for c in metadata["library"]["clips"]]
+        for key in ("o_ref_human", "o_ref"):
+            arrays[key] = pad_clip_rows(arrays[key], frames, key)
     meta = dict(metadata, bundle_version=BUNDLE_VERSION, num_layers=len(layers))
     motion = meta.get("motion")
     if isinstance(motion, str) and motion and Path(motion).is_file() and "motion_sha256" not in meta:

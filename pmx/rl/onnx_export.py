@@ -254,6 +254,8 @@ def run_reference(bundle: PolicyBundle, source: str, motion_file=None, input_fps
     from pmx.motion import load_motion
 
     m = bundle.meta
+    if m.get("library") is not None:
+        return library_clip_reference(bundle, source, motion_file, input_fps, clip)
     if clip is not None:
         raise ValueError(f"{source}: --clip {clip!r}: this is a single-clip run (motion {m.get('motion')!r}); "
                          "--clip selects a clip of a motion-library run")
@@ -280,6 +282,38 @@ def run_reference(bundle: PolicyBundle, source: str, motion_file=None, input_fps
         return dict(bundle.reference), str(m.get("motion", "")), recorded_sha
     raise ValueError(f"{source}: the bundle does not record its clip (written before pmx recorded it); pass "
                      f"--motion FILE (the run trained on {m.get('motion')!r}; --input-fps for a .csv)")
+
+
+def library_clip_reference(bundle: PolicyBundle, source: str, motion_file=None, input_fps: float | None = None,
+                           clip: str | None = None) -> tuple[dict[str, np.ndarray], str, str]:
+    """The clip ``clip`` (default: the library's first) of a bundle that records its motion library
+    (``policy.json["library"]``): from the bundle's ``reference/*`` when that is the clip, else
+    loaded from ``motion_file`` or the clip's recorded source and checked against the clip's content
+    hash (``pmx.motion.library.clip_sha256``)."""
+    from pmx.motion import load_motion
+    from pmx.motion.library import clip_sha256
+
+    m = bundle.meta
+    clips = m["library"]["clips"]
+    names = [c["name"] for c in clips]
+    name = names[0] if clip is None else clip
+    if name not in names:
+        raise ValueError(f"{source}: --clip {clip!r} is not a clip of the run's motion library; its "
+                         f"{len(names)} clips: {', '.join(names)}")
+    entry = clips[names.index(name)]
+    src = str(entry.get("source", ""))
+    if motion_file is None and bundle.reference is not None and m.get("reference_clip", names[0]) == name:
+        return dict(bundle.reference), src, file_sha256(src) if src and Path(src).is_file() else ""
+    path = motion_file if motion_file is not None else src
+    if not path or not Path(path).is_file():
+        raise ValueError(f"{source}: clip {name!r} is not stored in the bundle and its recorded source "
+                         f"{src!r} is not here; pass --motion FILE (the clip's file)")
+    fps = 1.0 / float(m["ctrl_dt"])
+    motion = load_motion(path, fps=input_fps if input_fps is not None else m.get("input_fps"), target_fps=fps)
+    if entry.get("sha256") and clip_sha256(motion) != entry["sha256"]:
+        raise ValueError(f"{path}: not the run's clip {name!r} (its content hash differs from the one recorded "
+                         f"in {source}; another file, or a wrong --input-fps?)")
+    return tracked_reference(motion, motion.body_names), str(Path(path).resolve()), file_sha256(path)
 
 
 def _bundle_dir(p: Path) -> Path:
@@ -325,7 +359,8 @@ def main(argv=None) -> int:
     p.add_argument("--out", help="ONNX file to write (default: RUN/policy/policy.onnx or policy_beyondmimic.onnx)")
     p.add_argument("--motion", help="beyondmimic: the run's motion file, for bundles that do not record their clip")
     p.add_argument("--input-fps", type=float, help="frame rate of a .csv --motion")
-    p.add_argument("--clip", help="beyondmimic: the clip of a motion-library run to export")
+    p.add_argument("--clip", help="beyondmimic: the clip of a motion-library run to bake in (default: the "
+                                  "library's first clip; its name as policy.json's library lists it)")
     args = p.parse_args(argv)
     try:
         import onnx  # noqa: F401
