@@ -111,7 +111,9 @@ def test_committed_run_configs_still_resume(run):
     def written(argv):
         args = parse_args(argv)
         env_cfg, ppo, ccfg = configs(args)
-        env = SimpleNamespace(cfg=env_cfg, num_frames=old["num_frames"], fps=old["fps"], critic_terms=())
+        library = SimpleNamespace(record=lambda: {"clips": []})   # compared clip by clip before these keys
+        env = SimpleNamespace(cfg=env_cfg, num_frames=old["num_frames"], fps=old["fps"], critic_terms=(),
+                              library=library)
         return json.loads(json.dumps(run_config(args, old["motion"], env, ppo, ccfg), default=str))
 
     new = written(argv)

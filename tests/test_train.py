@@ -521,3 +521,26 @@ def test_onnx_export_of_a_missing_bundle_is_a_clear_error(tmp_path, capsys):
     from pmx.rl import onnx_export
     assert onnx_export.main([str(tmp_path / "nothing")]) == 2
     assert "policy bundle file missing" in capsys.readouterr().err
+
+
+def test_clips_jsonl_pools_each_window_and_names_the_worst_clips(tmp_path):
+    """The per-clip (C,) metrics go to clips.jsonl, not the scalar row: every clip_every iterations
+    the falls / episodes pooled over the window (NaN for a clip without episodes), the partial
+    window at close; a resume drops the rows after its checkpoint; worst_clips ranks by fall rate."""
+    from pmx.rl.logging import RunLogger, read_clip_rows, worst_clips
+    falls = [np.array([1.0, 0, 2]), np.array([0.0, 0, 1]), np.array([1.0, 0, 0])]
+    eps = [np.array([2.0, 0, 2]), np.array([2.0, 0, 2]), np.array([1.0, 0, 4])]
+    log = RunLogger(tmp_path, append=False, clip_names=("a", "b", "c"), clip_every=2)
+    for it in range(3):
+        log.log(it + 1, 10 * (it + 1), 10, {"episode/return": 1.0, "clip/falls": falls[it], "clip/episodes": eps[it],
+                                            "clip/failure_rate_ema": np.array([0.1, 0.2, 0.3]) * it})
+    log.close()
+    rows = read_clip_rows(tmp_path)
+    assert [r["iteration"] for r in rows] == [2, 3] and rows[0]["names"] == ["a", "b", "c"]
+    assert rows[0]["fall_fraction"][0] == 0.25 and np.isnan(rows[0]["fall_fraction"][1])
+    assert rows[0]["fall_fraction"][2] == 0.75 and rows[0]["episodes"] == [4, 0, 4]
+    assert rows[1]["fall_fraction"] == [1.0, rows[1]["fall_fraction"][1], 0.0] and rows[1]["failure_rate_ema"][2] == 0.6
+    assert "clip/falls" not in json.loads((tmp_path / "metrics.jsonl").read_text().splitlines()[0])
+    assert worst_clips(rows[:1], 3) == [2, 0, 1]
+    RunLogger(tmp_path, append=True, resume_from=2, clip_names=("a", "b", "c")).close()
+    assert [r["iteration"] for r in read_clip_rows(tmp_path)] == [2]

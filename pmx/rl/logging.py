@@ -80,21 +80,29 @@ class RunLogger:
         if self.clips is None or "clip/falls" not in metrics:
             return
         falls, eps = (np.asarray(metrics[k], np.float64) for k in ("clip/falls", "clip/episodes"))
-        self._window = (falls, eps) if self._window is None else (self._window[0] + falls, self._window[1] + eps)
-        if iteration % self.clip_every:
+        if self._window is not None:
+            falls, eps = self._window[0] + falls, self._window[1] + eps
+        self._window = (falls, eps, iteration, env_steps, np.asarray(metrics["clip/failure_rate_ema"]))
+        if iteration % self.clip_every == 0:
+            self._write_clip_row()
+
+    def _write_clip_row(self):
+        """One clips.jsonl row of the iterations since the last (also the partial window at close)."""
+        if self._window is None:
             return
-        falls, eps = self._window
+        falls, eps, iteration, env_steps, ema = self._window
         self._window = None
         frac = np.where(eps > 0, falls / np.maximum(eps, 1.0), np.nan)
         row = {"iteration": iteration, "env_steps": env_steps, "names": list(self.clip_names),
                "fall_fraction": [float(x) for x in frac], "episodes": [int(x) for x in eps],
-               "failure_rate_ema": [float(x) for x in np.asarray(metrics["clip/failure_rate_ema"])]}
+               "failure_rate_ema": [float(x) for x in ema]}
         self.clips.write(json.dumps(row) + "\n")
         self.clips.flush()
 
     def close(self):   # idempotent: the trainer closes the log before its final save and on a stop
         self.jsonl.close()
-        if self.clips is not None:
+        if self.clips is not None and not self.clips.closed:
+            self._write_clip_row()
             self.clips.close()
         if self.tb is not None:
             self.tb.close()
