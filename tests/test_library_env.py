@@ -47,7 +47,7 @@ def test_library_record_and_layout(library):
     rec = library.record()
     assert [c["frames"] for c in rec["clips"]] == [26, 46] and rec["clips"][1]["name"] == "long"
     assert library.index("long") == 1 and library.index(library.hashes[0]) == 0
-    with pytest.raises(KeyError, match="no clip 'nope'"):
+    with pytest.raises(KeyError, match="'nope' is neither a clip name nor a clip sha256"):
         library.index("nope")
 
 
