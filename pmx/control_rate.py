@@ -1,7 +1,7 @@
 """The control rate of every policy pmx trains, exports and evaluates, written once.
 
 50 Hz is BeyondMimic's and mjlab's policy rate (and Unitree's deployment controllers'): motions are
-resampled to ``CONTROL_FPS`` (``pmx.motion.resample``), the environment steps every ``CTRL_DT``
+resampled to ``CONTROL_FPS`` (``pmx.resample``), the environment steps every ``CTRL_DT``
 (``pmx.sim.config.EnvConfig.ctrl_dt``), retargeting writes motions at this rate. This module imports
 nothing, so every package can import it.
 """

@@ -238,7 +238,7 @@ def test_estimator_train_flags_override_the_preset():
 
 
 def test_one_control_rate():
-    import pmx.motion.resample as resample
+    import pmx.resample as resample
     from pmx.motion import build, default_motion
     from pmx.retarget.config import RetargetConfig
 

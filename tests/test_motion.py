@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from pmx import finite_diff, pressure, rotations
-from pmx.motion import build, contacts, kinematics, readers, resample, synthetic
+from pmx import resample
+from pmx.motion import build, contacts, kinematics, readers, synthetic
 from pmx.motion.format import BEYONDMIMIC_KEYS, Motion, MotionFileError, load
 from pmx.g1 import constants as g1
 

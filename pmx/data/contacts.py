@@ -12,7 +12,7 @@ sees no pressure. Other joints are never in contact.
 Geometric rule (no mat): ankles and feet use their sole points (``pmx.body.feet``: heel, inner and
 outer for the ankle; ball and toe for the toe-base joint): in contact when the lowest of them is at
 most ``margin`` above the ground and its horizontal speed is at most ``speed`` (by default the
-robot's thresholds, ``pmx.motion.contacts``: 0.03 m, 0.35 m/s). Knees, hips and
+thresholds the robot's motion files use too, ``pmx.contact_rule``: 0.03 m, 0.35 m/s). Knees, hips and
 wrists use the joint centre: at most ``margin`` above the height that joint has when that body part
 rests on the floor (``REST_ON_FLOOR``, fractions of body height), and slower than ``speed``. The
 ground is z = 0, or with ``ground="clip"`` (default) the 5th percentile over frames of the lowest
@@ -24,18 +24,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from pmx import contact_rule
 from pmx.body import feet, mass, skeleton
 from pmx.finite_diff import velocity
 from pmx.body.smpl_tree import CONTACT_JOINTS, JOINT_INDEX, LEFT_FOOT_JOINTS, NUM_JOINTS, RIGHT_FOOT_JOINTS
 from pmx.data.human import MatGeometry
 from pmx.data.mat import cell_index, check_pressure
-from pmx.motion import contacts as robot_contacts
 
 TAU2_M = 0.15
 TAU1 = 0.1
 WINDOW = 6
-GEOMETRY_MARGIN_M = robot_contacts.HEIGHT_THRESHOLD_M     # the robot's rule's thresholds
-GEOMETRY_SPEED_MPS = robot_contacts.SPEED_THRESHOLD_MPS
+GEOMETRY_MARGIN_M = contact_rule.HEIGHT_THRESHOLD_M     # the rule the robot's motion files use too
+GEOMETRY_SPEED_MPS = contact_rule.SPEED_THRESHOLD_MPS
 # Height of the joint centre (fraction of body height) when that body part lies on the floor.
 REST_ON_FLOOR = {"knee": 0.030, "hip": 0.055, "wrist": 0.020}
 
@@ -112,11 +112,11 @@ def geometric_contacts(joints, joint_rot, fps: float, height: float = skeleton.D
             z = sp[:, k, pts, 2]
             low = np.argmin(z, axis=-1)
             v = np.linalg.norm(np.take_along_axis(vel[:, k, pts], low[:, None, None], axis=1)[:, 0], axis=-1)
-            out[:, JOINT_INDEX[f"{side}_{part}"]] = (z.min(-1) - g <= margin) & (v <= speed)
+            out[:, JOINT_INDEX[f"{side}_{part}"]] = contact_rule.planted(z.min(-1) - g, v, margin, speed)
         for part, frac in REST_ON_FLOOR.items():
             j = JOINT_INDEX[f"{side}_{part}"]
             v = np.linalg.norm(velocity(J[:, j, :2], fps), axis=-1)
-            out[:, j] = (J[:, j, 2] - g <= frac * height + margin) & (v <= speed)
+            out[:, j] = contact_rule.planted(J[:, j, 2] - g - frac * height, v, margin, speed)
     return out
 
 
@@ -129,9 +129,9 @@ def foot_contact_from_joints(contact) -> np.ndarray:
 def geometric_foot_loads(joints, joint_rot, contact, height: float = skeleton.DEFAULT_HEIGHT_M) -> np.ndarray:
     """(T, 2) per-foot loads in body weights from contacts: single support 1, flight 0, double
     support split by the whole-body CoM (``pmx.body.mass``) projected on the left -> right sole
-    centres (the robot's rule, ``pmx.motion.contacts``)."""
+    centres (the robot's rule too, ``pmx.contact_rule``)."""
     J = np.asarray(joints, dtype=np.float64)
     sp = feet.sole_points(J, np.asarray(joint_rot, dtype=np.float64), height)
-    share = robot_contacts.right_share_from_com(mass.center_of_mass(J), sp)
-    phi_l, phi_r = robot_contacts.loads_from_contacts(foot_contact_from_joints(contact), share)
+    share = contact_rule.right_share_from_com(mass.center_of_mass(J), sp)
+    phi_l, phi_r = contact_rule.loads_from_contacts(foot_contact_from_joints(contact), share)
     return np.stack([phi_l, phi_r], -1)

@@ -10,7 +10,7 @@ Model (all quantities per frame, vectorised over frames; no loop over time):
    double support gives the right foot the share ``s`` of the whole-body centre of mass projected,
    in the floor plane, onto the segment from the left foot's centre of pressure to the right one's
    (clipped to [0, 1]); this is the lever rule of a body in static equilibrium on two supports. It
-   is ``pmx.motion.contacts.right_share_from_com`` / ``loads_from_contacts``, the same rule the
+   is ``pmx.contact_rule.right_share_from_com`` / ``loads_from_contacts``, the same rule the
    robot-side motions use.
 3. **Within a foot** the foot's load is divided over its loaded points in proportion to their
    contact weight times a regional share. With ``pmx.body.feet``'s five sole points the loaded
@@ -40,7 +40,7 @@ from pmx.body.feet import SOLE_POINT_NAMES
 from pmx.body.mass import center_of_mass
 from pmx.body.smpl_tree import NUM_JOINTS
 from pmx.data.human import MatGeometry
-from pmx.motion.contacts import loads_from_contacts, right_share_from_com
+from pmx.contact_rule import loads_from_contacts, right_share_from_com
 
 GRAVITY = 9.81
 BMI_DEFAULT = 22.0  # kg / m^2, for a body mass from height when none is given

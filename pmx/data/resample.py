@@ -3,7 +3,7 @@
 Joint rotations (``global_orient``, ``body_pose``) are slerped as quaternions, ``transl`` and the
 continuous signals (``foot_load``, ``pressure`` maps) are interpolated linearly, and discrete ones
 (``contact``, ``pressure_offset``, which jumps to k = 2 in flight) take the nearest source frame. The
-time grid is ``pmx.motion.resample``'s: target frames ``j / fps`` within the source duration. Joints
+time grid is ``pmx.resample``'s: target frames ``j / fps`` within the source duration. Joints
 and world rotations are recomputed by forward kinematics with the motion's own skeleton (recovered
 from its joints by ``kinematics.rest_from_posed``) or a given ``body_model``.
 """
@@ -12,10 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from pmx import rotations
+from pmx import resample as rs, rotations
 from pmx.body import kinematics
 from pmx.data.human import HumanMotion
-from pmx.motion import resample as rs
 
 
 def resample_human(motion: HumanMotion, fps: float, body_model=None) -> HumanMotion:

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from pmx import finite_diff
+from pmx import finite_diff, resample
 from pmx.control_rate import CONTROL_FPS
 from pmx.motion import contacts as contacts_lib
-from pmx.motion import kinematics, resample
+from pmx.motion import kinematics
 from pmx.motion.format import Motion
 from pmx.g1 import constants as g1
 

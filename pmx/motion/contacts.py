@@ -1,8 +1,9 @@
 """Foot contacts and the pressure offset of a motion that has no measured pressure.
 
-Contact of a foot at frame t: its lowest sole point (lowest sole-sphere centre minus the sphere
-radius) is at most ``height_threshold`` above the *ground height*, AND the horizontal speed of that
-lowest sphere is at most ``speed_threshold``. The ground height is the lowest sole point over the
+Contact of a foot at frame t (the rule of ``pmx.contact_rule``, shared with the human side): its
+lowest sole point (lowest sole-sphere centre minus the sphere radius) is at most ``height_threshold``
+above the *ground height*, AND the horizontal speed of that lowest sphere is at most
+``speed_threshold``. The ground height is the lowest sole point over the
 whole clip (both feet), not z = 0: retargeted clips are often not ground-calibrated for pmx's sole
 spheres (a clip floating 2 cm or sunk 1 cm would otherwise lose or gain every contact). Its value is
 recorded in the metadata.
@@ -10,7 +11,7 @@ recorded in the metadata.
 Loads: double support splits the body weight by the whole-body CoM (MuJoCo ``subtree_com`` of the
 root) projected, in the ground plane, onto the segment from the left sole centre to the right sole
 centre: the right foot carries the fraction ``s`` (clipped to [0.01, 0.99]), the left ``1 - s``.
-Single support puts all the load on the contact foot, flight none. The offset is always
+Single support puts all the load on the contact foot, flight none (``pmx.contact_rule``). The offset is always
 ``pmx.pressure.pressure_offset(phi_left, phi_right)`` of these loads: ~0 left only, ~1 right only,
 (0, 1) both, 2 airborne.
 """
@@ -21,21 +22,17 @@ import dataclasses
 
 import numpy as np
 
-from pmx import finite_diff, pressure
+from pmx import contact_rule, finite_diff, pressure
+from pmx.contact_rule import loads_from_contacts, right_share_from_com
 from pmx.motion import kinematics
 from pmx.g1 import constants as g1
 
 
-# The geometric contact rule's thresholds, shared with the human's (``pmx.data.contacts``).
-HEIGHT_THRESHOLD_M = 0.03    # lowest sole point at most this far above the clip's ground height
-SPEED_THRESHOLD_MPS = 0.35   # and moving at most this fast horizontally
-
-
 @dataclasses.dataclass(frozen=True)
 class ContactConfig:
-    height_threshold: float = HEIGHT_THRESHOLD_M   # m above the clip's ground height
-    speed_threshold: float = SPEED_THRESHOLD_MPS   # m/s, horizontal speed of the lowest sole sphere
-    share_clip: tuple[float, float] = (0.01, 0.99)
+    height_threshold: float = contact_rule.HEIGHT_THRESHOLD_M   # m above the clip's ground height
+    speed_threshold: float = contact_rule.SPEED_THRESHOLD_MPS   # m/s, horizontal speed of the lowest sole sphere
+    share_clip: tuple[float, float] = contact_rule.SHARE_CLIP
 
 
 def foot_contact_from_soles(sole_pos_w, fps: float, cfg: ContactConfig = ContactConfig()):
@@ -46,28 +43,8 @@ def foot_contact_from_soles(sole_pos_w, fps: float, cfg: ContactConfig = Contact
     speed = np.linalg.norm(finite_diff.velocity(sole[..., :2], fps), axis=-1)  # (T, 2, 4)
     lowest = np.argmin(sole[..., 2], axis=-1)              # (T, 2)
     lowest_speed = np.take_along_axis(speed, lowest[..., None], axis=-1)[..., 0]
-    contact = (bottom - ground <= cfg.height_threshold) & (lowest_speed <= cfg.speed_threshold)
+    contact = contact_rule.planted(bottom - ground, lowest_speed, cfg.height_threshold, cfg.speed_threshold)
     return contact, ground
-
-
-def right_share_from_com(com_w, sole_pos_w, clip=(0.01, 0.99)) -> np.ndarray:
-    """(T,) right foot's share of the load: CoM projected onto left -> right sole centres (xy)."""
-    com = np.asarray(com_w, dtype=np.float64)[..., :2]
-    centre = np.asarray(sole_pos_w, dtype=np.float64)[..., :2].mean(axis=-2)  # (T, 2, 2)
-    left, right = centre[..., 0, :], centre[..., 1, :]
-    seg = right - left
-    s = np.sum((com - left) * seg, axis=-1) / np.maximum(np.sum(seg * seg, axis=-1), 1e-12)
-    return np.clip(s, clip[0], clip[1])
-
-
-def loads_from_contacts(foot_contact, right_share):
-    """Per-foot loads (phi_left, phi_right) in body weights from contacts and the double-support split."""
-    c = np.asarray(foot_contact, dtype=bool)
-    s = np.asarray(right_share, dtype=np.float64)
-    both = c[..., 0] & c[..., 1]
-    phi_l = np.where(both, 1.0 - s, c[..., 0].astype(float))
-    phi_r = np.where(both, s, c[..., 1].astype(float))
-    return phi_l, phi_r
 
 
 def derive_contacts(sole_pos_w, com_w, fps: float, cfg: ContactConfig = ContactConfig(),

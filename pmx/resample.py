@@ -1,4 +1,5 @@
-"""Resampling trajectories to another frame rate (pure numpy).
+"""Resampling sampled trajectories to another frame rate (pure numpy; the human and the robot side
+share it: ``pmx.data.resample``, ``pmx.motion.build``; imports no pmx stage).
 
 Frame ``i`` of a clip at ``fps`` is at ``t = i / fps``. The resampled clip keeps every target time
 ``j / target_fps`` that lies within the source duration ``(T - 1) / fps`` (so its last frame never
