@@ -25,7 +25,7 @@ from pmx.control_rate import CONTROL_FPS
 from pmx.motion import MotionFileError, default_motion, load_motion
 from pmx.rl import curriculum as cur
 from pmx.rl.bundle import save_bundle
-from pmx.rl.logging import RunLogger, write_plots
+from pmx.rl.logging import PolicyLogger, write_plots
 from pmx.rl.ppo_config import PPOConfig
 from pmx.rl.train import Trainer, env_steps_per_iteration, restore
 from pmx.run.checkpoint import Checkpointer, CheckpointError
@@ -192,7 +192,7 @@ def main(argv=None) -> int:
         print(f"[pmx] resumed from iteration {start}", flush=True)
         for p in ckpt.remove_unfinished():
             print(f"[pmx] removed {p}: a checkpoint whose save was cut short", flush=True)
-    logger = RunLogger(run_dir, append=args.resume, resume_from=start if args.resume else None)
+    logger = PolicyLogger(run_dir, append=args.resume, resume_from=start if args.resume else None)
 
     per_iter = env_steps_per_iteration(ppo)
     it = start

@@ -407,17 +407,17 @@ def _signal_at_train_record(step):
     import os
     import signal
     from pmx.estimator import train
-    log = train.RunLogger.log
+    log = train.log_record
 
-    def log_and_signal(self, kind, s, epoch, values):
-        log(self, kind, s, epoch, values)
+    def log_and_signal(logger, kind, s, epoch, values):
+        log(logger, kind, s, epoch, values)
         if kind == "train" and s == step:
             os.kill(os.getpid(), signal.SIGTERM)
-    train.RunLogger.log = log_and_signal
+    train.log_record = log_and_signal
     try:
         yield
     finally:
-        train.RunLogger.log = log
+        train.log_record = log
 
 
 @pytest.fixture(scope="module")

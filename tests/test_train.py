@@ -295,12 +295,12 @@ def test_cli_refuses_resume_without_a_run(tmp_path):
 
 def test_run_logger_says_why_tensorboard_is_off(tmp_path, monkeypatch, capsys):
     import tensorboardX
-    from pmx.rl.logging import RunLogger
+    from pmx.rl.logging import PolicyLogger
 
     def refuse(*a, **k):
         raise PermissionError("tb/ is read-only")
     monkeypatch.setattr(tensorboardX, "SummaryWriter", refuse)
-    logger = RunLogger(tmp_path, append=False)
+    logger = PolicyLogger(tmp_path, append=False)
     logger.log(1, 10, 10, {"episode/return": 1.5})
     logger.close()
     err = capsys.readouterr().err
@@ -342,13 +342,13 @@ plan = dict(x.split(":") for x in sys.argv[1].split(",") if x)
 signals_during_saves({{int(k): int(v) for k, v in plan.items() if k != "log"}})
 if "log" in plan:
     from pmx.rl import logging
-    log = logging.RunLogger.log
+    log = logging.PolicyLogger.log
     def log_and_signal(self, iteration, *a, **k):
         row = log(self, iteration, *a, **k)
         if iteration == int(plan["log"]):
             os.kill(os.getpid(), signal.SIGTERM)
         return row
-    logging.RunLogger.log = log_and_signal
+    logging.PolicyLogger.log = log_and_signal
 from pmx.train_policy import main
 sys.exit(main(sys.argv[2:]))
 """

@@ -44,7 +44,7 @@ from pmx.estimator.config import Config
 from pmx.estimator.losses import loss_terms, total_loss
 from pmx.estimator.model import FrappePP
 from pmx.run.checkpoint import CheckpointError, Checkpointer
-from pmx.run.metrics_log import drop_rows_after
+from pmx.run.logger import RunLogger
 from pmx.run.stop import StopRequest, TrainingStopped
 
 
@@ -268,29 +268,12 @@ def summary_line(last: dict, split: dict, convention: str | None = None, schedul
     return "done: " + "; ".join(parts)
 
 
-class RunLogger:
-    def __init__(self, out: Path):
-        self.path = out / "metrics.jsonl"
-        try:
-            from tensorboardX import SummaryWriter
-            self.tb = SummaryWriter(str(out / "tb"))
-        except ImportError:  # pragma: no cover - tensorboardX is a dependency
-            self.tb = None
-
-    def log(self, kind: str, step: int, epoch: int, values: dict) -> None:
-        rec = {"kind": kind, "step": step, "epoch": epoch,
-               **{k: (None if v is None or not np.isfinite(v) else float(v)) for k, v in values.items()}}
-        with open(self.path, "a") as f:
-            f.write(json.dumps(rec) + "\n")
-        if self.tb is not None:
-            for k, v in values.items():
-                if v is not None and np.isfinite(v):
-                    self.tb.add_scalar(k if "/" in k else f"{kind}/{k}", float(v), step)
-            self.tb.flush()
-
-    def close(self):
-        if self.tb is not None:
-            self.tb.close()
+def log_record(logger: RunLogger, kind: str, step: int, epoch: int, values: dict) -> None:
+    """One metrics.jsonl record ``{kind, step, epoch, **values}`` (non-finite values as null) and its
+    TensorBoard scalars at ``step``, tagged ``<kind>/<name>`` unless the name has a ``/`` already."""
+    rec = {"kind": kind, "step": step, "epoch": epoch,
+           **{k: (None if v is None or not np.isfinite(v) else float(v)) for k, v in values.items()}}
+    logger.write(rec, step, {(k if "/" in k else f"{kind}/{k}"): v for k, v in rec.items() if k in values})
 
 
 def _write_json(path: Path, obj) -> None:
@@ -336,7 +319,6 @@ def train_and_evaluate(cfg: Config, data_root, out, epochs: int | None = None, r
         D.save_stats(stats, out / "stats.npz")
         _write_json(cfg_path, cfg.to_dict())
         _write_json(out / "split.json", split["record"])
-        (out / "metrics.jsonl").unlink(missing_ok=True)
     m = cfg.model
     win = D.make_windows([s.num_frames for s in train_seqs], m.window, cfg.data.stride)
     say(f"{len(train_seqs)} training sequences ({len(win)} windows of {m.window} frames, "
@@ -350,16 +332,15 @@ def train_and_evaluate(cfg: Config, data_root, out, epochs: int | None = None, r
         say(f"resumed from {out / 'checkpoints' / str(step)} (epoch {int(state.epoch)}, step {int(state.step)})")
         for p in ckpt.remove_unfinished():
             say(f"removed {p}: a checkpoint whose save was cut short")
-        dropped = drop_rows_after(out / "metrics.jsonl", "step", int(state.step))
-        if dropped:   # logged by an epoch whose checkpoint never finished (a stop, a kill): run again
-            say(f"{out / 'metrics.jsonl'}: removed {dropped} records after step {int(state.step)}, "
-                f"the checkpoint's (they are run again)")
     n_params = sum(int(np.size(x)) for x in jax.tree_util.tree_leaves(state.params))
     say(f"{n_params:,} parameters")
     train_step = make_train_step(cfg, body)
     eval_step = make_eval_step(cfg, body)
     jstats = _jnp_stats(stats)
-    logger = RunLogger(out)
+    # metrics.jsonl starts empty, or on a resume loses the records after the checkpoint's step (logged by
+    # an epoch whose checkpoint never finished: a stop, a kill), which are run again
+    logger = RunLogger(out, "step", append=resume, resume_from=int(state.step) if resume else None,
+                       prefix="[pmx.estimator]", quiet=quiet)
     t0 = time.time()
     last: dict = {}
     # SIGTERM / Ctrl-C: stop before the next training step (an unfinished epoch is dropped: resume is
@@ -382,7 +363,7 @@ def train_and_evaluate(cfg: Config, data_root, out, epochs: int | None = None, r
                 step = int(state.step)
                 if step % log_every == 0:
                     vals = {k: float(v) for k, v in metrics.items()}
-                    logger.log("train", step, epoch, vals)
+                    log_record(logger, "train", step, epoch, vals)
                     say(f"epoch {epoch + 1}/{epochs} step {step} loss {vals['loss']:.4f} "
                         f"(joints {vals['joints']:.4f} transl {vals['transl']:.4f}) lr {vals['lr']:.2e} "
                         f"{n_b * cfg.optim.batch_size / (time.time() - te):.1f} windows/s")
@@ -403,7 +384,7 @@ def train_and_evaluate(cfg: Config, data_root, out, epochs: int | None = None, r
                     + (f"test MPJPE {1e3 * last['test/MPJPE']:.1f} mm GTraj {1e3 * last['test/GTraj']:.1f} mm; "
                        if test_seqs else "")
                     + f"lr scale {float(state.lr_scale):g} ({time.time() - te:.1f} s)")
-            logger.log("val" if val_seqs or test_seqs else "epoch", int(state.step), epoch + 1, last)
+            log_record(logger, "val" if val_seqs or test_seqs else "epoch", int(state.step), epoch + 1, last)
             where = f"the checkpoint of epoch {epoch + 1}"
             ckpt.save(epoch + 1, state)
             if stop and epoch + 1 < epochs:

@@ -1,39 +1,24 @@
-"""The policy trainer's run logs: a progress line per iteration, ``metrics.jsonl`` (resumes drop
-rows with ``pmx.run.metrics_log``), TensorBoard events, and PNG plots (learning curves; o_ref human
-vs current over the motion) written into the run directory."""
+"""The policy trainer's run logs: its row and progress line per iteration (written through
+``pmx.run.logger.RunLogger``: ``metrics.jsonl``, TensorBoard events) and PNG plots (learning curves;
+o_ref human vs current over the motion) written into the run directory."""
 
 from __future__ import annotations
 
-import json
-import math
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from pmx.run.metrics_log import drop_rows_after
+from pmx.run.logger import RunLogger
 
 
-class RunLogger:
+class PolicyLogger(RunLogger):
+    """One ``metrics.jsonl`` row per iteration, keyed by ``iteration``; TensorBoard at ``env_steps``."""
+
     def __init__(self, run_dir: Path, append: bool, resume_from: int | None = None):
         """``append`` continues a run's metrics.jsonl; with ``resume_from`` (the checkpoint's
         iteration) its rows after that iteration are removed first, with a note."""
-        self.run_dir = Path(run_dir)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        if append and resume_from is not None:
-            n = drop_rows_after(self.run_dir / "metrics.jsonl", "iteration", resume_from)
-            if n:
-                print(f"[pmx] {self.run_dir / 'metrics.jsonl'}: removed {n} rows after iteration {resume_from} "
-                      f"(run after the last finished checkpoint; they are run again)", flush=True)
-        self.jsonl = open(self.run_dir / "metrics.jsonl", "a" if append else "w")
-        try:
-            from tensorboardX import SummaryWriter
-            self.tb = SummaryWriter(str(self.run_dir / "tb"))
-        except Exception as e:  # tensorboardX missing or tb/ unwritable: jsonl and plots still written
-            self.tb = None
-            print(f"[pmx] no TensorBoard events for this run ({type(e).__name__}: {e}); "
-                  f"{self.run_dir / 'metrics.jsonl'} and the plots are still written", file=sys.stderr, flush=True)
+        super().__init__(run_dir, "iteration", append=append, resume_from=resume_from)
         self.t_last = time.perf_counter()
 
     def log(self, iteration: int, env_steps: int, steps_this_iter: int, metrics: dict, stage_msg: str = ""):
@@ -42,27 +27,17 @@ class RunLogger:
         row = {"iteration": iteration, "env_steps": env_steps, "env_steps_per_s": steps_this_iter / max(dt, 1e-9),
                "wall_time": time.time()}
         row.update({k: float(v) for k, v in metrics.items()})
-        self.jsonl.write(json.dumps(row) + "\n")
-        self.jsonl.flush()
-        if self.tb is not None:
-            for k, v in row.items():
-                if k not in ("iteration", "wall_time") and isinstance(v, float) and math.isfinite(v):
-                    self.tb.add_scalar(k, v, env_steps)
+        self.write(row, env_steps, {k: v for k, v in row.items() if k not in ("iteration", "wall_time")})
         terms = "  ".join(f"{k.split('/', 1)[1]}={row[k]:.4f}" for k in sorted(row)
                           if k.startswith("reward/") and k != "reward/step_mean")
-        print(f"[it {iteration:5d}] steps {env_steps:>11,}  {row['env_steps_per_s']:>9,.0f} st/s  "
-              f"ret {row.get('episode/return', float('nan')):7.3f}  len {row.get('episode/length', float('nan')):6.1f}  "
-              f"comp {row.get('episode/completion', float('nan')):.3f}  "
-              f"stage {int(row.get('curriculum/stage', 1))}  |o_R-o_ref| {row.get('pressure/abs_error', float('nan')):.3f}  "
-              f"kl {row.get('ppo/approx_kl', float('nan')):.4f} lr {row.get('ppo/learning_rate', float('nan')):.1e}"
-              f"{'  ' + stage_msg if stage_msg else ''}\n    {terms}", flush=True)
+        self.progress(
+            f"[it {iteration:5d}] steps {env_steps:>11,}  {row['env_steps_per_s']:>9,.0f} st/s  "
+            f"ret {row.get('episode/return', float('nan')):7.3f}  len {row.get('episode/length', float('nan')):6.1f}  "
+            f"comp {row.get('episode/completion', float('nan')):.3f}  "
+            f"stage {int(row.get('curriculum/stage', 1))}  |o_R-o_ref| {row.get('pressure/abs_error', float('nan')):.3f}  "
+            f"kl {row.get('ppo/approx_kl', float('nan')):.4f} lr {row.get('ppo/learning_rate', float('nan')):.1e}"
+            f"{'  ' + stage_msg if stage_msg else ''}\n    {terms}")
         return row
-
-    def close(self):   # idempotent: the trainer closes the log before its final save and on a stop
-        self.jsonl.close()
-        if self.tb is not None:
-            self.tb.close()
-            self.tb = None
 
 
 def read_metrics(run_dir: Path) -> list[dict]:
