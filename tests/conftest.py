@@ -3,11 +3,37 @@ for source, licence and credit), so a clean clone tests them too."""
 
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
 
 import pmx  # noqa: F401  (sets MUJOCO_GL for headless rendering before mujoco is imported)
+
+# One XLA compilation cache for the whole session, shared by the tests and the commands they start
+# (through the environment): a program that several tests (or a test and a CLI subprocess) compile
+# is compiled once per run. A fresh temporary directory each session, removed at its end, unless
+# PMX_TEST_XLA_CACHE names one to keep between runs. Loading a cached CPU executable makes XLA log an
+# ERROR line per entry about tuning flags of the very machine that wrote it ("+prefer-no-gather is
+# not supported"): TF_CPP_MIN_LOG_LEVEL=3 keeps those off the tests' stderr, where they would bury a
+# failing command's own message (an explicit setting is kept). See docs/testing.md.
+# PMX_TEST_XLA_CACHE=off runs without it (to measure what it saves).
+_CACHE_SETTING = os.environ.get("PMX_TEST_XLA_CACHE", "")
+_KEEP_XLA_CACHE = bool(_CACHE_SETTING)
+XLA_CACHE = None if _CACHE_SETTING == "off" else (_CACHE_SETTING or tempfile.mkdtemp(prefix="pmx-xla-cache-"))
+if XLA_CACHE is not None:
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = XLA_CACHE
+    os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.5"
+    os.environ["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"] = "0"
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
+
+    import jax  # noqa: E402  (after the environment above; a jax imported earlier is set here too)
+
+    jax.config.update("jax_compilation_cache_dir", XLA_CACHE)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 REPO = Path(__file__).resolve().parents[1]
 TEST_DATA = REPO / "tests" / "data"
@@ -35,3 +61,61 @@ def fast_compile():
     jax.config.update("jax_disable_most_optimizations", True)
     yield
     jax.config.update("jax_disable_most_optimizations", old)
+
+
+def pytest_unconfigure(config):
+    if XLA_CACHE is not None and not _KEEP_XLA_CACHE:
+        shutil.rmtree(XLA_CACHE, ignore_errors=True)
+
+
+# The policy trainer's command line as the interruption test (test_train.py) and the two-device test
+# (test_sharding.py) run it: a tiny PSP run that saves two checkpoints.
+TRAIN_CLI_ARGS = ("--num-envs", "8", "--num-minibatches", "2", "--unroll-length", "4", "--num-epochs", "1",
+                  "--iterations", "4", "--checkpoint-every", "2")
+
+
+def run_trainer_script(script: str, *args, devices: int | None = None, timeout: int = 900):
+    """``python -c script *args`` in the repository root (the session's XLA cache travels in the
+    environment); ``devices``: that many virtual CPU devices."""
+    import subprocess
+    import sys
+    env = dict(os.environ)
+    if devices is not None:
+        env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
+    return subprocess.run([sys.executable, "-c", script, *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, env=env, cwd=REPO)
+
+
+# ``python -m pmx.train_policy ARGS`` as ``python -c RECORDING_TRAINER RECORD ARGS``: each iteration
+# appends "<local devices> <sharding of the env state it receives>" to RECORD/sharding.txt, and the
+# trainer's parameters (policy and value network) after each iteration go to RECORD/params.npz
+RECORDING_TRAINER = """
+import sys
+from pathlib import Path
+import jax, numpy as np
+from pmx.rl.train import Trainer
+from pmx.train_policy import main
+record = Path(sys.argv[1])
+record.mkdir(parents=True, exist_ok=True)
+iteration = Trainer.iteration
+def recording(self, ts):
+    with open(record / "sharding.txt", "a") as f:
+        f.write(f"{len(jax.local_devices())} {ts.env_state.pipeline_state.qpos.sharding}\\n")
+    ts, metrics = iteration(self, ts)
+    np.savez(record / "params.npz", *[np.asarray(x) for x in jax.tree_util.tree_leaves(ts.params)])
+    return ts, metrics
+Trainer.iteration = recording
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+@pytest.fixture(scope="session")
+def uninterrupted_training(tmp_path_factory):
+    """One uninterrupted ``python -m pmx.train_policy`` with ``TRAIN_CLI_ARGS`` on one device, as
+    ``(run directory, record directory)`` (``RECORDING_TRAINER``): what the interrupted-and-resumed
+    run must equal bit for bit, and what the two-device run must equal up to reduction order. One run
+    (and one compile) serves both tests."""
+    base = tmp_path_factory.mktemp("uninterrupted")
+    proc = run_trainer_script(RECORDING_TRAINER, base / "record", "--out", base / "run", *TRAIN_CLI_ARGS, devices=1)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return base / "run", base / "record"

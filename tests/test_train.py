@@ -355,25 +355,21 @@ sys.exit(main(sys.argv[2:]))
 
 
 @pytest.mark.slow
-def test_sigterm_during_a_checkpoint_save_then_resume_equals_an_uninterrupted_run(tmp_path):
+def test_sigterm_during_a_checkpoint_save_then_resume_equals_an_uninterrupted_run(tmp_path, uninterrupted_training):
     """`kill` while a checkpoint is written (what a time-boxed GPU command did): the save finishes,
     the run stops after it (exit 130, no traceback) with the bundle of that iteration; a second
     SIGTERM during the final save leaves the previous checkpoint the final one; --resume then ends
-    where an uninterrupted run ends, bit for bit. One XLA compile, shared through a cache."""
-    import os
+    where an uninterrupted run (the session's ``uninterrupted_training``) ends, bit for bit. One XLA
+    compile, shared through the session's cache (tests/conftest.py)."""
     from pathlib import Path
-    env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=str(tmp_path / "xla"),
-               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0", JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
+
+    from conftest import TRAIN_CLI_ARGS, run_trainer_script
     hooked = _HOOKED_TRAINER.format(tests=str(Path(__file__).parent))
-    args = ["--num-envs", "8", "--num-minibatches", "2", "--unroll-length", "4", "--num-epochs", "1",
-            "--iterations", "4", "--checkpoint-every", "2"]
 
     def train(run, plan="", resume=False):
-        return subprocess.run([sys.executable, "-c", hooked, plan, "--out", str(run), *args] + ["--resume"] * resume,
-                              capture_output=True, text=True, timeout=900, env=env, cwd=Path(__file__).parents[1])
+        return run_trainer_script(hooked, plan, "--out", run, *TRAIN_CLI_ARGS, *["--resume"] * resume, devices=1)
 
-    ref = train(tmp_path / "ref")
-    assert ref.returncode == 0, ref.stderr[-3000:]
+    ref, _ = uninterrupted_training
     run = tmp_path / "run"
     ck = run / "checkpoints"
     # SIGTERM while checkpoint 2 is written: it is finished, then the run stops
@@ -400,8 +396,8 @@ def test_sigterm_during_a_checkpoint_save_then_resume_equals_an_uninterrupted_ru
         return [json.dumps({k: v for k, v in json.loads(line).items() if k not in ("wall_time", "env_steps_per_s")},
                            sort_keys=True) for line in (r / "metrics.jsonl").read_text().splitlines()]   # NaN as text
     assert [json.loads(r)["iteration"] for r in rows(run)] == [1, 2, 3, 4]
-    assert rows(run) == rows(tmp_path / "ref")
-    with np.load(run / "policy" / "policy.npz") as a, np.load(tmp_path / "ref" / "policy" / "policy.npz") as b:
+    assert rows(run) == rows(ref)
+    with np.load(run / "policy" / "policy.npz") as a, np.load(ref / "policy" / "policy.npz") as b:
         assert sorted(a.files) == sorted(b.files)
         for k in a.files:
             np.testing.assert_array_equal(a[k], b[k], err_msg=k)
