@@ -67,15 +67,17 @@ def test_reference_following_trial_tracks_the_start_and_reports_metrics(evaluato
     assert a["n_completed"] == b["n_completed"] and a["RPE_raw"] == pytest.approx(b["RPE_raw"])
 
 
+@pytest.mark.slow
 def test_cpu_rollout_agrees_with_mjx(bundle_and_motion, evaluator):
     """The same bundle and initial state in MJX (the training env, float32) and in CPU MuJoCo
     (float64): over the first second -- or until the MJX episode ends, at least 0.8 s -- root
-    positions agree within 3 mm and joint angles within 0.01 rad."""
+    positions agree within 3 mm and joint angles within 0.01 rad. The reset is jitted too: an eager
+    one dispatches MJX op by op, and its state's types make the jitted step compile twice."""
     bundle, motion = bundle_and_motion
     env = TrackingEnv(motion, config.deterministic(config.default()))
     params = env.initial_params()
     step = jax.jit(lambda s, a: env.step(env.mjx_model, s, a, params))
-    s = env.reset(env.mjx_model, jax.random.PRNGKey(0), params, frame=0)
+    s = jax.jit(lambda key: env.reset(env.mjx_model, key, params, frame=0))(jax.random.PRNGKey(0))
     mjx_qpos = [np.asarray(s.pipeline_state.qpos)]
     for _ in range(50):
         a = bundle.act(np.asarray(s.obs["state"]))
