@@ -333,6 +333,7 @@ def test_windows_and_split(seqs):
         bad.check()
 
 
+@pytest.mark.slow   # end to end: five short training runs with stops and resumes (~20 s)
 def test_checkpoint_resume_is_exact_and_corruption_is_reported(tmp_path, seqs):
     """A resumed run equals an uninterrupted one, also after SIGTERM during a checkpoint save, a
     second SIGTERM that cuts that save short, or SIGTERM between two training steps."""

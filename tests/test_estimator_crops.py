@@ -111,6 +111,7 @@ def test_missing_color_or_boxes_name_the_folder(root, tmp_path):
     assert D.load_folder(a, get_config("tiny", "full", feature_dim=128)).image.shape == (FRAMES, 128)
 
 
+@pytest.mark.slow   # end to end: a crop-model train step, then `train` and `infer` through the CLI (~27 s)
 def test_train_step_on_crops_then_train_and_infer_cli(root, seqs, tmp_path):
     from pmx.data.load import load_human
     from pmx.estimator.__main__ import main

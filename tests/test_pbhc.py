@@ -147,6 +147,7 @@ def pbhc_trainer():
     return Trainer(env, ppo, cur.CurriculumConfig(enabled=False))
 
 
+@pytest.mark.slow
 def test_pbhc_iteration_adapts_the_factors_and_resumes_exactly(pbhc_trainer, tmp_path):
     tr = pbhc_trainer
     assert "ref_body_pos_b" in tr.env.critic_terms and tr.obs_sizes["privileged_state"] > tr.obs_sizes["state"]

@@ -79,6 +79,7 @@ def _leaves_equal(a, b):
     return all(np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True) for x, y in zip(la, lb))
 
 
+@pytest.mark.slow   # the module's trainer: one MJX training iteration compiled (~90 s on 2 cores)
 def test_iteration_changes_parameters_and_logs_finite_metrics(trainer, history):
     """The update learns: on the rollout it was computed from (a fixed batch, with the observation
     statistics the rollout acted with), the PPO loss of the new parameters is below that of the old
@@ -122,6 +123,7 @@ def test_episode_completion_by_hand():
     assert float(episode_completion(jnp.zeros(3, bool), length, done_frame, 10, 100)) == 0.0
 
 
+@pytest.mark.slow   # the module's trainer: one MJX training iteration compiled (~90 s on 2 cores)
 def test_iteration_compiles_once(trainer, history):
     """The state leaves the iteration with the abstract types it came in with (no weak types), so
     three iterations are one compilation (a mismatch cost a second 55-s compile on the GPU)."""
@@ -160,6 +162,7 @@ def _replay_curriculum(c, rollout, kappa: float, top_percentile: float):
     return o_ref, rec_sum, rec_cnt, updates
 
 
+@pytest.mark.slow   # the module's trainer: one MJX training iteration compiled (~90 s on 2 cores)
 def test_curriculum_switches_and_stage_two_moves_o_ref(trainer, history):
     """Stage 2 from iteration 2; in every iteration o_ref ends where the rule puts it, replayed by
     hand over the iteration's own transitions: toward the recorded o_R of the kept episodes by the
@@ -184,6 +187,7 @@ def test_curriculum_switches_and_stage_two_moves_o_ref(trainer, history):
     assert total > 0   # episodes ended in iterations 2-3: the replay above compared real EMA moves
 
 
+@pytest.mark.slow   # the module's trainer: one MJX training iteration compiled (~90 s on 2 cores)
 def test_resume_equals_uninterrupted(trainer, history, tmp_path):
     states, *_ = history
     ck = Checkpointer(tmp_path / "ck")
@@ -195,6 +199,7 @@ def test_resume_equals_uninterrupted(trainer, history, tmp_path):
     assert _leaves_equal(again, states[3])
 
 
+@pytest.mark.slow   # the module's trainer: one MJX training iteration compiled (~90 s on 2 cores)
 def test_o_ref_has_one_owner_that_the_env_reads(history):
     """The training state holds o_ref once, as the curriculum's; the env's TaskParams is that array;
     the worlds of each rollout read the o_ref of the iteration's start, which the curriculum has
@@ -221,6 +226,7 @@ def _old_layout(ts) -> dict:
     return old
 
 
+@pytest.mark.slow   # the module's trainer: one MJX training iteration compiled (~90 s on 2 cores)
 def test_old_layout_checkpoint_resumes_or_fails_by_name(trainer, history, tmp_path):
     states, *_ = history
     ck = Checkpointer(tmp_path / "ck")
@@ -242,6 +248,7 @@ def test_old_layout_checkpoint_resumes_or_fails_by_name(trainer, history, tmp_pa
         restore(Checkpointer(tmp_path / "ck"), states[0], step=2)
 
 
+@pytest.mark.slow   # the module's trainer: one MJX training iteration compiled (~90 s on 2 cores)
 def test_corrupt_checkpoint_is_a_clear_error(history, tmp_path):
     states, *_ = history
     ck = Checkpointer(tmp_path / "ck")
@@ -255,6 +262,7 @@ def test_corrupt_checkpoint_is_a_clear_error(history, tmp_path):
         Checkpointer(tmp_path / "empty").restore(states[0])
 
 
+@pytest.mark.slow   # the module's trainer: one MJX training iteration compiled (~90 s on 2 cores)
 def test_bundle_reproduces_the_brax_policy(trainer, history, tmp_path):
     states, *_ = history
     ts = states[-1]
