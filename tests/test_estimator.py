@@ -99,7 +99,8 @@ def test_spe_masking_padding_and_empty_map():
     p[0, 5:8, 6:9] = rng.uniform(0.3, 1.0, (3, 3))
     p[1, 20:22, 3:5] = rng.uniform(0.3, 1.0, (2, 2))
     # frame 2 stays empty
-    params = spe.init(jax.random.PRNGKey(0), jnp.asarray(p))
+    # init and apply jitted: eager flax dispatches the encoder op by op (5 s and 3 s against 1 s and 0.5 s)
+    params = jax.jit(spe.init)(jax.random.PRNGKey(0), jnp.asarray(p))
     apply = jax.jit(spe.apply)                                        # one compilation for the (3, rows, cols) maps
     out = apply(params, jnp.asarray(p))
     assert out.shape == (3, M.width) and bool(jnp.all(jnp.isfinite(out)))
@@ -108,7 +109,7 @@ def test_spe_masking_padding_and_empty_map():
     np.testing.assert_allclose(apply(params, jnp.asarray(noisy)), out, atol=1e-5)
     # a larger point budget only adds masked padding: same result with the same parameters
     spe_big = SparsePressureEncoder(dataclasses.replace(M, max_points=4 * M.max_points))
-    np.testing.assert_allclose(spe_big.apply(params, jnp.asarray(p)), out, atol=1e-5)
+    np.testing.assert_allclose(jax.jit(spe_big.apply)(params, jnp.asarray(p)), out, atol=1e-5)
     # empty maps take the learned empty token: identical for every empty frame, differs from a real map
     empty = np.broadcast_to(0.5 * M.pressure_threshold, p.shape).astype(np.float32)
     np.testing.assert_allclose(apply(params, jnp.asarray(empty)), np.broadcast_to(out[2], out.shape), atol=1e-6)
