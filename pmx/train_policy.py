@@ -29,7 +29,7 @@ from pmx.motion import MotionFileError, default_motion
 from pmx.motion.library import MotionLibrary, load_library
 from pmx.rl import curriculum as cur
 from pmx.rl.bundle import save_bundle
-from pmx.rl.logging import RunLogger, write_plots
+from pmx.rl.logging import PolicyLogger, write_plots
 from pmx.rl.ppo_config import PPOConfig
 from pmx.rl.train import (LIBRARY_FILE, Trainer, check_library, env_steps_per_iteration, restore,
                           save_library_record)
@@ -223,8 +223,8 @@ def main(argv=None) -> int:
         print(f"[pmx] resumed from iteration {start}", flush=True)
         for p in ckpt.remove_unfinished():
             print(f"[pmx] removed {p}: a checkpoint whose save was cut short", flush=True)
-    logger = RunLogger(run_dir, append=args.resume, resume_from=start if args.resume else None,
-                       clip_names=library.names)
+    logger = PolicyLogger(run_dir, append=args.resume, resume_from=start if args.resume else None,
+                          clip_names=library.names)
 
     per_iter = env_steps_per_iteration(ppo)
     it = start

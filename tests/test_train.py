@@ -79,6 +79,7 @@ def _leaves_equal(a, b):
     return all(np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True) for x, y in zip(la, lb))
 
 
+@pytest.mark.slow   # the module's trainer: one MJX training iteration compiled (~90 s on 2 cores)
 def test_iteration_changes_parameters_and_logs_finite_metrics(trainer, history):
     """The update learns: on the rollout it was computed from (a fixed batch, with the observation
     statistics the rollout acted with), the PPO loss of the new parameters is below that of the old
@@ -122,6 +123,7 @@ def test_episode_completion_by_hand():
     assert float(episode_completion(jnp.zeros(3, bool), length, done_frame, 10, 100)) == 0.0
 
 
+@pytest.mark.slow   # the module's trainer: one MJX training iteration compiled (~90 s on 2 cores)
 def test_iteration_compiles_once(trainer, history):
     """The state leaves the iteration with the abstract types it came in with (no weak types), so
     three iterations are one compilation (a mismatch cost a second 55-s compile on the GPU)."""
@@ -160,6 +162,7 @@ def _replay_curriculum(c, rollout, kappa: float, top_percentile: float):
     return o_ref, rec_sum, rec_cnt, updates
 
 
+@pytest.mark.slow   # the module's trainer: one MJX training iteration compiled (~90 s on 2 cores)
 def test_curriculum_switches_and_stage_two_moves_o_ref(trainer, history):
     """Stage 2 from iteration 2; in every iteration o_ref ends where the rule puts it, replayed by
     hand over the iteration's own transitions: toward the recorded o_R of the kept episodes by the
@@ -184,6 +187,7 @@ def test_curriculum_switches_and_stage_two_moves_o_ref(trainer, history):
     assert total > 0   # episodes ended in iterations 2-3: the replay above compared real EMA moves
 
 
+@pytest.mark.slow   # the module's trainer: one MJX training iteration compiled (~90 s on 2 cores)
 def test_resume_equals_uninterrupted(trainer, history, tmp_path):
     states, *_ = history
     ck = Checkpointer(tmp_path / "ck")
@@ -195,6 +199,7 @@ def test_resume_equals_uninterrupted(trainer, history, tmp_path):
     assert _leaves_equal(again, states[3])
 
 
+@pytest.mark.slow   # the module's trainer: one MJX training iteration compiled (~90 s on 2 cores)
 def test_o_ref_has_one_owner_that_the_env_reads(history):
     """The training state holds o_ref once, as the curriculum's; the env's TaskParams is that array;
     the worlds of each rollout read the o_ref of the iteration's start, which the curriculum has
@@ -222,6 +227,7 @@ def _old_layout(ts) -> dict:
     return old
 
 
+@pytest.mark.slow   # the module's trainer: one MJX training iteration compiled (~90 s on 2 cores)
 def test_old_layout_checkpoint_resumes_or_fails_by_name(trainer, history, tmp_path):
     states, *_ = history
     ck = Checkpointer(tmp_path / "ck")
@@ -258,6 +264,7 @@ MAIN_RECORD = {"jax": "0.9.2", "backend": "cpu",
                           "frame": "3c5bd7776fa040cd", "record_sum": "f73566088f0df238"}]}
 
 
+@pytest.mark.slow   # the module's trainer (see below)
 @pytest.mark.skipif(jax.__version__ != MAIN_RECORD["jax"] or jax.default_backend() != MAIN_RECORD["backend"],
                     reason="main's values were recorded with jax 0.9.2 on the CPU; XLA's float results differ elsewhere")
 def test_single_clip_library_reproduces_main_bit_for_bit(history):
@@ -292,6 +299,7 @@ def _pre_library_layout(ts) -> dict:
     return old
 
 
+@pytest.mark.slow   # the module's trainer
 def test_pre_library_checkpoint_migrates_to_a_one_clip_library(history, tmp_path):
     states, *_ = history
     old = _pre_library_layout(states[2])
@@ -339,6 +347,7 @@ def test_cli_resume_with_another_library_is_a_named_error(tmp_path):
     assert "clip 'default_motion' has 301 frames, the run's 12" in proc.stderr
 
 
+@pytest.mark.slow   # the module's trainer: one MJX training iteration compiled (~90 s on 2 cores)
 def test_corrupt_checkpoint_is_a_clear_error(history, tmp_path):
     states, *_ = history
     ck = Checkpointer(tmp_path / "ck")
@@ -352,6 +361,7 @@ def test_corrupt_checkpoint_is_a_clear_error(history, tmp_path):
         Checkpointer(tmp_path / "empty").restore(states[0])
 
 
+@pytest.mark.slow   # the module's trainer: one MJX training iteration compiled (~90 s on 2 cores)
 def test_bundle_reproduces_the_brax_policy(trainer, history, tmp_path):
     states, *_ = history
     ts = states[-1]
@@ -392,12 +402,12 @@ def test_cli_refuses_resume_without_a_run(tmp_path):
 
 def test_run_logger_says_why_tensorboard_is_off(tmp_path, monkeypatch, capsys):
     import tensorboardX
-    from pmx.rl.logging import RunLogger
+    from pmx.rl.logging import PolicyLogger
 
     def refuse(*a, **k):
         raise PermissionError("tb/ is read-only")
     monkeypatch.setattr(tensorboardX, "SummaryWriter", refuse)
-    logger = RunLogger(tmp_path, append=False)
+    logger = PolicyLogger(tmp_path, append=False)
     logger.log(1, 10, 10, {"episode/return": 1.5})
     logger.close()
     err = capsys.readouterr().err
@@ -439,38 +449,34 @@ plan = dict(x.split(":") for x in sys.argv[1].split(",") if x)
 signals_during_saves({{int(k): int(v) for k, v in plan.items() if k != "log"}})
 if "log" in plan:
     from pmx.rl import logging
-    log = logging.RunLogger.log
+    log = logging.PolicyLogger.log
     def log_and_signal(self, iteration, *a, **k):
         row = log(self, iteration, *a, **k)
         if iteration == int(plan["log"]):
             os.kill(os.getpid(), signal.SIGTERM)
         return row
-    logging.RunLogger.log = log_and_signal
+    logging.PolicyLogger.log = log_and_signal
 from pmx.train_policy import main
 sys.exit(main(sys.argv[2:]))
 """
 
 
 @pytest.mark.slow
-def test_sigterm_during_a_checkpoint_save_then_resume_equals_an_uninterrupted_run(tmp_path):
+def test_sigterm_during_a_checkpoint_save_then_resume_equals_an_uninterrupted_run(tmp_path, uninterrupted_training):
     """`kill` while a checkpoint is written (what a time-boxed GPU command did): the save finishes,
     the run stops after it (exit 130, no traceback) with the bundle of that iteration; a second
     SIGTERM during the final save leaves the previous checkpoint the final one; --resume then ends
-    where an uninterrupted run ends, bit for bit. One XLA compile, shared through a cache."""
-    import os
+    where an uninterrupted run (the session's ``uninterrupted_training``) ends, bit for bit. One XLA
+    compile, shared through the session's cache (tests/conftest.py)."""
     from pathlib import Path
-    env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=str(tmp_path / "xla"),
-               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0", JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
+
+    from conftest import TRAIN_CLI_ARGS, run_trainer_script
     hooked = _HOOKED_TRAINER.format(tests=str(Path(__file__).parent))
-    args = ["--num-envs", "8", "--num-minibatches", "2", "--unroll-length", "4", "--num-epochs", "1",
-            "--iterations", "4", "--checkpoint-every", "2"]
 
     def train(run, plan="", resume=False):
-        return subprocess.run([sys.executable, "-c", hooked, plan, "--out", str(run), *args] + ["--resume"] * resume,
-                              capture_output=True, text=True, timeout=900, env=env, cwd=Path(__file__).parents[1])
+        return run_trainer_script(hooked, plan, "--out", run, *TRAIN_CLI_ARGS, *["--resume"] * resume, devices=1)
 
-    ref = train(tmp_path / "ref")
-    assert ref.returncode == 0, ref.stderr[-3000:]
+    ref, _ = uninterrupted_training
     run = tmp_path / "run"
     ck = run / "checkpoints"
     # SIGTERM while checkpoint 2 is written: it is finished, then the run stops
@@ -497,8 +503,8 @@ def test_sigterm_during_a_checkpoint_save_then_resume_equals_an_uninterrupted_ru
         return [json.dumps({k: v for k, v in json.loads(line).items() if k not in ("wall_time", "env_steps_per_s")},
                            sort_keys=True) for line in (r / "metrics.jsonl").read_text().splitlines()]   # NaN as text
     assert [json.loads(r)["iteration"] for r in rows(run)] == [1, 2, 3, 4]
-    assert rows(run) == rows(tmp_path / "ref")
-    with np.load(run / "policy" / "policy.npz") as a, np.load(tmp_path / "ref" / "policy" / "policy.npz") as b:
+    assert rows(run) == rows(ref)
+    with np.load(run / "policy" / "policy.npz") as a, np.load(ref / "policy" / "policy.npz") as b:
         assert sorted(a.files) == sorted(b.files)
         for k in a.files:
             np.testing.assert_array_equal(a[k], b[k], err_msg=k)
@@ -527,10 +533,10 @@ def test_clips_jsonl_pools_each_window_and_names_the_worst_clips(tmp_path):
     """The per-clip (C,) metrics go to clips.jsonl, not the scalar row: every clip_every iterations
     the falls / episodes pooled over the window (NaN for a clip without episodes), the partial
     window at close; a resume drops the rows after its checkpoint; worst_clips ranks by fall rate."""
-    from pmx.rl.logging import RunLogger, read_clip_rows, worst_clips
+    from pmx.rl.logging import PolicyLogger, read_clip_rows, worst_clips
     falls = [np.array([1.0, 0, 2]), np.array([0.0, 0, 1]), np.array([1.0, 0, 0])]
     eps = [np.array([2.0, 0, 2]), np.array([2.0, 0, 2]), np.array([1.0, 0, 4])]
-    log = RunLogger(tmp_path, append=False, clip_names=("a", "b", "c"), clip_every=2)
+    log = PolicyLogger(tmp_path, append=False, clip_names=("a", "b", "c"), clip_every=2)
     for it in range(3):
         log.log(it + 1, 10 * (it + 1), 10, {"episode/return": 1.0, "clip/falls": falls[it], "clip/episodes": eps[it],
                                             "clip/failure_rate_ema": np.array([0.1, 0.2, 0.3]) * it})
@@ -542,5 +548,5 @@ def test_clips_jsonl_pools_each_window_and_names_the_worst_clips(tmp_path):
     assert rows[1]["fall_fraction"] == [1.0, rows[1]["fall_fraction"][1], 0.0] and rows[1]["failure_rate_ema"][2] == 0.6
     assert "clip/falls" not in json.loads((tmp_path / "metrics.jsonl").read_text().splitlines()[0])
     assert worst_clips(rows[:1], 3) == [2, 0, 1]
-    RunLogger(tmp_path, append=True, resume_from=2, clip_names=("a", "b", "c")).close()
+    PolicyLogger(tmp_path, append=True, resume_from=2, clip_names=("a", "b", "c")).close()
     assert [r["iteration"] for r in read_clip_rows(tmp_path)] == [2]

@@ -1,6 +1,6 @@
-"""The policy trainer's run logs: a progress line per iteration, ``metrics.jsonl`` (resumes drop
-rows with ``pmx.run.metrics_log``), TensorBoard events, and PNG plots (learning curves; o_ref human
-vs current over the motion) written into the run directory.
+"""The policy trainer's run logs: its row and progress line per iteration (written through
+``pmx.run.logger.RunLogger``: ``metrics.jsonl``, TensorBoard events) and PNG plots (learning curves;
+o_ref human vs current over the motion) written into the run directory.
 
 Motion libraries: the iteration's per-clip (C,) metrics (``clip/falls``, ``clip/episodes``,
 ``clip/failure_rate_ema``) go to ``clips.jsonl``, one row every ``clip_every`` iterations with the
@@ -10,47 +10,39 @@ iterations since the last row; NaN for a clip with none), ``episodes`` and the s
 
 from __future__ import annotations
 
-import json
-import math
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from pmx.run.logger import RunLogger
 from pmx.run.metrics_log import drop_rows_after
 
 
 CLIP_KEYS = ("clip/falls", "clip/episodes", "clip/failure_rate_ema")
 
 
-class RunLogger:
+class PolicyLogger(RunLogger):
+    """One ``metrics.jsonl`` row per iteration, keyed by ``iteration``; TensorBoard at ``env_steps``;
+    ``clips.jsonl`` for a motion library."""
+
     def __init__(self, run_dir: Path, append: bool, resume_from: int | None = None,
                  clip_names: tuple[str, ...] | None = None, clip_every: int = 10):
         """``append`` continues a run's metrics.jsonl (and clips.jsonl); with ``resume_from`` (the
         checkpoint's iteration) their rows after that iteration are removed first, with a note.
         ``clip_names``: the motion library's clips, for clips.jsonl (written every ``clip_every``
         iterations when there are several clips)."""
-        self.run_dir = Path(run_dir)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
+        super().__init__(run_dir, "iteration", append=append, resume_from=resume_from)
+        clips_path = self.run_dir / "clips.jsonl"
         if append and resume_from is not None:
-            for name in ("metrics.jsonl", "clips.jsonl"):
-                n = drop_rows_after(self.run_dir / name, "iteration", resume_from)
-                if n:
-                    print(f"[pmx] {self.run_dir / name}: removed {n} rows after iteration {resume_from} "
-                          f"(run after the last finished checkpoint; they are run again)", flush=True)
-        self.jsonl = open(self.run_dir / "metrics.jsonl", "a" if append else "w")
+            n = drop_rows_after(clips_path, "iteration", resume_from)
+            if n:
+                self.say(f"{clips_path}: removed {n} rows after iteration {resume_from} "
+                         f"(run after the last finished checkpoint; they are run again)")
         self.clip_names = tuple(clip_names) if clip_names is not None and len(clip_names) > 1 else None
         self.clip_every = max(int(clip_every), 1)
-        self.clips = open(self.run_dir / "clips.jsonl", "a" if append else "w") if self.clip_names else None
+        self.clips = open(clips_path, "a" if append else "w") if self.clip_names else None
         self._window = None   # falls and episodes per clip since the last clips.jsonl row
-        try:
-            from tensorboardX import SummaryWriter
-            self.tb = SummaryWriter(str(self.run_dir / "tb"))
-        except Exception as e:  # tensorboardX missing or tb/ unwritable: jsonl and plots still written
-            self.tb = None
-            print(f"[pmx] no TensorBoard events for this run ({type(e).__name__}: {e}); "
-                  f"{self.run_dir / 'metrics.jsonl'} and the plots are still written", file=sys.stderr, flush=True)
         self.t_last = time.perf_counter()
 
     def log(self, iteration: int, env_steps: int, steps_this_iter: int, metrics: dict, stage_msg: str = ""):
@@ -60,20 +52,16 @@ class RunLogger:
                "wall_time": time.time()}
         row.update({k: float(v) for k, v in metrics.items() if np.ndim(v) == 0})
         self._log_clips(iteration, env_steps, metrics)
-        self.jsonl.write(json.dumps(row) + "\n")
-        self.jsonl.flush()
-        if self.tb is not None:
-            for k, v in row.items():
-                if k not in ("iteration", "wall_time") and isinstance(v, float) and math.isfinite(v):
-                    self.tb.add_scalar(k, v, env_steps)
+        self.write(row, env_steps, {k: v for k, v in row.items() if k not in ("iteration", "wall_time")})
         terms = "  ".join(f"{k.split('/', 1)[1]}={row[k]:.4f}" for k in sorted(row)
                           if k.startswith("reward/") and k != "reward/step_mean")
-        print(f"[it {iteration:5d}] steps {env_steps:>11,}  {row['env_steps_per_s']:>9,.0f} st/s  "
-              f"ret {row.get('episode/return', float('nan')):7.3f}  len {row.get('episode/length', float('nan')):6.1f}  "
-              f"comp {row.get('episode/completion', float('nan')):.3f}  "
-              f"stage {int(row.get('curriculum/stage', 1))}  |o_R-o_ref| {row.get('pressure/abs_error', float('nan')):.3f}  "
-              f"kl {row.get('ppo/approx_kl', float('nan')):.4f} lr {row.get('ppo/learning_rate', float('nan')):.1e}"
-              f"{'  ' + stage_msg if stage_msg else ''}\n    {terms}", flush=True)
+        self.progress(
+            f"[it {iteration:5d}] steps {env_steps:>11,}  {row['env_steps_per_s']:>9,.0f} st/s  "
+            f"ret {row.get('episode/return', float('nan')):7.3f}  len {row.get('episode/length', float('nan')):6.1f}  "
+            f"comp {row.get('episode/completion', float('nan')):.3f}  "
+            f"stage {int(row.get('curriculum/stage', 1))}  |o_R-o_ref| {row.get('pressure/abs_error', float('nan')):.3f}  "
+            f"kl {row.get('ppo/approx_kl', float('nan')):.4f} lr {row.get('ppo/learning_rate', float('nan')):.1e}"
+            f"{'  ' + stage_msg if stage_msg else ''}\n    {terms}")
         return row
 
     def _log_clips(self, iteration: int, env_steps: int, metrics: dict):
@@ -100,13 +88,10 @@ class RunLogger:
         self.clips.flush()
 
     def close(self):   # idempotent: the trainer closes the log before its final save and on a stop
-        self.jsonl.close()
         if self.clips is not None and not self.clips.closed:
             self._write_clip_row()
             self.clips.close()
-        if self.tb is not None:
-            self.tb.close()
-            self.tb = None
+        super().close()
 
 
 def read_metrics(run_dir: Path) -> list[dict]:
