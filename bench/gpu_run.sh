@@ -62,6 +62,7 @@ case "${1:-}" in
     timeout -s TERM "$seconds" python3 -m pmx.train_policy --motion "$motion" "${input[@]}" --policy "$policy" \
       --num-envs 4096 --iterations 100000 --checkpoint-every 100 --out "$run" "${extra[@]}" "$@" > "$OUT/train_${name}.log" 2>&1
     cp "$run/metrics.jsonl" "$OUT/${name}_metrics.jsonl" 2>/dev/null
+    cp "$run/clips.jsonl" "$OUT/${name}_clips.jsonl" 2>/dev/null   # per-clip falls of a library run
     # checkpoints are synchronous (~0.8 s each on an H200); SIGTERM from the timeout writes one too.
     # The policy bundle (written at the end and when the timeout stops the run), config and plots;
     # no checkpoints or TensorBoard events (files coming back are limited to 16 MiB each)

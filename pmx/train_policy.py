@@ -25,19 +25,19 @@ import numpy as np
 
 from pmx.cli import add_dataclass_args, dataclass_from_args, option
 from pmx.control_rate import CONTROL_FPS
+from pmx.g1 import constants as g1
 from pmx.motion import MotionFileError, default_motion
 from pmx.motion.library import MotionLibrary, load_library
 from pmx.rl import curriculum as cur
 from pmx.rl.bundle import save_bundle
 from pmx.rl.logging import PolicyLogger, write_plots
+from pmx.rl.onnx_export import export_onnx
 from pmx.rl.ppo_config import PPOConfig
 from pmx.rl.train import (LIBRARY_FILE, Trainer, check_library, env_steps_per_iteration, restore,
-                          save_library_record)
+    save_library_record)
 from pmx.run.checkpoint import Checkpointer, CheckpointError
 from pmx.run.stop import StopRequest
-from pmx.sim import config as env_config
-from pmx.g1 import constants as g1
-from pmx.sim import observations
+from pmx.sim import config as env_config, observations
 from pmx.sim.commands import reference_bytes
 from pmx.sim.tracking_env import TrackingEnv
 
@@ -283,7 +283,6 @@ def export(run_dir: Path, ts, env, ppo, policy: str, motion_src, input_fps: floa
     save_bundle(run_dir / "policy", jax.device_get(ts.params.policy), jax.device_get(ts.normalizer),
                 meta, cur_state.o_human, cur_state.o_ref, reference=env.library.motions[0], reference_fps=env.fps)
     try:
-        from pmx.rl.onnx_export import export_onnx
         export_onnx(run_dir)
         export_onnx(run_dir, fmt="beyondmimic")   # policy_beyondmimic.onnx: motion_tracking_controller's layout
     except ImportError:

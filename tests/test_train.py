@@ -100,8 +100,8 @@ def test_iteration_changes_parameters_and_logs_finite_metrics(trainer, history):
     assert float(m_after["policy_loss"]) < -1e-2, float(m_after["policy_loss"])
     for m in metrics:
         for k, v in m.items():
-            if k != "curriculum/switch_metric":
-                assert np.isfinite(float(v)), k
+            if k != "curriculum/switch_metric":   # per-clip metrics (clip/...) are (C,) arrays
+                assert np.all(np.isfinite(np.asarray(v))), k
     assert int(states[-1].iteration) == 3
     assert float(metrics[0]["episode/count"]) >= 0
     assert "reward/foot_pressure_offset" in metrics[0]
@@ -134,10 +134,12 @@ def _replay_curriculum(c, rollout, kappa: float, top_percentile: float):
     """The curriculum rule written out in NumPy, step by step over an iteration's rollout: record
     each transition's o_R at its frame; where episodes end, keep the best ``top_percentile`` % by
     return (ties inclusive) and, in stage 2, move o_ref by EMA toward their per-frame mean o_R on
-    the frames they covered; clear the ended rows. Returns (o_ref, record_sum, record_count, EMA updates)."""
+    the frames they covered; clear the ended rows. One clip (the module's trainer tracks one motion:
+    o_ref (1, T)). Returns (o_ref (1, T), record_sum, record_count, EMA updates)."""
     data, o_robot = rollout
     ex = data.extras["state_extras"]
-    o_ref = np.asarray(c.o_ref, np.float64).copy()
+    assert np.asarray(c.o_ref).shape[0] == 1, "the replay is written for a one-clip library"
+    o_ref = np.asarray(c.o_ref, np.float64)[0].copy()
     rec_sum = np.asarray(c.record_sum, np.float64).copy()
     rec_cnt = np.asarray(c.record_count).copy()
     n, t_frames = rec_sum.shape
@@ -159,7 +161,7 @@ def _replay_curriculum(c, rollout, kappa: float, top_percentile: float):
                 o_ref[covered] = (1 - kappa) * o_ref[covered] + kappa * s[covered] / cnt[covered]
                 updates += 1
         rec_sum[done], rec_cnt[done] = 0.0, 0
-    return o_ref, rec_sum, rec_cnt, updates
+    return o_ref[None], rec_sum, rec_cnt, updates
 
 
 @pytest.mark.slow   # the module's trainer: one MJX training iteration compiled (~90 s on 2 cores)

@@ -24,6 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
+from pmx.data import mat as matmod, simple_motions
+from pmx.data.human import MAT_PRESETS, MatGeometry
+from pmx.data.load import load_human, save_human
+from pmx.data.motionpro import list_sequences, read_sequence
+from pmx.data.synth import SynthConfig, head, synthesize
+from pmx.progress import progress
+
 # The bundled dataset: every subject performs every simple motion, so the held-out subject's motions
 # all occur in training (by other bodies). Four subjects of different heights (m) x the nine motions
 # x 90 frames at 30 Hz; the last subject (sorted name) is the one held out by the estimator's split
@@ -46,7 +53,6 @@ def _res(text: str) -> tuple[int, int]:
 
 
 def _motion(args, name_or_path: str, height: float | None, seed: int):
-    from pmx.data import simple_motions
     if name_or_path in simple_motions.MOTIONS:
         return simple_motions.simple_motion(name_or_path, fps=args.fps, num_frames=args.frames,
                                             height=height or 1.70, seed=seed)
@@ -54,15 +60,12 @@ def _motion(args, name_or_path: str, height: float | None, seed: int):
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such file, and not one of the simple motions "
                                 f"({', '.join(simple_motions.MOTIONS)})")
-    from pmx.data.load import load_human
-    from pmx.data.synth import head
     m = load_human(path, fps=args.fps, height=height)
     return head(m, args.frames) if args.frames else m
 
 
 def _mat_arg(text: str):
     """``ROWSxCOLS`` or a preset name of ``pmx.data.human.MAT_PRESETS``."""
-    from pmx.data.human import MAT_PRESETS
     if text in MAT_PRESETS:
         return text
     try:
@@ -73,8 +76,6 @@ def _mat_arg(text: str):
 
 
 def _config(args, seed: int):
-    from pmx.data.human import MatGeometry
-    from pmx.data.synth import SynthConfig
     w, h = args.res
     if isinstance(args.mat, str):
         mat = MatGeometry.preset(args.mat)
@@ -89,7 +90,6 @@ def _config(args, seed: int):
 
 
 def cmd_synth(args) -> int:
-    from pmx.data.synth import synthesize
     os.environ.setdefault("MUJOCO_GL", "egl")
     t0 = time.perf_counter()
     if args.default:
@@ -122,8 +122,6 @@ def cmd_synth(args) -> int:
 
 def sequence_summary(folder) -> dict:
     """What a MotionPRO-style sequence folder holds (streams, shapes, contact and offset statistics)."""
-    from pmx.data import mat as matmod
-    from pmx.data.motionpro import read_sequence
     seq = read_sequence(folder)
     T = seq.num_frames
     s = {"folder": str(seq.folder), "frames": T, "fps": seq.fps, "duration_s": T / seq.fps,
@@ -151,7 +149,6 @@ def sequence_summary(folder) -> dict:
 
 
 def motion_summary(path) -> dict:
-    from pmx.data.load import load_human
     m = load_human(path)
     s = {"source": m.source, "frames": m.num_frames, "fps": m.fps, "duration_s": m.duration,
          "height_m": m.height, "contact_source": m.contact_source,
@@ -165,7 +162,6 @@ def motion_summary(path) -> dict:
 
 
 def cmd_info(args) -> int:
-    from pmx.data.motionpro import list_sequences
     path = Path(args.path)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such file or directory")
@@ -229,8 +225,6 @@ def conversion_jobs(inputs, out) -> list[tuple[Path, Path]]:
 
 
 def cmd_convert(args) -> int:
-    from pmx.data.load import load_human, save_human
-    from pmx.progress import progress
     jobs = conversion_jobs(args.inputs, args.out)
     t0 = time.perf_counter()
     failed, frames = [], 0

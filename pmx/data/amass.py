@@ -22,8 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
+from pmx.body.model import BodyModel
 from pmx.body.smpl_tree import NUM_BODY_JOINTS
 from pmx.data.human import HumanMotion
+from pmx.data.resample import resample_human
 
 
 class AmassError(ValueError):
@@ -67,8 +69,6 @@ def amass_pose(z: dict, where: str):
 
 def read_amass(path, body_model=None, fps: float | None = None) -> HumanMotion:
     """Read an AMASS ``.npz``; resample to ``fps`` when given (rotation-correct, ``resample_human``)."""
-    from pmx.body.model import BodyModel
-    from pmx.data.resample import resample_human
 
     path = Path(path)
     where = str(path)

@@ -53,7 +53,9 @@ from pathlib import Path
 import numpy as np
 
 from pmx import rotations as rot
+from pmx.data.bvh import BvhError, skeleton_motion_to_human
 from pmx.data.human import HumanMotion
+from pmx.data.textio import read_text
 
 DEFAULT_AMC_FPS = 120.0
 INCH_M = 0.0254
@@ -414,7 +416,6 @@ def parse_amc(text: str, skel: AsfSkeleton, source: str = "<amc>") -> AmcClip:
 
 
 def read_asf(path) -> AsfSkeleton:
-    from pmx.data.textio import read_text
 
     path = Path(path)
     if not path.is_file():
@@ -423,7 +424,6 @@ def read_asf(path) -> AsfSkeleton:
 
 
 def read_amc(path, skel: AsfSkeleton) -> AmcClip:
-    from pmx.data.textio import read_text
 
     path = Path(path)
     if not path.is_file():
@@ -525,7 +525,6 @@ def asf_amc_to_human(skel: AsfSkeleton, clip: AmcClip, fps: float = DEFAULT_AMC_
     takes the ASF's ``:units length`` (1 unit = 0.0254 / length m), else as ``bvh_to_human``.
     ``target_fps`` resamples; ``skeleton``, ``height`` and ``rest`` are ``bvh_to_human``'s.
     """
-    from pmx.data.bvh import BvhError, skeleton_motion_to_human
 
     where = clip.source or skel.source or "<amc>"
     if not (np.isfinite(fps) and fps > 0):

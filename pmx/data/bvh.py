@@ -30,11 +30,12 @@ from pathlib import Path
 import numpy as np
 
 from pmx import rotations as rot
-from pmx.body import feet, kinematics
-from pmx.body import skeleton as _skeleton
+from pmx.body import kinematics, skeleton as _skeleton
 from pmx.body.smpl_tree import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS, SMPL_TO_ZUP, children
 from pmx.data.contacts import ground_height
 from pmx.data.human import HumanMotion
+from pmx.data.resample import resample_human
+from pmx.data.textio import read_text
 
 CMU_UNIT_M = (1.0 / 0.45) * 2.54 / 100.0
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": CMU_UNIT_M}
@@ -148,7 +149,6 @@ def parse_bvh(text: str, source: str = "<bvh>") -> BvhClip:
 
 def read_bvh(path) -> BvhClip:
     """Read a ``.bvh`` file (or a gzip-compressed ``.bvh.gz``)."""
-    from pmx.data.textio import read_text
 
     path = Path(path)
     if not path.is_file():
@@ -336,7 +336,6 @@ def skeleton_motion_to_human(joint_names, rest_positions, pos, G, source_fps: fl
     or LAFAN1 names): ``rest_positions`` (J, 3) of the zero pose, ``pos`` (T, J, 3) global joint
     positions and ``G`` (T, J, 3, 3) global joint rotations, in the file's frame (y up) and units.
     The ASF/AMC reader (``pmx.data.asf_amc``) enters here; ``fmt`` is recorded as metadata["format"]."""
-    from pmx.data.resample import resample_human
 
     name = _detect(joint_names, where) if skeleton == "auto" else skeleton
     if name not in SKELETONS:

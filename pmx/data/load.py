@@ -29,8 +29,13 @@ from pathlib import Path
 
 import numpy as np
 
+from pmx import pressure as pressure_mod
+from pmx.body.model import BodyModel
+from pmx.data import amass, asf_amc, bvh, contacts, mat as matmod, motionpro
 from pmx.data.asf_amc import DEFAULT_AMC_FPS
 from pmx.data.human import HumanMotion, MatGeometry
+from pmx.data.resample import resample_human
+from pmx.data.textio import motion_suffix
 
 FORMAT_TAG = "pmx-human-1"
 FORMATS = ("auto", "smpl", "amass", "bvh", "amc", "motionpro", "estimate")
@@ -106,7 +111,6 @@ def detect_format(path) -> str:
                          "(use pmx.data.motionpro.list_sequences for a dataset root)")
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file or folder")
-    from pmx.data.textio import motion_suffix
 
     suffix = motion_suffix(path)
     if suffix == ".bvh":
@@ -130,7 +134,6 @@ def detect_format(path) -> str:
 
 def add_contacts(motion: HumanMotion) -> HumanMotion:
     """Fill missing ``contact`` / ``foot_load`` / ``pressure_offset`` (mat when present, else geometry)."""
-    from pmx.data import contacts, mat as matmod
 
     m = motion
     where = m.source
@@ -144,7 +147,6 @@ def add_contacts(motion: HumanMotion) -> HumanMotion:
         return m.replace(contact=contact, foot_load=loads, pressure_offset=offset, mat=mat, contact_source=src)
     if m.contact is not None and m.foot_load is not None and m.pressure_offset is not None:
         return m
-    from pmx import pressure as pressure_mod
 
     contact = m.contact
     md = dict(m.metadata)
@@ -173,9 +175,6 @@ def load_human(path, format: str = "auto", fps: float | None = None, height: flo
     ``SUBJECT.asf`` beside ``SUBJECT_TRIAL.amc``, see ``asf_amc.find_asf``); ``amc_fps``: its frame
     rate (AMC files store none; CMU's are 120 fps).
     """
-    from pmx.body.model import BodyModel
-    from pmx.data import amass, asf_amc, bvh, motionpro
-    from pmx.data.resample import resample_human
 
     if format not in FORMATS:
         raise ValueError(f"format {format!r} not in {FORMATS}")

@@ -33,7 +33,9 @@ from pathlib import Path
 import numpy as np
 
 from pmx.body import kinematics
+from pmx.body.model import BodyModel
 from pmx.body.smpl_tree import CONTACT_JOINTS, NUM_BODY_JOINTS, NUM_JOINTS, SMPL_TO_ZUP
+from pmx.data import contacts, mat as matmod
 from pmx.data.human import HumanMotion, MatGeometry
 
 DEFAULT_FPS = 30.0
@@ -299,8 +301,6 @@ def sequence_to_human(seq: MotionProSequence, body_model=None) -> HumanMotion:
     Contacts: ``contact.npy`` when present, else the paper's rule on the mat (``contacts.contact_labels``);
     foot loads and the pressure offset from the mat (``pmx.data.mat``); ``contact_source`` "mat".
     """
-    from pmx.body.model import BodyModel
-    from pmx.data import contacts, mat as matmod
 
     h = float(seq.metadata.get("subject_height_m", 1.70))
     if body_model is not None:

@@ -36,12 +36,12 @@ import numpy as np
 from pmx import finite_diff
 from pmx.body import feet
 from pmx.body.smpl_tree import NUM_BODY_JOINTS
-from pmx.data import image_features as imf
-from pmx.data import render
+from pmx.data import image_features as imf, render
 from pmx.data.contacts import contact_labels
 from pmx.data.human import HumanMotion, MatGeometry
 from pmx.data.motionpro import MotionProSequence, read_sequence, write_sequence
 from pmx.data.pressure_synth import PressureSynthConfig, synthesize_pressure
+from pmx.data.resample import resample_human
 from pmx.progress import progress
 
 
@@ -153,7 +153,6 @@ def _save_frames(frames, folder: Path, fmt: str, show: bool) -> list[Path]:
 
 def synthesize(motion: HumanMotion, cfg: SynthConfig = SynthConfig(), out_dir=".") -> MotionProSequence:
     """Write one synthetic MotionPRO sequence for ``motion`` into ``out_dir``; return it as read back."""
-    from pmx.data.resample import resample_human
 
     cfg.validate()
     t_start = time.perf_counter()

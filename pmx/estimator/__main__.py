@@ -17,6 +17,16 @@ import dataclasses
 import sys
 from pathlib import Path
 
+from pmx.body.model import BodyModel
+from pmx.cli import add_dataclass_args, dataclass_from_args
+from pmx.data.motionpro import list_sequences
+from pmx.estimator.config import ABLATIONS, DataConfig, ModelConfig, OptimConfig, get_config
+from pmx.estimator.data import DatasetError
+from pmx.estimator.infer import infer_sequence, load_predictor
+from pmx.estimator.train import summary_line, train_and_evaluate
+from pmx.run.checkpoint import CheckpointError
+from pmx.run.stop import TrainingStopped
+
 
 # the config fields that are `train` flags (pmx.cli; default: the preset's value)
 MODEL_FLAGS = ("image_input", "crop_size")
@@ -27,8 +37,6 @@ DATA_FLAGS = ("seed",)
 def train_config(args):
     """The estimator config of ``train``'s parsed ``args``: the preset ``--config`` with ``--ablation``,
     the given flags replacing its fields. ValueError for an unknown ablation."""
-    from pmx.cli import dataclass_from_args
-    from pmx.estimator.config import DataConfig, ModelConfig, OptimConfig, get_config
 
     cfg = get_config(args.config, args.ablation)
     return dataclasses.replace(
@@ -38,11 +46,6 @@ def train_config(args):
 
 
 def cmd_train(args) -> int:
-    from pmx.estimator.config import ABLATIONS
-    from pmx.estimator.data import DatasetError
-    from pmx.estimator.train import train_and_evaluate
-    from pmx.run.checkpoint import CheckpointError
-    from pmx.run.stop import TrainingStopped
 
     if args.ablation not in ABLATIONS:
         print(f"error: unknown ablation {args.ablation!r} ({', '.join(ABLATIONS)})", file=sys.stderr)
@@ -50,7 +53,6 @@ def cmd_train(args) -> int:
     cfg = train_config(args)
     body = None
     if args.smpl:
-        from pmx.body.model import BodyModel
         body = BodyModel.from_file(args.smpl)
     try:
         last = train_and_evaluate(cfg, args.data, args.out, epochs=args.epochs, resume=args.resume, body=body,
@@ -62,16 +64,12 @@ def cmd_train(args) -> int:
         print(f"\n[pmx.estimator] {e}", file=sys.stderr)
         return 130
     import json
-    from pmx.estimator.train import summary_line
     print("[pmx.estimator] " + summary_line(last, json.loads((Path(args.out) / "split.json").read_text()),
                                             schedule=cfg.optim.schedule))
     return 0
 
 
 def cmd_infer(args) -> int:
-    from pmx.estimator.data import DatasetError
-    from pmx.estimator.infer import infer_sequence, load_predictor
-    from pmx.run.checkpoint import CheckpointError
 
     try:
         pr = load_predictor(args.ckpt)
@@ -79,7 +77,6 @@ def cmd_infer(args) -> int:
         if (seq / "pressure.npz").is_file():
             jobs = [(seq, Path(args.out))]
         else:
-            from pmx.data.motionpro import list_sequences
             folders = list_sequences(seq)
             if not folders:
                 raise DatasetError(f"{seq}: neither a sequence folder (pressure.npz) nor a root of sequences")
@@ -94,8 +91,6 @@ def cmd_infer(args) -> int:
 
 
 def parser() -> argparse.ArgumentParser:
-    from pmx.cli import add_dataclass_args
-    from pmx.estimator.config import DataConfig, ModelConfig, OptimConfig
 
     p = argparse.ArgumentParser(prog="python -m pmx.estimator", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)

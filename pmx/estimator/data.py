@@ -47,7 +47,9 @@ import numpy as np
 
 from pmx.body.kinematics import pose_to_mats
 from pmx.body.smpl_tree import NUM_JOINTS
+from pmx.data.motionpro import list_sequences, read_sequence, sequence_to_human
 from pmx.estimator.config import Config, ModelConfig
+from pmx.estimator.spe import points_of_maps
 
 
 class DatasetError(ValueError):
@@ -101,7 +103,6 @@ class SequenceArrays:
 def sequence_points(seq: SequenceArrays, m: ModelConfig) -> dict:
     """SPE's point set of every frame of ``seq`` (``spe.points_of_maps``): ``{"points" (T, K, 3),
     "mask" (T, K)}``, computed once and cached on the sequence for ``m``'s selection settings."""
-    from pmx.estimator.spe import points_of_maps
 
     key = (m.max_points, m.pressure_threshold, m.hilbert_order, m.mat_rows, m.mat_cols)
     if seq._points is None or seq._points[0] != key:
@@ -252,7 +253,6 @@ def from_sequence(seq, human, name: str, m: ModelConfig | None = None, crop_scal
 
 def load_folder(folder, cfg: Config, body_model=None, with_targets: bool = True) -> SequenceArrays:
     """Read one MotionPRO-layout sequence folder (A's reader) into ``SequenceArrays``."""
-    from pmx.data.motionpro import read_sequence, sequence_to_human
 
     seq = read_sequence(folder, fps=cfg.data.fps, features_name=cfg.data.features_name)
     # without a model file, sequence_to_human builds the built-in skeleton at the subject's height
@@ -262,7 +262,6 @@ def load_folder(folder, cfg: Config, body_model=None, with_targets: bool = True)
 
 def load_dataset(root, cfg: Config, body_model=None, progress: bool = True) -> list[SequenceArrays]:
     """All sequences under ``root`` (``list_sequences``), with ground truth."""
-    from pmx.data.motionpro import list_sequences
 
     root = Path(root)
     if not root.exists():

@@ -23,11 +23,18 @@ import numpy as np
 
 from pmx import rotations as rot
 from pmx.body.kinematics import forward_kinematics_mats
+from pmx.body.model import BodyModel
+from pmx.data.contacts import contact_labels, geometric_contacts, geometric_foot_loads
+from pmx.data.human import HumanMotion
+from pmx.data.load import save_human
+from pmx.data.mat import foot_pressure_sums, human_pressure_offset
+from pmx.data.motionpro import read_sequence
 from pmx.estimator import data as D
 from pmx.estimator.config import Config
 from pmx.estimator.model import FrappePP
 from pmx.estimator.regressor import decode, rest_for
-from pmx.run.checkpoint import CheckpointError, Checkpointer
+from pmx.estimator.train import create_train_state
+from pmx.run.checkpoint import Checkpointer, CheckpointError
 
 
 @dataclass
@@ -93,7 +100,6 @@ class Predictor:
 
 def load_predictor(run_dir, step: int | None = None) -> Predictor:
     """A ``Predictor`` from a training run directory (config.json, stats.npz, checkpoints/)."""
-    from pmx.estimator.train import create_train_state
 
     run = Path(run_dir)
     cfg_path = run / "config.json"
@@ -116,10 +122,6 @@ def load_predictor(run_dir, step: int | None = None) -> Predictor:
 def to_human(pred: dict, seq, fps: float, source: str, metadata: dict):
     """``HumanMotion`` of a prediction with contacts, loads and pressure offset from the mat
     (``seq`` a ``MotionProSequence``; without pressure, from geometry)."""
-    from pmx.data.contacts import contact_labels, geometric_contacts, geometric_foot_loads
-    from pmx.data.human import HumanMotion
-    from pmx.data.mat import foot_pressure_sums, human_pressure_offset
-    from pmx.pressure import offset_from_contacts
 
     joints, jrot = pred["joints"].astype(np.float64), pred["joint_rot"].astype(np.float64)
     height = float(np.mean(pred["height"]))
@@ -145,13 +147,9 @@ def infer_sequence(run_dir, seq_dir, out_path, smpl_path=None, predictor: Predic
     Returns a summary dict (frames, seconds, fps)."""
     import time
 
-    from pmx.data.load import save_human
-    from pmx.data.motionpro import read_sequence
-
     pr = predictor or load_predictor(run_dir)
     body = None
     if smpl_path is not None:
-        from pmx.body.model import BodyModel
         body = BodyModel.from_file(smpl_path)
     seq = read_sequence(seq_dir, fps=pr.cfg.data.fps, features_name=pr.cfg.data.features_name)
     arrays = D.from_sequence(seq, None, name=str(seq_dir), m=pr.cfg.model, crop_scale=pr.cfg.data.crop_scale)

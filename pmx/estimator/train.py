@@ -43,7 +43,9 @@ from pmx.estimator import data as D
 from pmx.estimator.config import Config
 from pmx.estimator.losses import loss_terms, total_loss
 from pmx.estimator.model import FrappePP
-from pmx.run.checkpoint import CheckpointError, Checkpointer
+from pmx.eval import metrics as M
+from pmx.eval.mocap import ALL_METRICS, aggregate_rows, format_cell, sequence_metrics, to_paper
+from pmx.run.checkpoint import Checkpointer, CheckpointError
 from pmx.run.logger import RunLogger
 from pmx.run.stop import StopRequest, TrainingStopped
 
@@ -174,7 +176,6 @@ def schedule_update(state: TrainState, epochs_done: int, signal: float, cfg: Con
 def validate(eval_step, params, seqs, stats, cfg: Config, prefix: str = "val") -> dict:
     """Loss over non-overlapping windows and the mocap metrics per sequence (frame-weighted, SI units),
     as ``{prefix}/<name>``."""
-    from pmx.eval.mocap import aggregate_rows, sequence_metrics
 
     m = cfg.model
     win = D.make_windows([s.num_frames for s in seqs], m.window, m.window)
@@ -238,8 +239,6 @@ def summary_line(last: dict, split: dict, convention: str | None = None, schedul
     """The final line of a run: the held-out subject's mocap metrics in the tables' units
     (``pmx.eval.mocap.to_paper``, default the peers' convention) and the split they come from, then
     the schedule's validation loss and learning-rate scale."""
-    from pmx.eval import metrics as M
-    from pmx.eval.mocap import ALL_METRICS, format_cell, to_paper
 
     convention = convention or M.DEFAULT_UNIT_CONVENTION
     parts = []

@@ -36,6 +36,15 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")   # evaluation runs on the CPU
 
 from pmx.control_rate import CONTROL_FPS, CTRL_DT  # noqa: E402
 from pmx.motion import MotionFileError, load_motion  # noqa: E402
+from pmx.eval import table  # noqa: E402
+from pmx.eval.library_eval import AGGREGATE_LABEL, evaluate_library  # noqa: E402
+from pmx.eval.onnx_rollout import OnnxEvaluator  # noqa: E402
+from pmx.eval.rollout import EvalSettings, contact_label_source  # noqa: E402
+from pmx.eval.table import load_result  # noqa: E402
+from pmx.eval.video import check_video_path, render_frames, write_video  # noqa: E402
+from pmx.eval.worst import plot_worst, worst_clips  # noqa: E402
+from pmx.motion.kinematics import make_qpos  # noqa: E402
+from pmx.motion.library import load_library  # noqa: E402
 from pmx.rl.bundle import load_bundle  # noqa: E402
 
 COLUMNS = ("SR", "MC", "FCA", "RPE", "RVE", "WMPJPE", "MJAE", "PMPJPE")
@@ -54,10 +63,7 @@ def _default_json(run: str, label: str) -> Path | None:
 
 
 def cmd_policy(args) -> int:
-    from pmx.eval.library_eval import AGGREGATE_LABEL, evaluate_library
-    from pmx.eval.rollout import EvalSettings, contact_label_source
     if args.video:
-        from pmx.eval.video import check_video_path
         try:
             check_video_path(args.video)
         except ValueError as e:
@@ -73,7 +79,6 @@ def cmd_policy(args) -> int:
         return 2
     settings = EvalSettings(trials=args.trials, seed=args.seed, init_noise=not args.no_init_noise,
                             obs_noise=not args.no_obs_noise, pushes=args.pushes, fca_labels=args.fca_labels)
-    from pmx.motion.library import load_library
     try:
         library = load_library(args.motion, input_fps=args.input_fps, progress=not args.quiet)
     except (MotionFileError, ValueError, FileNotFoundError) as e:
@@ -99,8 +104,6 @@ def cmd_policy(args) -> int:
                "library": library.record()}
     first = next(iter(results["motions"].values()))
     if "rollout" in first:
-        from pmx.eval.video import render_frames, write_video
-        from pmx.motion.kinematics import make_qpos
         roll = first.pop("rollout")
         m0 = library.motions[0]
         ref_qpos = make_qpos(m0.body_pos_w[:, 0], m0.body_quat_w[:, 0], m0.joint_pos)
@@ -130,7 +133,6 @@ def cmd_policy(args) -> int:
 
 
 def cmd_table(args) -> int:
-    from pmx.eval import table
     try:
         mode = "aggregate" if args.aggregate else "clips" if args.per_clip else "mean"
         rows = table.build_rows(args.runs, args.motions, args.labels, mode=mode)
@@ -142,8 +144,6 @@ def cmd_table(args) -> int:
 
 
 def cmd_worst(args) -> int:
-    from pmx.eval.worst import plot_worst, worst_clips
-    from pmx.eval.table import load_result
     try:
         clips = worst_clips(load_result(args.result), args.n, args.by)
         out = plot_worst(args.result, args.out, args.n, args.by)
@@ -157,8 +157,6 @@ def cmd_worst(args) -> int:
 
 
 def cmd_onnx(args) -> int:
-    from pmx.eval.onnx_rollout import OnnxEvaluator
-    from pmx.eval.rollout import EvalSettings
     settings = EvalSettings(trials=args.trials, seed=args.seed, init_noise=not args.no_init_noise,
                             obs_noise=not args.no_obs_noise, pushes=args.pushes, fca_labels=args.fca_labels)
     try:

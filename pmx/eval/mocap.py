@@ -33,7 +33,9 @@ from pathlib import Path
 
 import numpy as np
 
+from pmx.body.model import BodyModel
 from pmx.body.smpl_tree import LEFT_FOOT_JOINTS, LOWER_BODY_JOINTS, RIGHT_FOOT_JOINTS
+from pmx.data.load import load_human
 from pmx.eval import metrics as M
 
 FOOT_JOINTS = tuple(LEFT_FOOT_JOINTS) + tuple(RIGHT_FOOT_JOINTS)
@@ -141,7 +143,6 @@ def format_table(rows: dict[str, dict], table: str, convention: str = M.DEFAULT_
 
 
 def _load(path, fps=None):
-    from pmx.data.load import load_human
     try:
         return load_human(path, fps=fps)
     except (FileNotFoundError, KeyError, ValueError) as e:
@@ -247,7 +248,6 @@ def run(args) -> int:
     labels = labels or [Path(p).stem for p in args.pred]
     body = None
     if getattr(args, "body_model", None):
-        from pmx.body.model import BodyModel
         try:
             body = BodyModel.from_file(args.body_model)
         except (FileNotFoundError, ValueError) as e:

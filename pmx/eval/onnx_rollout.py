@@ -36,11 +36,11 @@ from flax import struct
 from pmx import rotations as R
 from pmx.control_rate import CONTROL_FPS
 from pmx.eval.rollout import CpuEvaluator, EvalSettings
-from pmx.rl.onnx_export import (BEYONDMIMIC_INPUTS, BEYONDMIMIC_OUTPUTS, PMX_TERM_NAMES,
-                                beyondmimic_to_pmx_index, sixd_permutation)
-from pmx.sim import config as env_config
 from pmx.g1 import constants as g1
-from pmx.sim import observations
+from pmx.motion.build import motion_from_trajectory
+from pmx.rl.onnx_export import (BEYONDMIMIC_INPUTS, BEYONDMIMIC_OUTPUTS, PMX_TERM_NAMES,
+    beyondmimic_to_pmx_index, sixd_permutation)
+from pmx.sim import config as env_config, observations
 from pmx.sim.quantities import RobotView
 
 LIST_KEYS = ("joint_names", "joint_stiffness", "joint_damping", "default_joint_pos", "command_names",
@@ -137,7 +137,6 @@ class OnnxMotionPolicy:
         """The clip as a ``pmx.motion.Motion``: the pelvis pose and joint angles of every step
         through the model's forward kinematics (velocities and foot contacts derived as for a
         Unitree CSV)."""
-        from pmx.motion.build import motion_from_trajectory
         if g1.ROOT_BODY not in self.body_names:
             raise ValueError(f"{self.path}: body_names lack {g1.ROOT_BODY!r}: pass the motion file to compare with")
         table = self.reference_table()

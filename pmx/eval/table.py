@@ -18,6 +18,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from pmx.eval.metrics import duration_weighted
+
 COLUMNS = ("SR", "MC", "FCA", "RPE", "RVE", "WMPJPE", "MJAE", "PMPJPE")
 HIGHER_IS_BETTER = {"SR": True, "MC": True, "FCA": True}
 POLICY_NAMES = {"pbhc": "PBHC", "psp": "PSP", "beyondmimic": "BeyondMimic", "reference-following": "Open-loop PD"}
@@ -90,7 +92,6 @@ def aggregate_values(data: dict, path, motions=None) -> dict:
     """The duration-weighted aggregate row of a library result: the stored ``aggregate`` or, for
     selected ``motions``, ``metrics.duration_weighted`` of their summaries and recorded durations.
     A result of one motion (e.g. written before library evaluation) is its own aggregate."""
-    from pmx.eval.metrics import duration_weighted
     keys = _select(data, path, motions)
     stored = data.get("aggregate")
     if not motions and isinstance(stored, dict) and isinstance(stored.get("summary"), dict):

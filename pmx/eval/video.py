@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pmx.g1 import scene as g1_scene
+
 VIDEO_SUFFIXES = (".mp4", ".gif")
 
 
@@ -89,7 +91,6 @@ def render_frames(qpos: np.ndarray, ref_qpos: np.ndarray | None = None, width: i
         raise ValueError(f"quality must be 'fast' or 'high', got {quality!r}")
     import mujoco
 
-    from pmx.g1 import scene as g1_scene
     if os.environ.get("MUJOCO_GL", "glfw").lower() in ("glfw", "") and not os.environ.get("DISPLAY"):
         raise RuntimeError("offscreen rendering needs MUJOCO_GL=egl (or osmesa) on a machine without a "
                            "display, set before mujoco is first imported (importing pmx first does it)")

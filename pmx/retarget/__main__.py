@@ -20,10 +20,14 @@ from pathlib import Path
 
 import numpy as np
 
+from pmx.data.load import load_human
 from pmx.data.textio import motion_suffix
+from pmx.eval.video import check_video_path
 from pmx.retarget import quality
 from pmx.retarget.config import RetargetConfig
 from pmx.retarget.pipeline import retarget
+from pmx.retarget.plot import plot_retarget
+from pmx.retarget.video import write_retarget_video
 
 FORMATS = ("auto", "smpl", "amass", "bvh", "amc", "motionpro", "estimate")
 
@@ -80,11 +84,6 @@ def slice_human(human, start_s: float, duration_s: float | None):
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
-    try:
-        from pmx.data.load import load_human
-    except ImportError as exc:  # pragma: no cover - the readers are part of pmx
-        print(f"error: the human-motion readers (pmx.data.load) are unavailable: {exc}", file=sys.stderr)
-        return 2
     src, asf = Path(args.src), args.asf
     if motion_suffix(src) == ".asf":
         if args.amc is None:
@@ -105,8 +104,6 @@ def main(argv=None) -> int:
     try:
         video_size = _size(args.video_size)
         if args.video:
-            from pmx.eval.video import check_video_path
-
             check_video_path(args.video)
             if args.video_stride < 1:
                 raise ValueError(f"--video-stride must be >= 1, got {args.video_stride}")
@@ -144,12 +141,8 @@ def main(argv=None) -> int:
     if args.report_json:
         Path(args.report_json).write_text(json.dumps(rep, indent=2, sort_keys=True))
     if args.plot:
-        from pmx.retarget.plot import plot_retarget
-
         print(f"wrote {plot_retarget(human, motion, args.plot)}")
     if args.video:
-        from pmx.retarget.video import write_retarget_video
-
         t1 = time.perf_counter()
         n = -(-motion.num_frames // args.video_stride)
 

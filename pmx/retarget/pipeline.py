@@ -25,12 +25,13 @@ import numpy as np
 
 from pmx.data.contacts import foot_contact_from_joints
 from pmx.data.human import HumanMotion
+from pmx.data.resample import resample_human
+from pmx.g1 import constants as g1
 from pmx.motion import build, kinematics
 from pmx.motion.format import Motion
 from pmx.retarget import ground, ik, quality, smooth, targets
 from pmx.retarget.config import RetargetConfig
 from pmx.retarget.robot import G1Robot
-from pmx.g1 import constants as g1
 
 BLEND_S = 0.1  # s over which a swing foot's target blends into / out of its planted pose
 
@@ -59,7 +60,6 @@ def retarget(human: HumanMotion, cfg: RetargetConfig = RetargetConfig(), robot: 
     fps = float(cfg.fps)
     src_fps = float(human.fps)
     if abs(src_fps - fps) > 1e-9:
-        from pmx.data.resample import resample_human
 
         human = resample_human(human, fps)
     robot = robot or G1Robot()

@@ -17,6 +17,7 @@ import numpy as np
 
 from pmx.motion import build, kinematics
 from pmx.retarget import ground, quality
+from pmx.retarget.video import _aligned_human, human_modes
 
 MODE_COLOURS = {ground.FLAT: "#9ecae1", ground.TOE: "#fdae6b", ground.HEEL: "#a1d99b"}
 
@@ -27,8 +28,6 @@ def plot_retarget(human, motion, path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from pmx.retarget.video import _aligned_human, human_modes
 
     path = Path(path)
     if path.suffix.lower() != ".png":

@@ -25,8 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from pmx import rotations
-from pmx.g1 import description as g1_assets
-from pmx.g1 import constants as g1
+from pmx.g1 import constants as g1, description as g1_assets, scene as g1_scene
 
 RENAMED_SITES = {"pelvis": "pelvis_site"}
 FORMAT_VERSION = "1"  # bump when _strip changes (part of the cache key)
@@ -58,7 +57,6 @@ def placo_mjcf(source: Path | None = None) -> Path:
     """Path of the kinematics-only G1 MJCF for placo (derived from ``source``, default the pmx
     ``train`` scene), written on first use into ``<pmx cache>/retarget/``."""
     if source is None:
-        from pmx.g1 import scene as g1_scene  # builds the scene from the cached upstream G1 when missing
         source = g1_scene.scene_path("train")
     source = Path(source)
     if not source.is_file():

@@ -21,6 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from pmx.data.contacts import foot_contact_from_joints
+from pmx.data.render import BodyRenderer, CameraTrack
+from pmx.data.resample import resample_human
 from pmx.eval.video import FreeCamera, check_video_path, render_frames, write_video
 from pmx.motion import build, kinematics
 from pmx.retarget import ground
@@ -49,7 +51,6 @@ def follow_camera(pelvis, heading_yaw: float, fps: float, distance=3.0, elevatio
 
 def camera_track(cam: FreeCamera, num_frames: int, width: int, height: int):
     """``pmx.data.render.CameraTrack`` of ``cam`` (pinhole, square pixels, centred principal point)."""
-    from pmx.data.render import CameraTrack
 
     f = 0.5 * height / np.tan(0.5 * np.deg2rad(cam.fovy_deg))
     K = np.array([[f, 0.0, 0.5 * width], [0.0, f, 0.5 * height], [0.0, 0.0, 1.0]])
@@ -69,7 +70,6 @@ def _caption(img: np.ndarray, text: str) -> np.ndarray:
 
 def _aligned_human(human, motion):
     if abs(float(human.fps) - float(motion.fps)) > 1e-9:
-        from pmx.data.resample import resample_human
 
         human = resample_human(human, motion.fps)
     if human.num_frames != motion.num_frames:
@@ -90,7 +90,6 @@ def render_retarget(human, motion, width: int = 320, height: int = 240, stride: 
     """Frames (N, height, 2 * width, 3) uint8: human (left) beside the G1 ``motion`` (right).
 
     ``human`` is the ``HumanMotion`` that was retargeted (resampled to the motion's rate here)."""
-    from pmx.data.render import BodyRenderer
 
     if stride < 1:
         raise ValueError(f"stride must be >= 1, got {stride}")

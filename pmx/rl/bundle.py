@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from pmx.g1 import constants as g1
+from pmx.motion.library import clip_sha256
 
 BUNDLE_VERSION = 1
 REFERENCE_FIELDS = ("joint_pos", "joint_vel", "body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w")
@@ -246,7 +247,6 @@ def clip_o_ref(bundle: PolicyBundle, motion, name: str | None = None, source=Non
                          f"(library.clips)")
     if len(clips) != o_ref.shape[0]:
         raise ValueError(f"{where}: o_ref has {o_ref.shape[0]} rows, the library record {len(clips)} clips")
-    from pmx.motion.library import clip_sha256
     sha = clip_sha256(motion)
     how, hit = "hash", [i for i, c in enumerate(clips) if c.get("sha256") == sha]
     if not hit and name is not None:

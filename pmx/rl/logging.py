@@ -10,11 +10,14 @@ iterations since the last row; NaN for a clip with none), ``episodes`` and the s
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
 import numpy as np
 
+from pmx.rl import compare
+from pmx.rl.compare import load_rows
 from pmx.run.logger import RunLogger
 from pmx.run.metrics_log import drop_rows_after
 
@@ -96,7 +99,6 @@ class PolicyLogger(RunLogger):
 
 def read_metrics(run_dir: Path) -> list[dict]:
     """The run's metric rows ([] before the first iteration); see ``pmx.rl.compare.load_rows``."""
-    from pmx.rl.compare import load_rows
     if not (Path(run_dir) / "metrics.jsonl").is_file() or not (Path(run_dir) / "metrics.jsonl").stat().st_size:
         return []
     return load_rows(run_dir)
@@ -113,8 +115,6 @@ def write_plots(run_dir: Path, o_human: np.ndarray, o_ref: np.ndarray, fps: floa
         return []
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from pmx.rl import compare
 
     run_dir = Path(run_dir)
     rows = read_metrics(run_dir)

@@ -44,8 +44,10 @@ import numpy as np
 
 from pmx import rotations as R
 from pmx.control_rate import CONTROL_FPS
-from pmx.rl.bundle import PolicyBundle, file_sha256, load_bundle, tracked_reference
 from pmx.g1 import constants as g1
+from pmx.motion import MotionFileError, load_motion
+from pmx.motion.library import clip_sha256
+from pmx.rl.bundle import PolicyBundle, file_sha256, load_bundle, tracked_reference
 from pmx.sim import observations
 
 OPSET = 17
@@ -251,7 +253,6 @@ def run_reference(bundle: PolicyBundle, source: str, motion_file=None, input_fps
     From the bundle's record when it has one (a given ``motion_file`` must then be the recorded
     file); else from ``motion_file``, loaded as training loads it (resampled to the control rate),
     checked against the bundle's ``motion_sha256`` when recorded and its frame count."""
-    from pmx.motion import load_motion
 
     m = bundle.meta
     if m.get("library") is not None:
@@ -290,8 +291,6 @@ def library_clip_reference(bundle: PolicyBundle, source: str, motion_file=None, 
     (``policy.json["library"]``): from the bundle's ``reference/*`` when that is the clip, else
     loaded from ``motion_file`` or the clip's recorded source and checked against the clip's content
     hash (``pmx.motion.library.clip_sha256``)."""
-    from pmx.motion import load_motion
-    from pmx.motion.library import clip_sha256
 
     m = bundle.meta
     clips = m["library"]["clips"]
@@ -370,7 +369,6 @@ def main(argv=None) -> int:
     if args.format == "pmx" and (args.motion or args.clip):
         print("error: --motion and --clip belong to --format beyondmimic", file=sys.stderr)
         return 2
-    from pmx.motion import MotionFileError
     try:
         path = export_onnx(args.run, args.out, args.format, args.motion, args.input_fps, args.clip)
     except (FileNotFoundError, ValueError, MotionFileError) as e:
