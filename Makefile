@@ -19,11 +19,14 @@ setup: $(STAMP)
 assets: $(STAMP)
 	$(PYTHON) -m pmx.g1 build
 
+# Two worker processes (pytest-xdist), one per core of the 2-core box; a test file stays on one worker,
+# so its module-scoped compiled envs and trainers are still built once (docs/testing.md).
+TEST_JOBS ?= 2
 test: $(STAMP)
-	$(PYTHON) -m pytest -q tests
+	$(PYTHON) -m pytest -q -n $(TEST_JOBS) --dist loadfile tests
 
 test-fast: $(STAMP)
-	$(PYTHON) -m pytest -q -m "not slow" tests
+	$(PYTHON) -m pytest -q -n $(TEST_JOBS) --dist loadfile -m "not slow" tests
 
 bench: $(STAMP)
 	$(PYTHON) -m bench.env_throughput --envs 16 64 --steps 20
