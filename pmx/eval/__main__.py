@@ -2,7 +2,8 @@
 
     python -m pmx.eval policy --run runs/clip_psp --motion clip.npz [other.npz DIR 'glob*.csv' ...] \\
         [--input-fps 60] --trials 20 [--seed 0] [--jobs N] [--pushes] [--no-obs-noise] [--no-init-noise] \\
-        [--reference-label "Optical MoCap"] [--fca-labels human|any] [--json out.json] [--video trial0.mp4|.gif]
+        [--reference-label "Optical MoCap"] [--fca-labels human|any] [--ground-truth GT_DIR] [--json out.json] \\
+        [--video trial0.mp4|.gif]
     python -m pmx.eval table --runs runs/a runs/b (or result JSON files) [--motions clip ...] \\
         [--aggregate | --per-clip] [--format text|markdown|latex] [--group reference|policy|none]
     python -m pmx.eval worst RESULT.json [--out worst.png] [--n 10] [--by SR|MC]
@@ -48,6 +49,7 @@ from pmx.motion.library import load_library  # noqa: E402
 from pmx.rl.bundle import load_bundle  # noqa: E402
 
 COLUMNS = ("SR", "MC", "FCA", "RPE", "RVE", "WMPJPE", "MJAE", "PMPJPE")
+GT_COLUMNS = ("WMPJPE_gt", "FCA_gt")
 
 
 def _fmt(v):
@@ -84,6 +86,13 @@ def cmd_policy(args) -> int:
     except (MotionFileError, ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    ground_truth = None
+    if args.ground_truth:
+        try:
+            ground_truth = load_library(args.ground_truth, input_fps=args.input_fps, progress=False)
+        except (MotionFileError, ValueError, FileNotFoundError) as e:
+            print(f"error: --ground-truth: {e}", file=sys.stderr)
+            return 2
     print(f"[pmx.eval] {args.run}: policy {bundle.meta.get('policy')}, {library.num_clips} clip(s), "
           f"{settings.trials} trials per clip, seed {settings.seed}, init noise {settings.init_noise}, obs noise "
           f"{settings.obs_noise}, pushes {settings.pushes}, FCA labels {settings.fca_labels}, {args.jobs} job(s)",
@@ -95,7 +104,7 @@ def cmd_policy(args) -> int:
     try:
         out = evaluate_library(bundle, library, settings, jobs=args.jobs,
                                trial_progress=not args.quiet and args.jobs == 1, keep_first_trial=bool(args.video),
-                               report=lambda line: print(line, flush=True))
+                               report=lambda line: print(line, flush=True), ground_truth=ground_truth)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -115,12 +124,16 @@ def cmd_policy(args) -> int:
         write_video(frames, args.video, fps=CONTROL_FPS / args.video_stride)
         print(f"[pmx.eval] video of trial 0 of {first['name']} ({'fell' if roll['fell'] else 'completed'}, "
               f"{frames.shape[0]} frames) -> {args.video}", flush=True)
-    print("\n" + f"{'clip':40s} " + " ".join(f"{c:>7s}" for c in COLUMNS))
+    cols = COLUMNS + (GT_COLUMNS if ground_truth is not None else ())
+    print("\n" + f"{'clip':40s} " + " ".join(f"{c:>9s}" for c in cols))
     for r in results["motions"].values():
-        print(f"{r['name'][-40:]:40s} " + " ".join(f"{_fmt(r['summary'].get(c)):>7s}" for c in COLUMNS))
+        print(f"{r['name'][-40:]:40s} " + " ".join(f"{_fmt(r['summary'].get(c)):>9s}" for c in cols))
     if library.num_clips > 1:
         s = results["aggregate"]["summary"]
-        print(f"{AGGREGATE_LABEL:40s} " + " ".join(f"{_fmt(s.get(c)):>7s}" for c in COLUMNS))
+        print(f"{AGGREGATE_LABEL:40s} " + " ".join(f"{_fmt(s.get(c)):>9s}" for c in cols))
+    if ground_truth is not None:
+        print("(*_gt: the same trials judged against the --ground-truth clip of the same name: WMPJPE to its "
+              "robot motion, FCA against its contact labels)")
     print("(errors divided by MC as in the paper; raw values in the JSON as <name>_raw; the aggregate weights "
           "each clip's value by its duration)")
     dest = Path(args.json) if args.json else _default_json(args.run, args.reference_label)
@@ -203,6 +216,11 @@ def make_parser() -> argparse.ArgumentParser:
                     help="worker processes over the clips (results identical to --jobs 1)")
     pp.add_argument("--input-fps", type=float, help="frame rate of .csv motions")
     _add_trial_args(pp)
+    pp.add_argument("--ground-truth", action="extend", nargs="+", metavar="MOTION",
+                    help="also judge every trial against these motions (files, folders, globs; matched to "
+                         "the --motion clips by clip name, same frame count): WMPJPE_gt to their robot "
+                         "motion and FCA_gt against their contact labels, e.g. the ground-truth retarget "
+                         "of a policy trained on an estimate")
     pp.add_argument("--reference-label", default="reference",
                     help="name of the reference source in tables (e.g. 'Optical MoCap', 'FRAPPE++')")
     pp.add_argument("--json", help="result file (default RUN/eval/<reference-label>.json for a run folder)")

@@ -41,16 +41,30 @@ class ClipTask:
     o_ref: np.ndarray              # (T,) float32
     o_ref_match: str               # how clip_o_ref found it
     keep_trial: int | None = None  # also return this trial's rollout (videos)
+    ground_truth: object = None    # a second motion of the clip to judge against (WMPJPE_gt, FCA_gt)
 
 
-def clip_tasks(bundle: PolicyBundle, library, keep_first_trial: bool = False) -> list[ClipTask]:
-    """The library's clips in library order, each with its bundle o_ref (``clip_o_ref``)."""
+def ground_truth_motions(library, ground_truth) -> list:
+    """For each clip of ``library``, the clip of the same name in the ``ground_truth`` library (e.g.
+    ``motions/gt/step.npz`` for ``motions/frappe/step.npz``); a clip without one is an error."""
+    by_name = dict(zip(map(str, ground_truth.names), ground_truth.motions))
+    missing = [str(n) for n in library.names if str(n) not in by_name]
+    if missing:
+        raise ValueError(f"no ground-truth clip named {missing} (the ground-truth library has "
+                         f"{sorted(by_name)}): clips are matched by name")
+    return [by_name[str(n)] for n in library.names]
+
+
+def clip_tasks(bundle: PolicyBundle, library, keep_first_trial: bool = False, ground_truth=None) -> list[ClipTask]:
+    """The library's clips in library order, each with its bundle o_ref (``clip_o_ref``) and, with a
+    ``ground_truth`` library, its ground-truth clip (``ground_truth_motions``)."""
+    gts = ground_truth_motions(library, ground_truth) if ground_truth is not None else [None] * library.num_clips
     tasks = []
     for i, (name, motion, source, sha, dur) in enumerate(zip(library.names, library.motions, library.sources,
                                                              library.hashes, np.asarray(library.durations))):
         o_ref, how = clip_o_ref(bundle, motion, name=name, source=source)
         tasks.append(ClipTask(i, str(name), str(source), str(sha), float(dur), motion, o_ref, how,
-                              0 if (keep_first_trial and i == 0) else None))
+                              0 if (keep_first_trial and i == 0) else None, gts[i]))
     return tasks
 
 
@@ -58,7 +72,10 @@ def evaluate_clip(bundle: PolicyBundle, task: ClipTask, settings: EvalSettings, 
     """``CpuEvaluator.evaluate`` of one clip plus what identifies it (name, source, frames, fps,
     duration, content hash, how its o_ref was found)."""
     ev = CpuEvaluator(bundle, task.motion, settings, o_ref=task.o_ref)
-    out = ev.evaluate(progress=progress, keep_trial=task.keep_trial)
+    try:
+        out = ev.evaluate(progress=progress, keep_trial=task.keep_trial, ground_truth=task.ground_truth)
+    except ValueError as e:
+        raise ValueError(f"clip {task.name}: {e}") from None
     out.update(name=task.name, source=task.source, frames=int(task.motion.num_frames),
                fps=float(task.motion.fps), duration_s=task.duration_s, sha256=task.sha256, o_ref=task.o_ref_match)
     return out
@@ -78,15 +95,16 @@ def _worker(task: ClipTask, settings: EvalSettings) -> tuple[int, dict]:
 
 def evaluate_library(bundle: PolicyBundle, library, settings: EvalSettings, jobs: int = 1,
                      trial_progress: bool = False, keep_first_trial: bool = False,
-                     report: Callable[[str], None] | None = print) -> dict:
+                     report: Callable[[str], None] | None = print, ground_truth=None) -> dict:
     """Evaluate every clip; returns ``{"motions": {source: per-clip result}, "aggregate": {...}}``
     with the per-clip results in library order (``evaluate_clip``) and the duration-weighted
     aggregate (``summary``: ``metrics.duration_weighted``). ``jobs`` > 1 spreads the clips over that
     many spawned processes; ``report`` gets one line per finished clip (None: silent);
-    ``trial_progress`` prints every trial (one process only)."""
+    ``trial_progress`` prints every trial (one process only); ``ground_truth`` (a library with the
+    same clip names) adds WMPJPE_gt and FCA_gt, the robot judged against those clips."""
     if int(jobs) < 1:
         raise ValueError(f"jobs must be at least 1, got {jobs}")
-    tasks = clip_tasks(bundle, library, keep_first_trial)
+    tasks = clip_tasks(bundle, library, keep_first_trial, ground_truth)
     if not tasks:
         raise ValueError("the motion library has no clips")
     if len({t.source for t in tasks}) != len(tasks):

@@ -51,6 +51,11 @@ WHAM_CHUNK = 100                  # frames per chunk of W-MPJPE / WA-MPJPE
 W_ALIGN_FRAMES = 2                # W-MPJPE fits its similarity on the first two frames of a chunk
 
 IMITATION_ERRORS: tuple[str, ...] = ("RPE", "RVE", "WMPJPE", "MJAE", "PMPJPE")
+# Against a second motion than the one the policy was given (``pmx.eval policy --ground-truth``): the
+# robot's WMPJPE to the ground-truth robot motion (MC-normalised by the trial's own MC, ``_raw``
+# beside it) and its FCA against the ground truth's contact labels. Present only when asked for.
+GROUND_TRUTH_ERRORS: tuple[str, ...] = ("WMPJPE_gt",)
+GROUND_TRUTH_RATES: tuple[str, ...] = ("FCA_gt",)
 
 _MM = 1e3
 # Paper table units (the paper's own labels): Accel m/frame^2, Jitter dm/s^3, all others mm.
@@ -413,7 +418,10 @@ def aggregate(trials: list[dict], per_trial_normalization: bool = False) -> dict
         "MC": float(np.mean([t["MC"] for t in trials])),
         "FCA": _mean_available(t.get("FCA") for t in trials),
     }
-    for k in IMITATION_ERRORS:
+    if any("FCA_gt" in t for t in trials):
+        out["FCA_gt"] = _mean_available(t.get("FCA_gt") for t in trials)
+    errors = IMITATION_ERRORS + tuple(k for k in GROUND_TRUTH_ERRORS if any(k + "_raw" in t for t in trials))
+    for k in errors:
         raw = _mean_available(t[k + "_raw"] for t in trials)
         out[k + "_raw"] = float("nan") if raw is None else raw
         if per_trial_normalization:
@@ -439,11 +447,13 @@ def duration_weighted(summaries: list[dict], durations) -> dict:
     out: dict = {"n_clips": len(summaries), "n_trials": int(sum(int(s.get("n_trials", 0)) for s in summaries)),
                  "duration_s": float(sum(d))}
     keys = ["SR", "MC", "FCA"] + [k + sfx for k in IMITATION_ERRORS for sfx in ("", "_raw")]
+    keys += [k for k in GROUND_TRUTH_RATES if any(k in s for s in summaries)]
+    keys += [k + sfx for k in GROUND_TRUTH_ERRORS for sfx in ("", "_raw") if any(k + sfx in s for s in summaries)]
     for k in keys:
         pairs = [(w, float(s[k])) for w, s in zip(d, summaries)
                  if s.get(k) is not None and not math.isnan(float(s[k]))]
         w = sum(p[0] for p in pairs)
-        out[k] = sum(p[0] * p[1] for p in pairs) / w if pairs else (None if k == "FCA" else float("nan"))
+        out[k] = sum(p[0] * p[1] for p in pairs) / w if pairs else (None if k.startswith("FCA") else float("nan"))
     return out
 
 

@@ -216,10 +216,29 @@ class CpuEvaluator:
         return np.concatenate([np.asarray(ref.body_pos_w)[:, 0], np.asarray(ref.body_quat_w)[:, 0],
                                np.asarray(ref.joint_pos)], axis=-1)
 
-    def evaluate(self, progress: bool = True, keep_trial: int | None = None) -> dict:
+    def ground_truth_reference(self, motion) -> dict:
+        """The reference dict of a second motion of the same clip (e.g. the ground-truth robot motion
+        when the policy was given an estimate): same frame count and rate required; its contact labels
+        only when they are the human's (or ``fca_labels`` "any")."""
+        check_motion(motion, self.cfg.ctrl_dt)
+        if motion.num_frames != self.num_frames:
+            raise ValueError(f"the ground-truth motion has {motion.num_frames} frames, the reference "
+                             f"{self.num_frames}: they must be the same clip at the same rate")
+        gt = motion_ref_from_motion(motion)
+        _, human = contact_label_source(motion)
+        return {"body_pos_w": np.asarray(gt.body_pos_w), "joint_pos": np.asarray(gt.joint_pos),
+                "root_lin_vel": np.asarray(gt.root_lin_vel_w),
+                "foot_contact": (np.asarray(gt.foot_contact) if human or self.settings.fca_labels == "any"
+                                 else None), "fps": self.fps}
+
+    def evaluate(self, progress: bool = True, keep_trial: int | None = None, ground_truth=None) -> dict:
         """Metrics of every trial and their summary; ``keep_trial`` also returns that trial's
-        rollout (``out["rollout"]``, with ``qpos`` for videos)."""
+        rollout (``out["rollout"]``, with ``qpos`` for videos). ``ground_truth`` (a motion of the same
+        clip, ``ground_truth_reference``) adds ``WMPJPE_gt`` (``_raw``: m; the plain value divided by
+        the trial's MC) and ``FCA_gt`` (None without human labels) to every trial: the robot judged
+        against that motion rather than the reference it followed."""
         ref = self.reference()
+        gt_ref = None if ground_truth is None else self.ground_truth_reference(ground_truth)
         trials = []
         kept = None
         t0 = time.perf_counter()
@@ -228,6 +247,9 @@ class CpuEvaluator:
             if i == keep_trial:
                 kept = dict(robot, fell=fell)
             trials.append(M.trial_metrics(robot, ref, fell, n_reference=self.num_frames))
+            if gt_ref is not None:
+                g = M.trial_metrics(robot, gt_ref, fell, n_reference=self.num_frames)
+                trials[-1].update(WMPJPE_gt_raw=g["WMPJPE_raw"], WMPJPE_gt=g["WMPJPE"], FCA_gt=g["FCA"])
             if progress:
                 tm = trials[-1]
                 print(f"  trial {i + 1:3d}/{self.settings.trials}: {'ok  ' if tm['success'] else 'FAIL'} "
@@ -236,6 +258,10 @@ class CpuEvaluator:
         summary["seconds"] = time.perf_counter() - t0
         summary["contact_labels"] = (self.label_source if self.fca_available
                                      else f"unavailable ({self.label_source}-derived labels; see --fca-labels)")
+        if gt_ref is not None:
+            src, human = contact_label_source(ground_truth)
+            summary["ground_truth_contact_labels"] = (src if human or self.settings.fca_labels == "any"
+                                                      else f"unavailable ({src}-derived labels)")
         out = {"summary": summary, "trials": trials}
         if kept is not None:
             out["rollout"] = kept

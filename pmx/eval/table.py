@@ -21,7 +21,10 @@ from pathlib import Path
 from pmx.eval.metrics import duration_weighted
 
 COLUMNS = ("SR", "MC", "FCA", "RPE", "RVE", "WMPJPE", "MJAE", "PMPJPE")
-HIGHER_IS_BETTER = {"SR": True, "MC": True, "FCA": True}
+# the columns of an evaluation with ``--ground-truth`` (against the ground-truth motion), shown when a row has them
+GT_COLUMNS = ("WMPJPE_gt", "FCA_gt")
+ALL_COLUMNS = COLUMNS + GT_COLUMNS
+HIGHER_IS_BETTER = {"SR": True, "MC": True, "FCA": True, "FCA_gt": True}
 POLICY_NAMES = {"pbhc": "PBHC", "psp": "PSP", "beyondmimic": "BeyondMimic", "reference-following": "Open-loop PD"}
 # the paper's order of the control policies within a reference (Table 5); others follow by name
 POLICY_ORDER = ("PBHC", "BeyondMimic", "PSP")
@@ -80,7 +83,7 @@ def row_values(data: dict, path, motions=None) -> dict:
     """Mean of each column over the selected motions (None where no motion has the value)."""
     keys = _select(data, path, motions)
     out = {}
-    for c in COLUMNS:
+    for c in ALL_COLUMNS:
         vals = [data["motions"][k]["summary"].get(c) for k in keys]
         vals = [float(v) for v in vals if v is not None]
         out[c] = sum(vals) / len(vals) if vals else None
@@ -105,7 +108,7 @@ def aggregate_values(data: dict, path, motions=None) -> dict:
                              f"evaluation): its duration-weighted aggregate is unknown; drop --aggregate")
         summary = duration_weighted([data["motions"][k]["summary"] for k in keys],
                                     [data["motions"][k]["duration_s"] for k in keys])
-    out = {c: (None if summary.get(c) is None else float(summary[c])) for c in COLUMNS}
+    out = {c: (None if summary.get(c) is None else float(summary[c])) for c in ALL_COLUMNS}
     out["n_motions"] = len(keys)
     return out
 
@@ -138,17 +141,23 @@ def build_rows(paths, motions=None, labels=None, mode: str = "mean") -> list[dic
     return rows
 
 
+def table_columns(rows: list[dict]) -> tuple[str, ...]:
+    """The eight columns, and the ground-truth ones when a row has a value there."""
+    return COLUMNS + tuple(c for c in GT_COLUMNS if any(r.get(c) is not None for r in rows))
+
+
 def rank_marks(rows: list[dict], group: str = "reference") -> list[dict]:
     """Per row, per column: 1 (best in its group), 2 (second) or 0."""
-    marks = [dict.fromkeys(COLUMNS, 0) for _ in rows]
+    cols = table_columns(rows)
+    marks = [dict.fromkeys(cols, 0) for _ in rows]
     groups: dict[str, list[int]] = {}
     for i, r in enumerate(rows):
         groups.setdefault((r[group] if group != "none" else "", r.get("clip")), []).append(i)
     for idx in groups.values():
         if len(idx) < 2:
             continue
-        for c in COLUMNS:
-            have = [i for i in idx if rows[i][c] is not None]
+        for c in cols:
+            have = [i for i in idx if rows[i].get(c) is not None]
             sign = -1.0 if HIGHER_IS_BETTER.get(c, False) else 1.0
             distinct = sorted({round(sign * rows[i][c], 12) for i in have})
             for i in have:
@@ -177,7 +186,8 @@ def format_table(rows: list[dict], fmt: str = "text", group: str = "reference") 
     key = (lambda r: (r[group] if group != "none" else "", r.get("clip") or ""))
     rows = sorted(rows, key=lambda r: (*key(r), r["reference"], policy_rank(r["policy"])))
     marks = rank_marks(rows, group)
-    arrows = {c: "↑" if HIGHER_IS_BETTER.get(c, False) else "↓" for c in COLUMNS}
+    cols = table_columns(rows)
+    arrows = {c: "↑" if HIGHER_IS_BETTER.get(c, False) else "↓" for c in cols}
     clips = any("clip" in r for r in rows)
     heads = ["Reference"] + (["Clip"] if clips else []) + ["Control Policy"]
     labels = [[r["reference"]] + ([r.get("clip", "")] if clips else []) + [r["policy"]] for r in rows]
@@ -185,30 +195,30 @@ def format_table(rows: list[dict], fmt: str = "text", group: str = "reference") 
     if fmt == "text":
         widths = [max([len(h)] + [len(lab[j]) for lab in labels]) for j, h in enumerate(heads)]
         lines.append("  ".join(f"{h:{w}s}" for h, w in zip(heads, widths)) + "  "
-                     + "  ".join(f"{c + arrows[c]:>8s}" for c in COLUMNS))
+                     + "  ".join(f"{c + arrows[c]:>{max(8, len(c) + 1)}s}" for c in cols))
         prev = None
         for r, lab, m in zip(rows, labels, marks):
             if group != "none" and prev is not None and key(r) != prev:
                 lines.append("-" * len(lines[0]))
             prev = key(r) if group != "none" else None
             lines.append("  ".join(f"{x:{w}s}" for x, w in zip(lab, widths)) + "  "
-                         + "  ".join(f"{_cell(r[c], m[c], fmt):>8s}" for c in COLUMNS))
+                         + "  ".join(f"{_cell(r[c], m[c], fmt):>{max(8, len(c) + 1)}s}" for c in cols))
         lines.append("(* best, + second best within each group; errors divided by MC as in the paper)")
     elif fmt == "markdown":
-        lines.append("| " + " | ".join(heads) + " | " + " | ".join(c + " " + arrows[c] for c in COLUMNS) + " |")
-        lines.append("| " + " | ".join("---" for _ in heads) + " | " + " | ".join("---:" for _ in COLUMNS) + " |")
+        lines.append("| " + " | ".join(heads) + " | " + " | ".join(c + " " + arrows[c] for c in cols) + " |")
+        lines.append("| " + " | ".join("---" for _ in heads) + " | " + " | ".join("---:" for _ in cols) + " |")
         for r, lab, m in zip(rows, labels, marks):
-            lines.append("| " + " | ".join(lab) + " | " + " | ".join(_cell(r[c], m[c], fmt) for c in COLUMNS) + " |")
+            lines.append("| " + " | ".join(lab) + " | " + " | ".join(_cell(r[c], m[c], fmt) for c in cols) + " |")
     else:
         hdr = {True: "$\\uparrow$", False: "$\\downarrow$"}
-        lines += ["\\begin{tabular}{" + "l" * len(heads) + "c" * len(COLUMNS) + "}", "\\toprule",
-                  " & ".join(heads) + " & " + " & ".join(f"{c} {hdr[HIGHER_IS_BETTER.get(c, False)]}" for c in COLUMNS) + " \\\\",
+        lines += ["\\begin{tabular}{" + "l" * len(heads) + "c" * len(cols) + "}", "\\toprule",
+                  " & ".join(heads) + " & " + " & ".join(f"{c} {hdr[HIGHER_IS_BETTER.get(c, False)]}" for c in cols) + " \\\\",
                   "\\midrule"]
         prev = None
         for r, lab, m in zip(rows, labels, marks):
             if group != "none" and prev is not None and key(r) != prev:
                 lines.append("\\midrule")
             prev = key(r) if group != "none" else None
-            lines.append(" & ".join(lab) + " & " + " & ".join(_cell(r[c], m[c], fmt) for c in COLUMNS) + " \\\\")
+            lines.append(" & ".join(lab) + " & " + " & ".join(_cell(r[c], m[c], fmt) for c in cols) + " \\\\")
         lines += ["\\bottomrule", "\\end{tabular}"]
     return "\n".join(lines)

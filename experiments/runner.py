@@ -1,0 +1,254 @@
+"""The stage machinery shared by the experiment runners (``experiments.table5``, ``experiments.table3``).
+
+A runner is a list of *units* (one command or a few, e.g. "b.estimator.full" or "d.policy.gt_psp"),
+each belonging to a *stage* (a, b, c, ...) and owning one output folder. A unit is done when its folder
+holds the completion stamp ``.pmx-complete`` (a JSON line: unit, seconds, date), written only after
+every command of the unit exited 0 -- the convention of ``experiments/pipeline.sh``. So:
+
+* a unit with a stamp is skipped;
+* a unit without one is run again: a *resumable* unit (training with checkpoints: the estimator, a
+  policy) keeps its folder and its commands are given ``--resume`` when a checkpoint exists; any other
+  unit's partial folder is deleted first, so an interrupted stage's output is never taken as done;
+* a failing command stops the runner with an error naming the unit, the exit status and the log
+  (``OUT/logs/<unit>.log``, the command's whole output), and the log's last lines;
+* ``deadline_s`` (the runner's ``--deadline-s``) stops the current command with SIGTERM once the
+  runner has run that long (pmx's trainers finish the iteration, checkpoint and exit) and ends the
+  runner with status 3, "rerun to continue": the way to fit a long experiment into commands of at most
+  ten minutes (the GPU machine's limit).
+
+Configs are JSON files checked against a schema (``check_config``): a missing or unknown key, a value
+of the wrong type or an unknown stage is an error naming the file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import fnmatch
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Callable, Sequence
+
+STAMP = ".pmx-complete"
+STOPPED_AT_DEADLINE = 3   # the runner's exit status when --deadline-s stopped it (rerun to continue)
+
+
+class ConfigError(ValueError):
+    """A config file that does not match its runner's schema."""
+
+
+class StageError(RuntimeError):
+    """A unit whose command failed (the message names the unit and its log)."""
+
+
+class DeadlineReached(RuntimeError):
+    """The runner's deadline passed; the current unit was stopped and is not stamped."""
+
+
+# ---------------------------------------------------------------------------------------------
+# configs
+
+
+def load_config(path, schema: dict, stages: Sequence[str]) -> dict:
+    """Read a JSON config and check it against ``schema`` (``check_config``)."""
+    path = Path(path)
+    try:
+        cfg = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such config file") from None
+    except json.JSONDecodeError as e:
+        raise ConfigError(f"{path}: not valid JSON ({e})") from None
+    check_config(cfg, schema, stages, str(path))
+    return cfg
+
+
+def check_config(cfg, schema: dict, stages: Sequence[str], source: str) -> None:
+    """``schema`` maps each key to a type (or a tuple of types) or to a nested schema dict; every key
+    is required, none other is allowed. ``cfg["stages"]`` must list known stage names."""
+    _check(cfg, schema, source, "")
+    unknown = [s for s in cfg.get("stages", []) if s not in stages]
+    if unknown:
+        raise ConfigError(f"{source}: unknown stage(s) {unknown}; the stages are {list(stages)}")
+
+
+def _check(value, schema, source: str, where: str) -> None:
+    if isinstance(schema, dict):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{source}: {where or 'the config'} must be an object, got {type(value).__name__}")
+        missing = [k for k in schema if k not in value]
+        extra = [k for k in value if k not in schema]
+        if missing:
+            raise ConfigError(f"{source}: missing key(s) {[where + k for k in missing]}")
+        if extra:
+            raise ConfigError(f"{source}: unknown key(s) {[where + k for k in extra]} (allowed: "
+                              f"{[where + k for k in schema]})")
+        for k, sub in schema.items():
+            _check(value[k], sub, source, f"{where}{k}.")
+        return
+    types = schema if isinstance(schema, tuple) else (schema,)
+    # bool is an int in Python: accept it only where bool is asked for
+    ok = isinstance(value, types) and not (isinstance(value, bool) and bool not in types)
+    if not ok:
+        names = " or ".join("null" if t is type(None) else t.__name__ for t in types)
+        raise ConfigError(f"{source}: {where.rstrip('.')} must be {names}, got {value!r}")
+
+
+# ---------------------------------------------------------------------------------------------
+# units
+
+
+@dataclasses.dataclass
+class Unit:
+    """One step of an experiment. ``commands(resume)`` returns the argv lists to run (``resume``:
+    a resumable unit's folder already holds a checkpoint); ``after()`` (optional) runs in-process once
+    the commands succeeded (e.g. writing a table), before the stamp."""
+    name: str
+    stage: str
+    out: Path
+    commands: Callable[[bool], list[list[str]]]
+    resumable: bool = False
+    has_checkpoint: Callable[[Path], bool] | None = None
+    after: Callable[[], None] | None = None
+
+
+def is_done(unit_out: Path) -> bool:
+    return (Path(unit_out) / STAMP).is_file()
+
+
+def write_stamp(unit_out: Path, name: str, seconds: float) -> None:
+    rec = {"unit": name, "seconds": round(seconds, 1),
+           "finished": datetime.datetime.now().isoformat(timespec="seconds")}
+    tmp = Path(unit_out) / (STAMP + ".tmp")
+    tmp.write_text(json.dumps(rec) + "\n")
+    os.replace(tmp, Path(unit_out) / STAMP)
+
+
+def stamp_seconds(unit_out: Path) -> float | None:
+    try:
+        return float(json.loads((Path(unit_out) / STAMP).read_text())["seconds"])
+    except (FileNotFoundError, KeyError, ValueError):
+        return None
+
+
+class Runner:
+    """Runs units in order, skipping stamped ones (see the module docstring)."""
+
+    def __init__(self, name: str, root: Path, deadline_s: float | None = None,
+                 log: Callable[[str], None] | None = None, env: dict | None = None):
+        self.name = name
+        self.root = Path(root)
+        self.logs = self.root / "logs"
+        self.t0 = time.monotonic()
+        self.deadline_s = deadline_s
+        self.log = log or (lambda s: print(s, flush=True))
+        self.env = env
+        self.times: dict[str, float] = {}   # stage -> seconds spent in this invocation
+
+    def _left(self) -> float | None:
+        return None if self.deadline_s is None else self.deadline_s - (time.monotonic() - self.t0)
+
+    def run(self, units: Sequence[Unit], only: Sequence[str] = ()) -> None:
+        for u in units:
+            if only and not any(fnmatch.fnmatch(u.name, p) or u.stage == p for p in only):
+                continue
+            self.run_unit(u)
+
+    def run_unit(self, u: Unit) -> None:
+        tag = f"[{self.name}] {u.name}"
+        if is_done(u.out):
+            self.log(f"{tag}: done ({u.out / STAMP}), skipped")
+            return
+        left = self._left()
+        if left is not None and left <= 0:
+            raise DeadlineReached(f"{tag}: not started, the deadline ({self.deadline_s:g} s) has passed")
+        resume = False
+        if u.out.exists():
+            if u.resumable and u.has_checkpoint is not None and u.has_checkpoint(u.out):
+                resume = True
+                self.log(f"{tag}: resuming from the checkpoint in {u.out}")
+            else:
+                self.log(f"{tag}: removing the unfinished output {u.out}")
+                shutil.rmtree(u.out) if u.out.is_dir() else u.out.unlink()
+        u.out.mkdir(parents=True, exist_ok=True)
+        self.logs.mkdir(parents=True, exist_ok=True)
+        log_path = self.logs / f"{u.name}.log"
+        t0 = time.monotonic()
+        self.log(f"{tag}: running (log {log_path})")
+        with open(log_path, "a") as lf:
+            for argv in u.commands(resume):
+                lf.write(f"$ {' '.join(map(str, argv))}\n")
+                lf.flush()
+                self._run_command(tag, [str(a) for a in argv], lf, log_path)
+        if u.after is not None:
+            try:
+                u.after()
+            except Exception as e:   # noqa: BLE001 -- any failure of the step is the stage's error
+                raise StageError(f"{tag} failed: {type(e).__name__}: {e} (log {log_path})") from e
+        dt = time.monotonic() - t0
+        write_stamp(u.out, u.name, dt)
+        self.times[u.stage] = self.times.get(u.stage, 0.0) + dt
+        self.log(f"{tag}: done in {dt:.1f} s")
+
+    def _run_command(self, tag: str, argv: list[str], lf, log_path: Path) -> None:
+        proc = subprocess.Popen(argv, stdout=lf, stderr=subprocess.STDOUT, env=self.env,
+                                start_new_session=True)
+        stopped = False
+        while True:
+            left = self._left()
+            try:
+                rc = proc.wait(timeout=None if left is None else max(left, 0.0))
+                break
+            except subprocess.TimeoutExpired:
+                if stopped:   # a second timeout: the graceful stop did not end it
+                    proc.kill()
+                    rc = proc.wait()
+                    break
+                self.log(f"{tag}: the deadline ({self.deadline_s:g} s) passed: SIGTERM to pid {proc.pid} "
+                         f"(it checkpoints and exits)")
+                proc.send_signal(signal.SIGTERM)
+                stopped = True
+                self.deadline_s += 120.0   # grace for the final checkpoint
+        if stopped:
+            raise DeadlineReached(f"{tag}: stopped at the deadline (exit {rc}); rerun the same command to "
+                                  f"continue (log {log_path})")
+        if rc != 0:
+            tail = _tail(log_path, 15)
+            raise StageError(f"{tag} failed: `{' '.join(argv)}` exited with status {rc}; log {log_path}"
+                             + ("\n--- last lines ---\n" + tail if tail else ""))
+
+
+def _tail(path: Path, n: int) -> str:
+    try:
+        return "\n".join(Path(path).read_text(errors="replace").splitlines()[-n:])
+    except FileNotFoundError:
+        return ""
+
+
+def main_wrapper(name: str, body: Callable[[], Runner]) -> int:
+    """Run ``body`` and turn the runner's errors into an exit status and a message."""
+    try:
+        runner = body()
+    except ConfigError as e:
+        print(f"[{name}] error: {e}", file=sys.stderr)
+        return 2
+    except StageError as e:
+        print(f"[{name}] error: {e}", file=sys.stderr)
+        return 1
+    except DeadlineReached as e:
+        print(f"[{name}] {e}", file=sys.stderr)
+        return STOPPED_AT_DEADLINE
+    if runner.times:
+        print(f"[{name}] wall clock per stage in this invocation: "
+              + ", ".join(f"{k} {v:.0f} s" for k, v in runner.times.items()), flush=True)
+    return 0
+
+
+def python() -> str:
+    """The interpreter of the runner itself (so a venv's ``python -m experiments.table5`` uses that venv)."""
+    return sys.executable
