@@ -1,0 +1,158 @@
+"""The paper's Table 3 (the FRAPPE++ ablation) in one command, every stage skipped when done.
+
+    python -m experiments.table3 --config experiments/table3_cpu.json      # CPU smoke size
+    python -m experiments.table3 --config experiments/table3_gpu.json --deadline-s 570   # rerun to continue
+
+Stages (skip rules: ``experiments.runner``):
+
+a. ``data``: the synthetic dataset with occlusion and camera drift (``python -m pmx.data synth --default``).
+b. ``estimators``: one ``python -m pmx.estimator train --ablation A --seed S`` per row of the config's
+   ``rows`` (Full, w/o pressure, w/o SPE, w/o TCAM, the FRAPPE baseline; a second seed for Full and
+   w/o pressure), same data, preset and epochs; then inference on the held-out subject.
+c. ``table``: ``python -m pmx.eval mocap --table all`` over every row (MPJPE, PMPJPE, PVE with
+   ``body_model``, Accel, GTraj/WMPJPE, RTE, Jitter, FS, ...): ``table.md`` and ``metrics.json``, and
+   ``runs.json`` (per row: ablation, seed, epochs run, training wall clock, last validation MPJPE).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from pathlib import Path
+
+from experiments.runner import ConfigError, Runner, Unit, load_config, main_wrapper, python, stamp_seconds
+
+STAGES = ("data", "estimators", "table")
+LETTER = dict(zip(STAGES, "abc"))
+ABLATION_LABELS = {"full": "Full Model", "no_pressure": "w/o Pressure", "no_spe": "w/o SPE",
+                   "no_tcam": "w/o TCAM", "frappe_baseline": "FRAPPE (baseline)"}
+
+SCHEMA = {
+    "out": str, "results": str, "stages": list,
+    "data": {"occlusion": (int, float), "camera_drift": (int, float), "seed": int, "test_subject": str},
+    "estimator": {"preset": str, "epochs": int, "max_minutes": (int, float, type(None)), "extra_args": list},
+    "rows": list,                      # [[ablation, seed], ...]
+    "body_model": (str, type(None)),   # SMPL file for PVE, or null
+    "notes": str,
+}
+
+
+def check_rows(rows, source: str) -> list[tuple[str, int]]:
+    from pmx.estimator.config import ABLATIONS
+    out = []
+    for r in rows:
+        if not (isinstance(r, list) and len(r) == 2 and isinstance(r[0], str) and isinstance(r[1], int)
+                and not isinstance(r[1], bool)):
+            raise ConfigError(f"{source}: each of rows must be [ablation, seed], got {r!r}")
+        if r[0] not in ABLATIONS:
+            raise ConfigError(f"{source}: unknown ablation {r[0]!r} in rows (pmx.estimator.config.ABLATIONS: "
+                              f"{list(ABLATIONS)})")
+        out.append((r[0], r[1]))
+    if len(set(out)) != len(out):
+        raise ConfigError(f"{source}: a row is listed twice in rows: {rows}")
+    return out
+
+
+def last_val(run: Path) -> dict:
+    """The last validation record of an estimator run's ``metrics.jsonl`` (epoch and MPJPE keys)."""
+    rec = {}
+    path = run / "metrics.jsonl"
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            r = json.loads(line)
+            if r.get("kind") == "val":
+                rec = r
+    return {k: v for k, v in rec.items() if k in ("epoch", "step") or "mpjpe" in k.lower()}
+
+
+def build_units(cfg: dict, rows: list[tuple[str, int]], out: Path, results: Path) -> list[Unit]:
+    py = python()
+    data = out / "data"
+    d, est = cfg["data"], cfg["estimator"]
+    units: list[Unit] = []
+
+    def add(stage, name, path, commands, **kw):
+        if stage in cfg["stages"]:
+            units.append(Unit(f"{LETTER[stage]}.{name}", stage, path, commands, **kw))
+
+    add("data", "data", data, lambda r: [[py, "-m", "pmx.data", "synth", "--default", "--out", data,
+                                          "--occlusion", d["occlusion"], "--camera-drift", d["camera_drift"],
+                                          "--seed", d["seed"]]])
+
+    def test_root() -> Path:
+        roots = sorted(p for p in data.glob(f"*/{d['test_subject']}") if p.is_dir())
+        if len(roots) != 1:
+            raise FileNotFoundError(f"{data}: expected one {d['test_subject']} folder, found {roots}")
+        return roots[0]
+
+    names = [f"{ab}_s{seed}" for ab, seed in rows]
+    for (ab, seed), name in zip(rows, names):
+        run = out / "estimators" / name
+
+        def est_cmds(resume, ab=ab, seed=seed, run=run):
+            cmd = [py, "-m", "pmx.estimator", "train", "--data", data, "--out", run, "--config", est["preset"],
+                   "--ablation", ab, "--epochs", est["epochs"], "--seed", seed, *est["extra_args"]]
+            if est["max_minutes"] is not None:
+                cmd += ["--max-minutes", est["max_minutes"]]
+            return [cmd + (["--resume"] if resume else [])]
+        add("estimators", f"estimator.{name}", run, est_cmds, resumable=True,
+            has_checkpoint=lambda o: (o / "checkpoints").is_dir() and any((o / "checkpoints").iterdir()))
+        pred = out / "pred" / name
+        add("estimators", f"infer.{name}", pred, lambda r, run=run, pred=pred: [[
+            py, "-m", "pmx.estimator", "infer", "--ckpt", run, "--seq", test_root(),
+            "--out", pred / test_root().relative_to(data)]])
+
+    tdir = out / "table"
+
+    def table_cmds(resume):
+        cmd = [py, "-m", "pmx.eval", "mocap", "--gt", data, "--table", "all", "--json", tdir / "metrics.json"]
+        for (ab, seed), name in zip(rows, names):
+            cmd += ["--pred", out / "pred" / name, "--label", f"{ABLATION_LABELS[ab]} (seed {seed})"]
+        if cfg["body_model"]:
+            cmd += ["--body-model", cfg["body_model"]]
+        return [cmd]
+
+    def table_after():
+        log = (out / "logs" / "c.table.log").read_text()
+        (tdir / "table.md").write_text(log.split("\n", 1)[1])   # the command's output (the log's first line is the command)
+        runs = {}
+        for (ab, seed), name in zip(rows, names):
+            run = out / "estimators" / name
+            runs[name] = {"ablation": ab, "seed": seed, "epochs": cfg["estimator"]["epochs"],
+                          "preset": cfg["estimator"]["preset"],
+                          "train_wall_s_last_invocation": stamp_seconds(run), "last_val": last_val(run)}
+        (tdir / "runs.json").write_text(json.dumps(runs, indent=1) + "\n")
+        results.mkdir(parents=True, exist_ok=True)
+        for f in ("table.md", "metrics.json", "runs.json"):
+            shutil.copyfile(tdir / f, results / f)
+        print((tdir / "table.md").read_text(), flush=True)
+    add("table", "table", tdir, table_cmds, after=table_after)
+    return units
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m experiments.table3", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--config", required=True, help="experiments/table3_cpu.json or experiments/table3_gpu.json")
+    p.add_argument("--out", help="run folder (default: the config's 'out')")
+    p.add_argument("--results", help="table folder (default: the config's 'results')")
+    p.add_argument("--only", nargs="+", default=(), help="run only these units or stages (globs)")
+    p.add_argument("--deadline-s", type=float, help="stop (SIGTERM, checkpoint) after this many seconds; exit 3")
+    args = p.parse_args(argv)
+
+    def body():
+        cfg = load_config(args.config, SCHEMA, STAGES)
+        rows = check_rows(cfg["rows"], args.config)
+        out = Path(args.out or cfg["out"])
+        runner = Runner("table3", out, deadline_s=args.deadline_s)
+        units = build_units(cfg, rows, out, Path(args.results or cfg["results"]))
+        print(f"[table3] config {args.config}: {len(rows)} rows, {len(units)} units -> {out}", flush=True)
+        runner.run(units, args.only)
+        return runner
+    return main_wrapper("table3", body)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,250 @@
+"""The experiment runners (``experiments.runner``, ``experiments.table5``, ``experiments.table3``): the
+skip/stamp logic on tiny commands, config validation, the table.json writer on hand-made evaluation
+results, and ``pmx.eval policy``'s ``--ground-truth`` judging (plain CPU MuJoCo, no MJX compile)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from experiments import table3, table5
+from experiments.runner import (STAMP, ConfigError, DeadlineReached, Runner, StageError, Unit, check_config,
+                                is_done, load_config, main_wrapper)
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = sys.executable
+
+
+def _writer(path: Path, text: str) -> list[str]:
+    return [PY, "-c", f"import pathlib; pathlib.Path({str(path)!r}).write_text({text!r})"]
+
+
+def _runner(tmp_path, **kw):
+    lines = []
+    return Runner("test", tmp_path, log=lines.append, **kw), lines
+
+
+def test_a_stamped_unit_is_skipped_and_an_unstamped_one_runs(tmp_path):
+    runner, lines = _runner(tmp_path)
+    out = tmp_path / "u"
+    ran = []
+    unit = Unit("a.one", "a", out, lambda r: ran.append(r) or [_writer(out / "x.txt", "1")])
+    runner.run([unit])
+    assert (out / "x.txt").read_text() == "1" and is_done(out) and ran == [False]
+    # a second run: the stamp is there, the commands are not even asked for
+    (out / "x.txt").write_text("kept")
+    runner.run([unit])
+    assert ran == [False] and (out / "x.txt").read_text() == "kept"
+    assert any("skipped" in line for line in lines)
+    # without the stamp it runs again
+    (out / STAMP).unlink()
+    runner.run([unit])
+    assert ran == [False, False] and (out / "x.txt").read_text() == "1"
+
+
+def test_an_interrupted_unit_is_redone_from_scratch(tmp_path):
+    """Partial output of a non-resumable unit (no stamp) is removed, never taken as done."""
+    runner, _ = _runner(tmp_path)
+    out = tmp_path / "u"
+    out.mkdir()
+    (out / "partial.npz").write_text("half a file")
+    runner.run([Unit("c.retarget", "c", out, lambda r: [_writer(out / "whole.npz", "ok")])])
+    assert not (out / "partial.npz").exists() and (out / "whole.npz").read_text() == "ok" and is_done(out)
+
+
+def test_a_resumable_unit_with_a_checkpoint_resumes(tmp_path):
+    runner, _ = _runner(tmp_path)
+    out = tmp_path / "train"
+    (out / "checkpoints" / "3").mkdir(parents=True)
+    flags = []
+    unit = Unit("b.est", "b", out, lambda r: flags.append(r) or [_writer(out / "done", "y")], resumable=True,
+                has_checkpoint=table5.has_checkpoint)
+    runner.run([unit])
+    assert flags == [True] and (out / "checkpoints" / "3").is_dir() and is_done(out)
+    # a resumable unit stopped before its first checkpoint starts again from an empty folder
+    out2 = tmp_path / "train2"
+    (out2 / "checkpoints").mkdir(parents=True)
+    (out2 / "config.json").write_text("{}")
+    flags2 = []
+    runner.run([Unit("b.est2", "b", out2, lambda r: flags2.append(r) or [_writer(out2 / "done", "y")],
+                     resumable=True, has_checkpoint=table5.has_checkpoint)])
+    assert flags2 == [False] and not (out2 / "config.json").exists()
+
+
+def test_a_failing_command_names_the_unit_and_its_log_and_leaves_no_stamp(tmp_path):
+    runner, _ = _runner(tmp_path)
+    out = tmp_path / "u"
+    bad = [PY, "-c", "import sys; print('the reason'); sys.exit(7)"]
+    with pytest.raises(StageError) as e:
+        runner.run([Unit("d.policy.gt_psp", "d", out, lambda r: [bad])])
+    msg = str(e.value)
+    assert "d.policy.gt_psp" in msg and "status 7" in msg and "the reason" in msg
+    assert str(tmp_path / "logs" / "d.policy.gt_psp.log") in msg
+    assert not is_done(out)
+    # the wrapper turns it into exit status 1
+    assert main_wrapper("test", lambda: runner.run_unit(Unit("x", "x", tmp_path / "x", lambda r: [bad]))) == 1
+
+
+def test_the_deadline_stops_a_command_with_sigterm_and_leaves_no_stamp(tmp_path):
+    runner, _ = _runner(tmp_path, deadline_s=0.5)
+    out = tmp_path / "u"
+    script = ("import signal, sys, time, pathlib\n"
+              f"signal.signal(signal.SIGTERM, lambda *a: (pathlib.Path({str(out / 'saved')!r}).write_text('ckpt'), "
+              "sys.exit(130)))\ntime.sleep(30)\n")
+    with pytest.raises(DeadlineReached):
+        runner.run([Unit("d.policy", "d", out, lambda r: [[PY, "-c", script]], resumable=True,
+                         has_checkpoint=lambda o: (o / "saved").exists())])
+    assert (out / "saved").read_text() == "ckpt" and not is_done(out)
+
+
+def test_only_selects_units_by_glob_or_stage(tmp_path):
+    runner, _ = _runner(tmp_path)
+    units = [Unit(n, s, tmp_path / n, lambda r, n=n: [_writer(tmp_path / n / "f", n)])
+             for n, s in (("a.data", "data"), ("d.policy.gt_psp", "policies"), ("d.policy.gt_beyondmimic", "policies"))]
+    runner.run(units, only=["d.*psp"])
+    assert [is_done(u.out) for u in units] == [False, True, False]
+    runner.run(units, only=["data"])
+    assert [is_done(u.out) for u in units] == [True, True, False]
+
+
+def test_config_errors_name_the_file(tmp_path):
+    good = json.loads((ROOT / "experiments" / "table5_cpu.json").read_text())
+    path = tmp_path / "cfg.json"
+
+    def err(cfg) -> str:
+        path.write_text(json.dumps(cfg))
+        with pytest.raises(ConfigError) as e:
+            load_config(path, table5.SCHEMA, table5.STAGES)
+        assert str(path) in str(e.value)
+        return str(e.value)
+
+    missing = json.loads(json.dumps(good))
+    del missing["policy"]["num_envs"]
+    assert "policy.num_envs" in err(missing) and "missing" in err(missing)
+    extra = dict(good, epochs=3)
+    assert "unknown key" in err(extra) and "epochs" in err(extra)
+    assert "unknown stage" in err(dict(good, stages=["data", "polices"])) and "polices" in err(dict(good, stages=["polices"]))
+    wrong = json.loads(json.dumps(good))
+    wrong["eval"]["trials"] = "10"
+    assert "eval.trials must be int" in err(wrong)
+    wrong["eval"]["trials"] = True   # a bool is not an int here
+    assert "eval.trials" in err(wrong)
+    path.write_text("{not json")
+    with pytest.raises(ConfigError, match="not valid JSON"):
+        load_config(path, table5.SCHEMA, table5.STAGES)
+    with pytest.raises(ConfigError, match="no such config"):
+        load_config(tmp_path / "nope.json", table5.SCHEMA, table5.STAGES)
+    # table3's rows are checked against the estimator's ablations
+    with pytest.raises(ConfigError, match="unknown ablation 'no_fcam'"):
+        table3.check_rows([["full", 0], ["no_fcam", 0]], "t3.json")
+    with pytest.raises(ConfigError, match="listed twice"):
+        table3.check_rows([["full", 0], ["full", 0]], "t3.json")
+
+
+def test_the_shipped_configs_are_valid():
+    for name in ("table5_cpu", "table5_gpu"):
+        cfg = load_config(ROOT / "experiments" / f"{name}.json", table5.SCHEMA, table5.STAGES)
+        units = table5.build_units(cfg, Path("/tmp/out"), Path("/tmp/res"))
+        kinds = cfg["policy"]["kinds"]
+        assert len(units) == 1 + 4 + 3 + 2 * 3 * len(kinds) + 1   # data, 2 x (train, infer), 3 retargets, ...
+        assert len({u.out for u in units}) == len(units)          # every unit owns its folder
+    for name in ("table3_cpu", "table3_gpu"):
+        cfg = load_config(ROOT / "experiments" / f"{name}.json", table3.SCHEMA, table3.STAGES)
+        rows = table3.check_rows(cfg["rows"], name)
+        assert {ab for ab, _ in rows} == {"full", "no_pressure", "no_spe", "no_tcam", "frappe_baseline"}
+        assert len(table3.build_units(cfg, rows, Path("/tmp/o"), Path("/tmp/r"))) == 1 + 2 * len(rows) + 1
+    gpu = json.loads((ROOT / "experiments" / "table5_gpu.json").read_text())
+    assert gpu["policy"]["num_envs"] == 4096 and gpu["eval"]["trials"] >= 10 and gpu["data"]["motions"] == "all"
+    check_config(gpu, table5.SCHEMA, table5.STAGES, "gpu")
+
+
+def _result(path: Path, reference: str, policy: str, clips: dict[str, tuple], trials: int) -> Path:
+    """A hand-made `pmx.eval policy` result: clips name -> (duration_s, SR, WMPJPE_gt, FCA_gt)."""
+    from pmx.eval.metrics import duration_weighted
+    motions = {}
+    for name, (dur, sr, wg, fg) in clips.items():
+        s = {"n_trials": trials, "SR": sr, "MC": 1.0, "FCA": 0.5, "RPE": 0.1, "RPE_raw": 0.1, "RVE": 0.2,
+             "RVE_raw": 0.2, "WMPJPE": 0.05, "WMPJPE_raw": 0.05, "MJAE": 0.3, "MJAE_raw": 0.3, "PMPJPE": 0.04,
+             "PMPJPE_raw": 0.04, "WMPJPE_gt": wg, "WMPJPE_gt_raw": wg, "FCA_gt": fg}
+        motions[f"motions/x/{name}.npz"] = {"name": name, "duration_s": dur, "summary": s}
+    agg = duration_weighted([m["summary"] for m in motions.values()], [m["duration_s"] for m in motions.values()])
+    path.write_text(json.dumps({"policy": policy, "reference": reference, "motions": motions,
+                                "aggregate": {"summary": agg}}))
+    return path
+
+
+def test_table_json_on_hand_made_results(tmp_path):
+    a = _result(tmp_path / "a.json", "FRAPPE++", "psp", {"hop": (1.0, 1.0, 0.10, 0.9), "squat": (3.0, 0.5, 0.20, None)}, 4)
+    b = _result(tmp_path / "b.json", "FRAPPE++", "beyondmimic", {"hop": (1.0, 0.0, 0.30, 0.6), "squat": (3.0, 0.0, 0.40, 0.2)}, 4)
+    out = table5.write_table_json([a, b], tmp_path / "t" / "table.json", {"FRAPPE++": "full"})
+    assert json.loads((tmp_path / "t" / "table.json").read_text()) == out
+    e = {x["policy"]: x for x in out["entries"]}
+    assert set(e) == {"psp", "beyondmimic"} and e["psp"]["source"] == "full"
+    assert e["psp"]["n_trials"] == 8 and e["psp"]["n_clips"] == 2 and e["psp"]["trials_per_clip"] == [4]
+    m = e["psp"]["metrics"]
+    assert m["SR"] == pytest.approx((1.0 * 1 + 0.5 * 3) / 4)            # duration-weighted
+    assert m["WMPJPE_gt"] == pytest.approx((0.10 + 0.20 * 3) / 4)
+    assert m["FCA_gt"] == pytest.approx(0.9)                             # the clip with labels only
+    assert e["beyondmimic"]["metrics"]["FCA_gt"] == pytest.approx((0.6 + 0.2 * 3) / 4)
+    assert e["psp"]["per_clip"]["squat"]["FCA_gt"] is None and set(out["columns"]) >= {"WMPJPE_gt", "FCA_gt"}
+    # the paper's table shows the ground-truth columns, marks included (higher FCA_gt, lower WMPJPE_gt)
+    from pmx.eval import table
+    rows = table.build_rows([a, b], mode="aggregate")
+    text = table.format_table(rows, "text")
+    assert "WMPJPE_gt" in text and "FCA_gt" in text
+    marks = table.rank_marks(rows)
+    i_psp = [r["policy"] for r in rows].index("PSP")
+    assert marks[i_psp]["WMPJPE_gt"] == 1 and marks[i_psp]["FCA_gt"] == 1 and marks[1 - i_psp]["SR"] == 0
+    # results without ground-truth values keep the paper's eight columns
+    plain = json.loads(a.read_text())
+    for c in plain["motions"].values():
+        for k in ("WMPJPE_gt", "WMPJPE_gt_raw", "FCA_gt"):
+            c["summary"].pop(k)
+    del plain["aggregate"]
+    (tmp_path / "p.json").write_text(json.dumps(plain))
+    assert "FCA_gt" not in table.format_table(table.build_rows([tmp_path / "p.json"]), "text")
+    with pytest.raises(ValueError, match="no 'motions'"):
+        (tmp_path / "bad.json").write_text("{}")
+        table5.write_table_json([tmp_path / "bad.json"], tmp_path / "t2.json", {})
+
+
+def test_ground_truth_judging_of_the_same_clip_equals_the_reference_metrics(tmp_path):
+    """``--ground-truth`` with the reference itself: WMPJPE_gt is WMPJPE trial by trial, FCA_gt is FCA
+    (labels accepted with fca_labels "any"); a clip name without a ground truth, or another frame
+    count, is a named error."""
+    from pmx.eval.library_eval import evaluate_library
+    from pmx.eval.reference_bundle import reference_following_bundle
+    from pmx.eval.rollout import EvalSettings
+    from pmx.motion import default_motion
+    from pmx.motion.library import load_library
+    from pmx.rl.bundle import load_bundle
+    (tmp_path / "ref").mkdir()
+    (tmp_path / "gt").mkdir()
+    (tmp_path / "short").mkdir()
+    motion = default_motion(duration=0.3)
+    lib = load_library([motion.save(tmp_path / "ref" / "clip.npz")], progress=False)
+    gt = load_library([motion.save(tmp_path / "gt" / "clip.npz")], progress=False)
+    bundle_dir = tmp_path / "policy"
+    reference_following_bundle(bundle_dir, motion=lib.motions[0])
+    bundle = load_bundle(bundle_dir)
+    settings = EvalSettings(trials=2, seed=1, fca_labels="any")
+    out = evaluate_library(bundle, lib, settings, report=None, ground_truth=gt)
+    clip = next(iter(out["motions"].values()))
+    for t in clip["trials"]:
+        assert t["WMPJPE_gt_raw"] == t["WMPJPE_raw"] and t["FCA_gt"] == t["FCA"]
+    assert clip["summary"]["WMPJPE_gt"] == pytest.approx(clip["summary"]["WMPJPE"])
+    assert out["aggregate"]["summary"]["FCA_gt"] == pytest.approx(clip["summary"]["FCA"])
+    # geometry-derived labels are not the human's: FCA_gt is n/a under the paper's rule
+    human_only = evaluate_library(bundle, lib, EvalSettings(trials=1, seed=1), report=None, ground_truth=gt)
+    assert next(iter(human_only["motions"].values()))["summary"]["FCA_gt"] is None
+    other = load_library([default_motion(duration=0.3).save(tmp_path / "gt" / "other.npz")], progress=False)
+    with pytest.raises(ValueError, match=r"no ground-truth clip named \['clip'\]"):
+        evaluate_library(bundle, lib, settings, report=None, ground_truth=other)
+    short = load_library([default_motion(duration=0.2).save(tmp_path / "short" / "clip.npz")], progress=False)
+    with pytest.raises(ValueError, match="clip clip: the ground-truth motion has"):
+        evaluate_library(bundle, lib, settings, report=None, ground_truth=short)
+    assert np.isfinite(clip["summary"]["WMPJPE_gt_raw"])
