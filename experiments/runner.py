@@ -147,7 +147,10 @@ class Runner:
         self.t0 = time.monotonic()
         self.deadline_s = deadline_s
         self.log = log or (lambda s: print(s, flush=True))
-        self.env = env
+        # one persistent XLA cache for the run's commands: the six policy trainings (and the two
+        # estimators) share most of their compiled programs
+        self.env = dict(os.environ if env is None else env)
+        self.env.setdefault("JAX_COMPILATION_CACHE_DIR", str(self.root.resolve() / "xla_cache"))
         self.times: dict[str, float] = {}   # stage -> seconds spent in this invocation
 
     def _left(self) -> float | None:
@@ -196,8 +199,7 @@ class Runner:
         self.log(f"{tag}: done in {dt:.1f} s")
 
     def _run_command(self, tag: str, argv: list[str], lf, log_path: Path) -> None:
-        proc = subprocess.Popen(argv, stdout=lf, stderr=subprocess.STDOUT, env=self.env,
-                                start_new_session=True)
+        proc = subprocess.Popen(argv, stdout=lf, stderr=subprocess.STDOUT, env=self.env)
         stopped = False
         while True:
             left = self._left()
