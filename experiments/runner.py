@@ -183,8 +183,12 @@ class Runner:
         log_path = self.logs / f"{u.name}.log"
         t0 = time.monotonic()
         self.log(f"{tag}: running (log {log_path})")
+        try:
+            commands = u.commands(resume)
+        except (OSError, ValueError) as e:   # e.g. a previous stage's output is missing
+            raise StageError(f"{tag} failed before its commands: {e}") from e
         with open(log_path, "a") as lf:
-            for argv in u.commands(resume):
+            for argv in commands:
                 lf.write(f"$ {' '.join(map(str, argv))}\n")
                 lf.flush()
                 self._run_command(tag, [str(a) for a in argv], lf, log_path)

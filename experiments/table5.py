@@ -146,10 +146,12 @@ def build_units(cfg: dict, out: Path, results: Path) -> list[Unit]:
 
         def ret_cmds(resume, src=src, mdir=mdir):
             cmds = []
+            reports = out / "motions" / f"report_{src}"
+            reports.mkdir(parents=True, exist_ok=True)
             for seq in test_sequences(data, d["test_subject"], d["motions"]):
                 inp = [seq, "--format", "motionpro"] if src == "gt" else [out / "human" / src / f"{seq.name}.npz"]
                 cmds.append([py, "-m", "pmx.retarget", *inp, "--out", mdir / f"{seq.name}.npz",
-                             "--report-json", out / "motions" / f"report_{src}" / f"{seq.name}.json"])
+                             "--report-json", reports / f"{seq.name}.json"])
             return cmds
         add("references", f"retarget.{src}", mdir, ret_cmds)
     for src in SOURCES:

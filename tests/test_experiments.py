@@ -85,6 +85,11 @@ def test_a_failing_command_names_the_unit_and_its_log_and_leaves_no_stamp(tmp_pa
     assert "d.policy.gt_psp" in msg and "status 7" in msg and "the reason" in msg
     assert str(tmp_path / "logs" / "d.policy.gt_psp.log") in msg
     assert not is_done(out)
+    # a unit whose commands cannot even be built (a previous stage's output is missing) is a named error
+    def missing(resume):
+        raise FileNotFoundError("runs/x/data: no sequence of the test subject 'S04'")
+    with pytest.raises(StageError, match=r"c.retarget.gt failed before its commands: .*S04"):
+        runner.run([Unit("c.retarget.gt", "c", tmp_path / "c", missing)])
     # the wrapper turns it into exit status 1
     assert main_wrapper("test", lambda: runner.run_unit(Unit("x", "x", tmp_path / "x", lambda r: [bad]))) == 1
 
