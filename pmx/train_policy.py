@@ -3,12 +3,17 @@
     python -m pmx.train_policy --motion clip.npz --policy psp --num-envs 4096 --iterations 2000 --out runs/clip_psp
     python -m pmx.train_policy --motion ../shared/data/g1_moves --input-fps 30 ...   # a motion library
     python -m pmx.train_policy ... --resume          # continue bit-for-bit from the last checkpoint
+    python -m pmx.train_policy ... --export-portable state.npz                     # also write the portable state
+    python -m pmx.train_policy ... --resume-portable state.npz --out runs/next      # continue it elsewhere
 
 ``--motion`` takes one or more files, folders or globs: one policy is trained on all their clips
 (docs/training.md, "Motion libraries"). Without ``--motion`` it trains on pmx's bundled synthetic
 default motion (``pmx.motion.default_motion``). The run directory receives ``config.json``,
 ``metrics.jsonl`` (and ``clips.jsonl`` for a library), TensorBoard events (``tb/``), orbax
 checkpoints (``checkpoints/``), the exported policy bundle (``policy/``) and PNG plots.
+``--export-portable`` / ``--resume-portable``: the training state without the per-world arrays, a
+file of a few MB that can move between machines (``pmx.rl.portable``; docs/training.md,
+"Continuing on another machine").
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ from pmx.g1 import constants as g1
 from pmx.motion import MotionFileError, default_motion
 from pmx.motion.library import MotionLibrary, load_library
 from pmx.rl import curriculum as cur
+from pmx.rl import portable
 from pmx.rl.bundle import save_bundle
 from pmx.rl.logging import PolicyLogger, write_plots
 from pmx.rl.onnx_export import export_onnx
@@ -70,6 +76,12 @@ def parser() -> argparse.ArgumentParser:
                         "rewards with adaptive tracking factors (docs/pbhc.md)")
     p.add_argument("--out", required=True, help="run directory")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
+    p.add_argument("--export-portable", metavar="FILE",
+                   help="also write the portable training state (no per-world state: a few MB) to FILE at the "
+                        "end and when a stop request ends the run")
+    p.add_argument("--resume-portable", metavar="FILE",
+                   help="start a new run in --out from a portable training state (--export-portable): the "
+                        "learning state exactly, the worlds reset afresh")
     add_dataclass_args(p, RunSettings, include=RUN_FLAGS)
     add_dataclass_args(p.add_argument_group("PPO (pmx.rl.ppo_config.PPOConfig)"), PPOConfig, include=PPO_FLAGS)
     add_dataclass_args(p.add_argument_group("PSP pressure reward (pmx.sim.config.PressureRewardConfig)"),
@@ -89,6 +101,8 @@ def parse_args(argv=None):
     args = p.parse_args(argv)
     if args.tracking_alpha is not None and (args.policy != "pbhc" or not 0.0 <= args.tracking_alpha <= 1.0):
         p.error(f"--tracking-alpha {args.tracking_alpha:g} needs --policy pbhc and a value in [0, 1]")
+    if args.resume and args.resume_portable:
+        p.error("--resume continues the run in --out, --resume-portable starts a new one: give one of them")
     return args
 
 
@@ -137,6 +151,16 @@ def resume_mismatch(old: dict, new: dict) -> str | None:
     return None
 
 
+def check_portable(meta: dict, config: dict, where: Path) -> None:
+    """A ``CheckpointError`` naming the portable state file ``where`` unless its run (``meta``,
+    ``pmx.rl.portable.load``) had this command's library and ``RESUME_KEYS`` (``config``,
+    ``run_config``): the library clip by clip first."""
+    check_library(meta.get("library") or {}, config["library"], where)
+    key = resume_mismatch(meta.get("config") or {}, config)
+    if key is not None:
+        raise portable.PortableError(f"{where}: --resume-portable with a different {key!r} than the exported run's")
+
+
 def run_config(args, motion_src, env, ppo, ccfg) -> dict:
     return {"motion": motion_src, "library": env.library.record(), "input_fps": args.input_fps,
             "policy": args.policy, "num_frames": env.num_frames, "fps": env.fps,
@@ -174,6 +198,13 @@ def main(argv=None) -> int:
         return 2
     cfg_dict = run_config(args, motion_src, env, ppo, ccfg)
     cfg_file = run_dir / "config.json"
+    if args.resume_portable:   # read and checked before anything compiles
+        try:
+            portable_arrays, portable_meta = portable.load(args.resume_portable)
+            check_portable(portable_meta, cfg_dict, Path(args.resume_portable))
+        except CheckpointError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
     if args.resume:
         if not cfg_file.is_file():
             print(f"error: {cfg_file}: no run to resume", file=sys.stderr)
@@ -197,7 +228,11 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     run_dir.mkdir(parents=True, exist_ok=True)
-    cfg_file.write_text(json.dumps(cfg_dict, indent=1, default=str))
+    written_cfg = dict(cfg_dict)
+    if args.resume_portable:
+        written_cfg["resumed_from_portable"] = {"file": str(Path(args.resume_portable).resolve()),
+                                                "iteration": portable_meta["iteration"]}
+    cfg_file.write_text(json.dumps(written_cfg, indent=1, default=str))
 
     dev = jax.devices()[0]
     n_dev = len(jax.local_devices())
@@ -209,10 +244,20 @@ def main(argv=None) -> int:
           f"{ppo.num_envs} envs on {n_dev} x {dev.device_kind}; compiling the training iteration ...", flush=True)
     t0 = time.perf_counter()
     trainer = Trainer(env, ppo, ccfg)
-    ts = trainer.init()
+    start = 0
+    if args.resume_portable:
+        try:
+            ts = portable.restore(trainer, portable_arrays, Path(args.resume_portable))
+        except CheckpointError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        start = int(ts.iteration)
+        print(f"[pmx] started from the portable state {args.resume_portable} ({portable.describe(portable_meta)}): "
+              f"the learning state as exported, every world reset afresh", flush=True)
+    else:
+        ts = trainer.init()
     ckpt = Checkpointer(run_dir / "checkpoints", mismatch_hint="different --num-envs or motion?")
     save_library_record(ckpt.directory, cfg_dict["library"])
-    start = 0
     if args.resume:
         try:
             ts, start = restore(ckpt, ts)   # this or the older layout (pmx.rl.train.migrate_checkpoint)
@@ -259,6 +304,11 @@ def main(argv=None) -> int:
         final = ckpt.final_note()
         where = f"the export of iteration {it}"
         plots = export(run_dir, ts, env, ppo, args.policy, motion_src, args.input_fps)
+        if args.export_portable:
+            where = f"the portable export of iteration {it}"
+            written = portable.save(args.export_portable, ts, cfg_dict)
+            print(f"[pmx] portable training state of iteration {it}: {written} ({portable.size_note(written)}; "
+                  f"continue elsewhere with --resume-portable)", flush=True)
     except KeyboardInterrupt:   # a second request (or one from outside the handlers): stop now
         logger.close()
         print(f"\n[pmx] stopped at once during {where}; {ckpt.final_note()}", file=sys.stderr)

@@ -114,8 +114,10 @@ def uninterrupted_training(tmp_path_factory):
     """One uninterrupted ``python -m pmx.train_policy`` with ``TRAIN_CLI_ARGS`` on one device, as
     ``(run directory, record directory)`` (``RECORDING_TRAINER``): what the interrupted-and-resumed
     run must equal bit for bit, and what the two-device run must equal up to reduction order. One run
-    (and one compile) serves both tests."""
+    (and one compile) serves both tests. It also writes its portable training state to
+    ``portable.npz`` beside the run directory (``--export-portable``)."""
     base = tmp_path_factory.mktemp("uninterrupted")
-    proc = run_trainer_script(RECORDING_TRAINER, base / "record", "--out", base / "run", *TRAIN_CLI_ARGS, devices=1)
+    proc = run_trainer_script(RECORDING_TRAINER, base / "record", "--out", base / "run", *TRAIN_CLI_ARGS,
+                              "--export-portable", base / "portable.npz", devices=1)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return base / "run", base / "record"

@@ -552,3 +552,159 @@ def test_clips_jsonl_pools_each_window_and_names_the_worst_clips(tmp_path):
     assert worst_clips(rows[:1], 3) == [2, 0, 1]
     PolicyLogger(tmp_path, append=True, resume_from=2, clip_names=("a", "b", "c")).close()
     assert [r["iteration"] for r in read_clip_rows(tmp_path)] == [2]
+
+
+# ----------------------------------------------------------------- portable training state (pmx.rl.portable)
+def _portable_keys_ok(keys):
+    assert not [k for k in keys if k.startswith(".env_state") or k.startswith(".curriculum.record")
+                or k == ".curriculum.ep_length"], keys
+    for k in (".curriculum.o_ref", ".curriculum.o_human", ".curriculum.stage", ".curriculum.updates", ".bin_failed",
+              ".clip_failed", ".rng", ".iteration", ".learning_rate"):
+        assert k in keys, k
+    for prefix in (".params.policy", ".params.value", ".opt_state", ".normalizer"):
+        assert any(k.startswith(prefix) for k in keys), prefix
+
+
+@pytest.mark.slow   # the module's trainer: one MJX training iteration compiled (~90 s on 2 cores)
+def test_portable_state_restores_every_portable_leaf_resets_the_worlds_and_trains(trainer, history, tmp_path):
+    """Export after iteration 2, restore: every leaf but the per-world ones equals iteration 2's
+    state (values and dtypes); the worlds are a fresh reset from fold_in(rng, RESET_SALT) with the
+    restored task parameters and the curriculum records are zero (the one difference from a
+    checkpoint); one iteration then runs with the module's compiled iteration (no second compile)."""
+    from pmx.rl import portable
+    states, *_ = history
+    ts = states[2]
+    assert int(np.asarray(ts.curriculum.record_count).sum()) > 0   # episodes in flight: something to lose
+    record = trainer.env.library.record()
+    path = portable.save(tmp_path / "state.npz", ts, {"library": record, "policy": "psp"})
+    arrays, meta = portable.load(path)
+    _portable_keys_ok(set(arrays))
+    assert meta["iteration"] == 2 and meta["library"] == record and meta["config"]["policy"] == "psp"
+    assert not (tmp_path / "state.npz.tmp").exists()
+
+    restored = portable.restore(trainer, arrays, path)
+    fresh = trainer.reset_worlds(jax.random.fold_in(ts.rng, portable.RESET_SALT), task_params(ts))
+    assert _leaves_equal(restored.env_state, fresh)
+    assert not _leaves_equal(restored.env_state, ts.env_state)
+    got = dict(jax.tree_util.tree_flatten_with_path(restored)[0])
+    n_portable = 0
+    for p, leaf in jax.tree_util.tree_flatten_with_path(ts)[0]:
+        key = jax.tree_util.keystr(p)
+        mine = np.asarray(got[p])
+        assert mine.dtype == np.asarray(leaf).dtype, key
+        if portable.is_portable(key):
+            np.testing.assert_array_equal(mine, np.asarray(leaf), err_msg=key)
+            n_portable += 1
+        elif key.startswith(".curriculum."):
+            assert not mine.any(), key   # records and episode lengths start empty
+    assert n_portable == len(arrays)
+
+    nxt, metrics = trainer.iteration(restored)
+    assert int(nxt.iteration) == 3
+    assert trainer._jit_iteration._cache_size() == 1
+    assert all(np.all(np.isfinite(np.asarray(v))) for k, v in metrics.items() if k != "curriculum/switch_metric")
+    assert not _leaves_equal(nxt.params, restored.params)
+
+    # a state of other shapes (another library: o_ref of other frames) is named by leaf
+    bad = dict(arrays, **{".curriculum.o_ref": arrays[".curriculum.o_ref"][:, :10]})
+    with pytest.raises(portable.PortableError, match=r"state\.npz: \.curriculum\.o_ref is float32\[1, 10\], "
+                                                     r"this run's state has float32\[1, 151\]"):
+        portable.restore(trainer, bad, path)
+    with pytest.raises(portable.PortableError, match=r"state\.npz: .*lacks \['\.bin_failed'\]"):
+        portable.restore(trainer, {k: v for k, v in arrays.items() if k != ".bin_failed"}, path)
+
+
+def _tiny_state(iteration=3):
+    """A ``TrainingState`` of a few small leaves (no env), for the file-format tests."""
+    from pmx.rl.train import TrainingState
+    return TrainingState(params={"w": jnp.arange(6.0).reshape(2, 3)}, opt_state=(jnp.ones(3),), normalizer={},
+                         env_state={"qpos": jnp.ones((8, 4))}, bin_failed=jnp.zeros((1, 4)),
+                         curriculum={"o_ref": jnp.ones((1, 5))}, rng=jax.random.PRNGKey(1),
+                         iteration=jnp.asarray(iteration, jnp.int32), learning_rate=jnp.asarray(1e-3),
+                         clip_failed=jnp.zeros(1))
+
+
+def test_portable_file_round_trip_and_bad_files_name_the_file(tmp_path):
+    from pmx.rl import portable
+    path = portable.save(tmp_path / "s.npz", _tiny_state(), {"library": {"clips": []}, "policy": "psp"})
+    arrays, meta = portable.load(path)
+    assert sorted(arrays) == [".bin_failed", ".clip_failed", ".curriculum['o_ref']", ".iteration", ".learning_rate",
+                              ".opt_state[0]", ".params['w']", ".rng"]   # the env state is left out
+    np.testing.assert_array_equal(arrays[".params['w']"], np.arange(6.0).reshape(2, 3))
+    assert meta["iteration"] == 3 and meta["version"] == portable.VERSION
+    data = path.read_bytes()
+    at = data.index(b"__portable__.npy") + 60   # inside the metadata's compressed bytes
+    for name, content in (("truncated.npz", data[: len(data) // 2]), ("garbage.npz", b"\0garbage" * 40),
+                          ("flipped.npz", data[:at] + bytes([data[at] ^ 0xFF]) + data[at + 1:])):
+        (tmp_path / name).write_bytes(content)
+        with pytest.raises(portable.PortableError, match=f"{tmp_path / name}: not a readable portable training "
+                                                         f"state, the file is truncated or corrupt"):
+            portable.load(tmp_path / name)
+    with pytest.raises(portable.PortableError, match=f"{tmp_path / 'none.npz'}: no such portable"):
+        portable.load(tmp_path / "none.npz")
+    np.savez(tmp_path / "plain.npz", w=np.ones(3))
+    with pytest.raises(portable.PortableError, match=r"plain\.npz: an \.npz without '__portable__' metadata"):
+        portable.load(tmp_path / "plain.npz")
+
+
+def test_cli_resume_portable_with_another_library_or_policy_is_a_named_error(tmp_path, capsys):
+    """Checked before anything compiles: a portable state of another library names the clips, one of
+    another policy kind names the config entry; --resume with --resume-portable is refused."""
+    from pmx.rl import portable
+    from pmx.train_policy import build, main, parse_args, run_config
+    argv = ["--num-envs", "8", "--iterations", "1"]
+    args = parse_args(["--out", str(tmp_path / "x"), *argv])
+    config = run_config(args, *build(args)[1:])
+    other_clip = {"clips": [{"name": "default_motion", "frames": 12, "sha256": "0" * 64, "source": "x"}]}
+    portable.save(tmp_path / "lib.npz", _tiny_state(), dict(config, library=other_clip))
+    portable.save(tmp_path / "kind.npz", _tiny_state(), dict(config, policy="beyondmimic"))
+    assert main(["--out", str(tmp_path / "a"), "--resume-portable", str(tmp_path / "lib.npz"), *argv]) == 2
+    err = capsys.readouterr().err
+    assert f"{tmp_path / 'lib.npz'}: --resume with another motion library" in err
+    assert "clip 'default_motion' has 301 frames, the run's 12" in err
+    assert main(["--out", str(tmp_path / "b"), "--resume-portable", str(tmp_path / "kind.npz"), *argv]) == 2
+    assert f"{tmp_path / 'kind.npz'}: --resume-portable with a different 'policy' than the exported run's" \
+        in capsys.readouterr().err
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    with pytest.raises(SystemExit):
+        parse_args(["--out", "r", "--resume", "--resume-portable", "f.npz"])
+
+
+@pytest.mark.slow
+def test_cli_export_portable_then_resume_portable_in_a_new_run(tmp_path, uninterrupted_training, capsys):
+    """The session's uninterrupted run wrote its portable state at the end (--export-portable): it
+    equals the portable leaves of that run's last checkpoint. --resume-portable starts a new run
+    directory from it at iteration 4 and trains iteration 5 (the compile is the session's, through
+    the XLA cache)."""
+    from pmx.rl import portable
+    from conftest import TRAIN_CLI_ARGS, run_trainer_script
+    ref, _ = uninterrupted_training
+    state = ref.parent / "portable.npz"
+    arrays, meta = portable.load(state)
+    _portable_keys_ok(set(arrays))
+    assert meta["iteration"] == 4 and meta["config"] == json.loads((ref / "config.json").read_text())
+    ck = Checkpointer(ref / "checkpoints")
+    stored = ck.manager.item_metadata(4)
+    stored = getattr(stored, "tree", stored)
+    last = ck.manager.restore(4, args=ocp.args.StandardRestore({k: np.zeros(m.shape, m.dtype) for k, m in stored.items()}))
+    assert sorted(arrays) == sorted(k for k in last if portable.is_portable(k))
+    for k, v in arrays.items():
+        np.testing.assert_array_equal(v, np.asarray(last[k]), err_msg=k)
+
+    run = tmp_path / "next"
+    proc = run_trainer_script("import sys; from pmx.train_policy import main; sys.exit(main(sys.argv[1:]))",
+                              "--out", run, *TRAIN_CLI_ARGS, "--iterations", "5", "--resume-portable", state,
+                              "--export-portable", tmp_path / "after.npz", devices=1)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert f"started from the portable state {state} (iteration 4, psp on 1 clip" in proc.stdout
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in rows] == [5]
+    assert rows[0]["env_steps"] == 5 * 8 * 4
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["resumed_from_portable"] == {"file": str(state.resolve()), "iteration": 4}
+    assert Checkpointer(run / "checkpoints").latest_step() == 5
+    assert portable.load(tmp_path / "after.npz")[1]["iteration"] == 5
+    # a portable resume starts a new run: a folder that holds one is refused (before anything compiles)
+    from pmx.train_policy import main
+    assert main(["--out", str(ref), *TRAIN_CLI_ARGS, "--resume-portable", str(state)]) == 2
+    assert f"{ref} already holds a run" in capsys.readouterr().err

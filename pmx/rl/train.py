@@ -159,6 +159,7 @@ class Trainer:
         self.devices = jax.local_devices()
         self.mesh = env_mesh(self.devices) if len(self.devices) > 1 else None
         self._jit_iteration = None
+        self._jit_reset = None
         self._shardings = None
 
     def place(self, ts: TrainingState) -> TrainingState:
@@ -188,7 +189,7 @@ class Trainer:
         params = ppo_losses.PPONetworkParams(policy=self.networks.policy_network.init(k_pol),
                                              value=self.networks.value_network.init(k_val))
         task = self.env.initial_params()
-        env_state = jax.jit(self.venv.reset)(k_env, task)
+        env_state = self.reset_worlds(k_env, task)
         normalizer = init_normalizer(self.obs_sizes)
         return self.place(strong_types(TrainingState(
             params=params, opt_state=self.optimizer.init(params), normalizer=normalizer,
@@ -198,6 +199,13 @@ class Trainer:
             learning_rate=jnp.asarray(self.cfg.learning_rate, jnp.float32),
             tracking=adapt.init(self.env.cfg.rewards, self.env.cfg.tracking, self.env.adaptive_terms),
             clip_failed=task.clip_failed)))
+
+    def reset_worlds(self, key, task: commands.TaskParams) -> State:
+        """Every world reset (clips and start frames sampled with ``task``), jitted once per trainer
+        (``init`` and a portable resume, ``pmx.rl.portable.restore``, share it)."""
+        if self._jit_reset is None:
+            self._jit_reset = jax.jit(self.venv.reset)
+        return self._jit_reset(key, task)
 
     # -------------------------------------------------------------------------------- iteration
     def _rollout(self, ts: TrainingState, key):
