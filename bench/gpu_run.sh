@@ -8,6 +8,11 @@
 #                                                  pmx.train_policy FLAGS passed on
 #                                                  (SIGTERM then: the run keeps its checkpoints;
 #                                                  run it again with the same arguments to resume)
+#                                                  $OUT/NAME_portable.npz: the portable training state
+#                                                  (a few MB); carried back as
+#                                                  .devdata/portable/NAME_portable.npz, a later session's
+#                                                  train NAME (no run on this machine) starts from it with
+#                                                  --resume-portable (docs/training.md)
 #                                                  MOTION may be a file, a folder, a glob or a .tar.xz of a
 #                                                  folder of 60-fps CSVs (unpacked to /tmp/motions; the
 #                                                  library is then every CSV in it)
@@ -57,12 +62,19 @@ case "${1:-}" in
     policy=${2:?policy}; seconds=${3:?seconds}; motion=$(motion_spec "${4:?motion file}"); name=${5:-$policy}
     shift $(( $# < 5 ? $# : 5 ))   # the rest: extra pmx.train_policy flags (e.g. --tracking-alpha 0)
     run="runs/gpu_${name}"
-    extra=(); [ -f "$run/config.json" ] && extra=(--resume)
+    # the same machine: continue the run (--resume); a fresh machine with the carried portable state of an
+    # earlier session: a new run from it (--resume-portable; the worlds start afresh, docs/training.md)
+    carried=".devdata/portable/${name}_portable.npz"
+    extra=()
+    if [ -f "$run/config.json" ]; then extra=(--resume)
+    elif [ -f "$carried" ]; then extra=(--resume-portable "$carried"); fi
     input=(); case "$motion" in *.csv|*/) input=(--input-fps 60);; esac
     timeout -s TERM "$seconds" python3 -m pmx.train_policy --motion "$motion" "${input[@]}" --policy "$policy" \
-      --num-envs 4096 --iterations 100000 --checkpoint-every 100 --out "$run" "${extra[@]}" "$@" > "$OUT/train_${name}.log" 2>&1
+      --num-envs 4096 --iterations 100000 --checkpoint-every 100 --out "$run" \
+      --export-portable "$run/portable.npz" "${extra[@]}" "$@" > "$OUT/train_${name}.log" 2>&1
     cp "$run/metrics.jsonl" "$OUT/${name}_metrics.jsonl" 2>/dev/null
     cp "$run/clips.jsonl" "$OUT/${name}_clips.jsonl" 2>/dev/null   # per-clip falls of a library run
+    cp "$run/portable.npz" "$OUT/${name}_portable.npz" 2>/dev/null   # written at the end and on SIGTERM
     # checkpoints are synchronous (~0.8 s each on an H200); SIGTERM from the timeout writes one too.
     # The policy bundle (written at the end and when the timeout stops the run), config and plots;
     # no checkpoints or TensorBoard events (files coming back are limited to 16 MiB each)

@@ -142,10 +142,15 @@ def build(args):
 RESUME_KEYS = ("motion", "policy", "num_frames", "ppo", "curriculum", "rewards", "scene")
 
 
-def resume_mismatch(old: dict, new: dict) -> str | None:
-    """The first of ``RESUME_KEYS`` in which a run's saved config.json ``old`` and the config of the
+# --resume-portable: the same but the motion's paths, which differ between machines; the library
+# record (clip names, frame counts, content hashes) stands for the motion
+PORTABLE_RESUME_KEYS = tuple(k for k in RESUME_KEYS if k != "motion")
+
+
+def resume_mismatch(old: dict, new: dict, keys=RESUME_KEYS) -> str | None:
+    """The first of ``keys`` in which a run's saved config.json ``old`` and the config of the
     resuming command ``new`` (``run_config``) differ (compared as JSON), else None."""
-    for key in RESUME_KEYS:
+    for key in keys:
         if json.dumps(old.get(key), sort_keys=True) != json.dumps(json.loads(json.dumps(new[key])), sort_keys=True):
             return key
     return None
@@ -153,10 +158,10 @@ def resume_mismatch(old: dict, new: dict) -> str | None:
 
 def check_portable(meta: dict, config: dict, where: Path) -> None:
     """A ``CheckpointError`` naming the portable state file ``where`` unless its run (``meta``,
-    ``pmx.rl.portable.load``) had this command's library and ``RESUME_KEYS`` (``config``,
+    ``pmx.rl.portable.load``) had this command's library and ``PORTABLE_RESUME_KEYS`` (``config``,
     ``run_config``): the library clip by clip first."""
     check_library(meta.get("library") or {}, config["library"], where)
-    key = resume_mismatch(meta.get("config") or {}, config)
+    key = resume_mismatch(meta.get("config") or {}, config, PORTABLE_RESUME_KEYS)
     if key is not None:
         raise portable.PortableError(f"{where}: --resume-portable with a different {key!r} than the exported run's")
 

@@ -651,7 +651,8 @@ def test_cli_resume_portable_with_another_library_or_policy_is_a_named_error(tmp
     """Checked before anything compiles: a portable state of another library names the clips, one of
     another policy kind names the config entry; --resume with --resume-portable is refused."""
     from pmx.rl import portable
-    from pmx.train_policy import build, main, parse_args, run_config
+    from pmx.rl.train import LibraryMismatchError
+    from pmx.train_policy import build, check_portable, main, parse_args, run_config
     argv = ["--num-envs", "8", "--iterations", "1"]
     args = parse_args(["--out", str(tmp_path / "x"), *argv])
     config = run_config(args, *build(args)[1:])
@@ -666,6 +667,10 @@ def test_cli_resume_portable_with_another_library_or_policy_is_a_named_error(tmp
     assert f"{tmp_path / 'kind.npz'}: --resume-portable with a different 'policy' than the exported run's" \
         in capsys.readouterr().err
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    # the motion's paths may differ (another machine): the library's content hashes decide
+    check_portable({"library": config["library"], "config": dict(config, motion="/elsewhere/**/*.csv")}, config, "f")
+    with pytest.raises(LibraryMismatchError, match="^f: --resume with another motion library"):
+        check_portable({"library": other_clip, "config": config}, config, "f")
     with pytest.raises(SystemExit):
         parse_args(["--out", "r", "--resume", "--resume-portable", "f.npz"])
 
