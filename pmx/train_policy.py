@@ -311,7 +311,7 @@ def main(argv=None) -> int:
         plots = export(run_dir, ts, env, ppo, args.policy, motion_src, args.input_fps)
         if args.export_portable:
             where = f"the portable export of iteration {it}"
-            written = portable.save(args.export_portable, ts, cfg_dict)
+            written = portable.save(args.export_portable, ts, written_cfg)
             print(f"[pmx] portable training state of iteration {it}: {written} ({portable.size_note(written)}; "
                   f"continue elsewhere with --resume-portable)", flush=True)
     except KeyboardInterrupt:   # a second request (or one from outside the handlers): stop now
