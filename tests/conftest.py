@@ -68,8 +68,8 @@ def pytest_unconfigure(config):
         shutil.rmtree(XLA_CACHE, ignore_errors=True)
 
 
-# The policy trainer's command line as the interruption test (test_train.py) and the two-device test
-# (test_sharding.py) run it: a tiny PSP run that saves two checkpoints.
+# The policy trainer's command line as the interruption test and the two-device test
+# (both in test_training_runs.py) run it: a tiny PSP run that saves two checkpoints.
 TRAIN_CLI_ARGS = ("--num-envs", "8", "--num-minibatches", "2", "--unroll-length", "4", "--num-epochs", "1",
                   "--iterations", "4", "--checkpoint-every", "2")
 
@@ -119,3 +119,13 @@ def uninterrupted_training(tmp_path_factory):
     proc = run_trainer_script(RECORDING_TRAINER, base / "record", "--out", base / "run", *TRAIN_CLI_ARGS, devices=1)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return base / "run", base / "record"
+
+
+# The longest file (several trainer subprocesses on one shared run, ~9 min on the 2-core box) first:
+# with two pytest-xdist workers (`make test`, a file per worker) it then runs beside the rest of the
+# suite instead of starting last. A stable sort: every other test keeps its order.
+LONGEST_FILE = "test_training_runs.py"
+
+
+def pytest_collection_modifyitems(session, config, items):
+    items.sort(key=lambda item: 0 if item.path.name == LONGEST_FILE else 1)

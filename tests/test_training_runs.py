@@ -1,0 +1,104 @@
+"""The trainer's command as a whole, in subprocesses: a run interrupted by SIGTERMs during checkpoint
+saves and resumed ends bit for bit where an uninterrupted run ends, and environments sharded over
+two (virtual CPU) devices train like one device. Both compare against the session's one
+uninterrupted run (``uninterrupted_training``, tests/conftest.py), so they share this file: pytest
+workers (``make test`` runs two, a file per worker) build that run once. The longest file of the
+suite; ``tests/conftest.py`` starts it first."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import RECORDING_TRAINER, TRAIN_CLI_ARGS, run_trainer_script
+from pmx.rl.bundle import load_bundle
+from pmx.run.checkpoint import Checkpointer
+
+
+# the policy trainer in a subprocess, with SIGTERMs sent during chosen checkpoint saves
+# (tests/stop_signals.py) and, with "log:N", while iteration N is logged (between iterations)
+_HOOKED_TRAINER = """
+import os, signal, sys
+sys.path.insert(0, {tests!r})
+from stop_signals import signals_during_saves
+plan = dict(x.split(":") for x in sys.argv[1].split(",") if x)
+signals_during_saves({{int(k): int(v) for k, v in plan.items() if k != "log"}})
+if "log" in plan:
+    from pmx.rl import logging
+    log = logging.PolicyLogger.log
+    def log_and_signal(self, iteration, *a, **k):
+        row = log(self, iteration, *a, **k)
+        if iteration == int(plan["log"]):
+            os.kill(os.getpid(), signal.SIGTERM)
+        return row
+    logging.PolicyLogger.log = log_and_signal
+from pmx.train_policy import main
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+@pytest.mark.slow
+def test_sigterm_during_a_checkpoint_save_then_resume_equals_an_uninterrupted_run(tmp_path, uninterrupted_training):
+    """`kill` while a checkpoint is written (what a time-boxed GPU command did): the save finishes,
+    the run stops after it (exit 130, no traceback) with the bundle of that iteration; a second
+    SIGTERM during the final save leaves the previous checkpoint the final one; --resume then ends
+    where an uninterrupted run (the session's ``uninterrupted_training``) ends, bit for bit. One XLA
+    compile, shared through the session's cache (tests/conftest.py)."""
+    hooked = _HOOKED_TRAINER.format(tests=str(Path(__file__).parent))
+
+    def train(run, plan="", resume=False):
+        return run_trainer_script(hooked, plan, "--out", run, *TRAIN_CLI_ARGS, *["--resume"] * resume, devices=1)
+
+    ref, _ = uninterrupted_training
+    run = tmp_path / "run"
+    ck = run / "checkpoints"
+    # SIGTERM while checkpoint 2 is written: it is finished, then the run stops
+    proc = train(run, "2:1")
+    assert proc.returncode == 130 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    assert "SIGTERM received: stopping after the current iteration" in proc.stderr
+    assert f"SIGTERM: stopped after iteration 2; checkpoint 2 ({ck / '2'}) is the final one" in proc.stderr
+    assert "policy bundle of iteration 2" in proc.stderr and load_bundle(run).meta["policy"] == "psp"
+    assert Checkpointer(ck).latest_step() == 2 and not Checkpointer(ck).unfinished()
+    # resumed, SIGTERM during iteration 3, a second one during the final save of iteration 3
+    proc = train(run, "log:3,3:2", resume=True)
+    assert proc.returncode == 130 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    assert "resumed from iteration 2" in proc.stdout
+    assert (f"stopped at once during the checkpoint of iteration 3; checkpoint 2 ({ck / '2'}) is the final one "
+            f"(continue with --resume); the unfinished 3.orbax-checkpoint-tmp is ignored") in proc.stderr
+    assert Checkpointer(ck).latest_step() == 2
+    # --resume: from checkpoint 2, without iteration 3's row and folder, to the uninterrupted end
+    proc = train(run, resume=True)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "resumed from iteration 2" in proc.stdout and "removed 1 rows after iteration 2" in proc.stdout
+    assert not Checkpointer(ck).unfinished() and Checkpointer(ck).latest_step() == 4
+
+    def rows(r):
+        return [json.dumps({k: v for k, v in json.loads(line).items() if k not in ("wall_time", "env_steps_per_s")},
+                           sort_keys=True) for line in (r / "metrics.jsonl").read_text().splitlines()]   # NaN as text
+    assert [json.loads(r)["iteration"] for r in rows(run)] == [1, 2, 3, 4]
+    assert rows(run) == rows(ref)
+    with np.load(run / "policy" / "policy.npz") as a, np.load(ref / "policy" / "policy.npz") as b:
+        assert sorted(a.files) == sorted(b.files)
+        for k in a.files:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1500)   # two trainer subprocesses of up to 900 s each (each compiles a training iteration)
+def test_two_devices_train_like_one(tmp_path, uninterrupted_training):
+    _, one_record = uninterrupted_training
+    record = tmp_path / "record"
+    proc = run_trainer_script(RECORDING_TRAINER, record, "--out", tmp_path / "two", *TRAIN_CLI_ARGS, devices=2)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for rec, ndev in ((one_record, 1), (record, 2)):
+        lines = (rec / "sharding.txt").read_text().splitlines()
+        assert len(lines) == 4 and all(line.startswith(f"{ndev} ") for line in lines), lines   # 4 iterations
+    assert all("envs" in line for line in lines)     # the env axis really is split over the two devices
+    with np.load(one_record / "params.npz") as one, np.load(record / "params.npz") as two:
+        assert sorted(one.files) == sorted(two.files) and len(one.files) >= 8   # policy and value layers
+        for k in one.files:
+            # the same program up to the order of floating-point reductions across devices
+            np.testing.assert_allclose(two[k], one[k], atol=2e-3, rtol=1e-3, err_msg=k)
