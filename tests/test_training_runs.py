@@ -1,6 +1,7 @@
 """The trainer's command as a whole, in subprocesses: a run interrupted by SIGTERMs during checkpoint
 saves and resumed ends bit for bit where an uninterrupted run ends, and environments sharded over
-two (virtual CPU) devices train like one device. Both compare against the session's one
+two (virtual CPU) devices train like one device; the run's portable state (--export-portable) starts
+a new run (--resume-portable). All compare against the session's one
 uninterrupted run (``uninterrupted_training``, tests/conftest.py), so they share this file: pytest
 workers (``make test`` runs two, a file per worker) build that run once. The longest file of the
 suite; ``tests/conftest.py`` starts it first."""
@@ -11,9 +12,11 @@ import json
 from pathlib import Path
 
 import numpy as np
+import orbax.checkpoint as ocp
 import pytest
 
 from conftest import RECORDING_TRAINER, TRAIN_CLI_ARGS, run_trainer_script
+from pmx.rl import portable
 from pmx.rl.bundle import load_bundle
 from pmx.run.checkpoint import Checkpointer
 
@@ -102,3 +105,42 @@ def test_two_devices_train_like_one(tmp_path, uninterrupted_training):
         for k in one.files:
             # the same program up to the order of floating-point reductions across devices
             np.testing.assert_allclose(two[k], one[k], atol=2e-3, rtol=1e-3, err_msg=k)
+
+
+@pytest.mark.slow
+def test_cli_export_portable_then_resume_portable_in_a_new_run(tmp_path, uninterrupted_training, capsys):
+    """The session's uninterrupted run wrote its portable state at the end (--export-portable): it
+    equals the portable leaves of that run's last checkpoint. --resume-portable starts a new run
+    directory from it at iteration 4 and trains iteration 5 (the compile is the session's, through
+    the XLA cache)."""
+    ref, _ = uninterrupted_training
+    state = ref.parent / "portable.npz"
+    arrays, meta = portable.load(state)
+    assert not [k for k in arrays if k.startswith(".env_state") or k.startswith(".curriculum.record")]
+    assert ".curriculum.o_ref" in arrays and any(k.startswith(".opt_state") for k in arrays)
+    assert meta["iteration"] == 4 and meta["config"] == json.loads((ref / "config.json").read_text())
+    ck = Checkpointer(ref / "checkpoints")
+    stored = ck.manager.item_metadata(4)
+    stored = getattr(stored, "tree", stored)
+    last = ck.manager.restore(4, args=ocp.args.StandardRestore({k: np.zeros(m.shape, m.dtype) for k, m in stored.items()}))
+    assert sorted(arrays) == sorted(k for k in last if portable.is_portable(k))
+    for k, v in arrays.items():
+        np.testing.assert_array_equal(v, np.asarray(last[k]), err_msg=k)
+
+    run = tmp_path / "next"
+    proc = run_trainer_script("import sys; from pmx.train_policy import main; sys.exit(main(sys.argv[1:]))",
+                              "--out", run, *TRAIN_CLI_ARGS, "--iterations", "5", "--resume-portable", state,
+                              "--export-portable", tmp_path / "after.npz", devices=1)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert f"started from the portable state {state} (iteration 4, psp on 1 clip" in proc.stdout
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in rows] == [5]
+    assert rows[0]["env_steps"] == 5 * 8 * 4
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["resumed_from_portable"] == {"file": str(state.resolve()), "iteration": 4}
+    assert Checkpointer(run / "checkpoints").latest_step() == 5
+    assert portable.load(tmp_path / "after.npz")[1]["iteration"] == 5
+    # a portable resume starts a new run: a folder that holds one is refused (before anything compiles)
+    from pmx.train_policy import main
+    assert main(["--out", str(ref), *TRAIN_CLI_ARGS, "--resume-portable", str(state)]) == 2
+    assert f"{ref} already holds a run" in capsys.readouterr().err
