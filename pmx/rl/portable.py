@@ -36,6 +36,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from pmx.rl.train import strong_types, task_params
 from pmx.run.checkpoint import Checkpointer, CheckpointError
 
 FORMAT = "pmx-portable-training-state"
@@ -118,7 +119,6 @@ def restore(trainer, arrays: dict[str, np.ndarray], where) -> object:
     (``load``): every portable leaf as stored (checked against the trainer's state: the same keys,
     shapes and dtypes, else a ``PortableError`` naming ``where``), fresh worlds reset from
     ``fold_in(rng, RESET_SALT)`` with the restored task parameters, and empty curriculum records."""
-    from pmx.rl.train import strong_types, task_params
 
     template = trainer.init()
     leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
