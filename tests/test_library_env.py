@@ -51,6 +51,7 @@ def test_library_record_and_layout(library):
         library.index("nope")
 
 
+@pytest.mark.slow   # its own MJX compile of a two-clip env (~45 s on 2 cores): the full suite runs it
 def test_every_world_stays_inside_its_own_clip(library):
     """Six worlds, 40 steps of zero actions: the 26-frame clip ends (time-out) within the rollout.
     Every step, each world's frame is inside its clip, its observed reference command is its clip's
