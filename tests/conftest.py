@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
+import time
 from pathlib import Path
 
 import pytest
@@ -69,7 +70,7 @@ def pytest_unconfigure(config):
 
 
 # The policy trainer's command line as the interruption test and the two-device test
-# (both in test_training_runs.py) run it: a tiny PSP run that saves two checkpoints.
+# (test_training_runs.py, test_two_devices.py) run it: a tiny PSP run that saves two checkpoints.
 TRAIN_CLI_ARGS = ("--num-envs", "8", "--num-minibatches", "2", "--unroll-length", "4", "--num-epochs", "1",
                   "--iterations", "4", "--checkpoint-every", "2")
 
@@ -109,16 +110,42 @@ sys.exit(main(sys.argv[2:]))
 """
 
 
+def _shared_root(tmp_path_factory, worker_id: str) -> Path:
+    """The folder all pytest-xdist workers of this run share (the parent of their base temps), or the
+    base temp itself in a run without workers (whose parent is shared with other pytest runs)."""
+    base = tmp_path_factory.getbasetemp()
+    return base if worker_id == "master" else base.parent
+
+
 @pytest.fixture(scope="session")
-def uninterrupted_training(tmp_path_factory):
+def uninterrupted_training(tmp_path_factory, worker_id):
     """One uninterrupted ``python -m pmx.train_policy`` with ``TRAIN_CLI_ARGS`` on one device, as
     ``(run directory, record directory)`` (``RECORDING_TRAINER``): what the interrupted-and-resumed
     run must equal bit for bit, and what the two-device run must equal up to reduction order. One run
-    (and one compile) serves both tests. It also writes its portable training state to
-    ``portable.npz`` beside the run directory (``--export-portable``)."""
-    base = tmp_path_factory.mktemp("uninterrupted")
+    (and one compile) serves all its users, also across the pytest-xdist workers of ``make test``: the
+    first worker to need it makes it (an exclusive lock file), the others wait for its ``.done`` (or
+    ``.failed``) marker. It also writes its portable training state to ``portable.npz`` beside the
+    run directory (``--export-portable``)."""
+    base = _shared_root(tmp_path_factory, worker_id) / "uninterrupted"
+    lock, done, failed = Path(f"{base}.lock"), base / ".done", base / ".failed"
+    try:
+        os.close(os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+    except FileExistsError:   # another worker makes it
+        deadline = time.monotonic() + 1500
+        while not (done.exists() or failed.exists()):
+            if time.monotonic() > deadline:
+                pytest.fail(f"{base}: the worker making the uninterrupted run did not finish in 1500 s")
+            time.sleep(2.0)
+        if failed.exists():
+            pytest.fail(f"{base}: the uninterrupted run failed in another worker:\n{failed.read_text()[-3000:]}")
+        return base / "run", base / "record"
+    base.mkdir(parents=True)
     proc = run_trainer_script(RECORDING_TRAINER, base / "record", "--out", base / "run", *TRAIN_CLI_ARGS,
                               "--export-portable", base / "portable.npz", devices=1)
+    if proc.returncode != 0:
+        failed.write_text(proc.stderr)
+    else:
+        done.touch()
     assert proc.returncode == 0, proc.stderr[-3000:]
     return base / "run", base / "record"
 
@@ -126,8 +153,10 @@ def uninterrupted_training(tmp_path_factory):
 # The longest file (several trainer subprocesses on one shared run, ~9 min on the 2-core box) first:
 # with two pytest-xdist workers (`make test`, a file per worker) it then runs beside the rest of the
 # suite instead of starting last. A stable sort: every other test keeps its order.
+# The two-device test uses the same run and goes last: by then the other worker has made that run.
 LONGEST_FILE = "test_training_runs.py"
+LAST_FILE = "test_two_devices.py"
 
 
 def pytest_collection_modifyitems(session, config, items):
-    items.sort(key=lambda item: 0 if item.path.name == LONGEST_FILE else 1)
+    items.sort(key=lambda item: 0 if item.path.name == LONGEST_FILE else 2 if item.path.name == LAST_FILE else 1)

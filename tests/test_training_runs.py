@@ -15,7 +15,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 import pytest
 
-from conftest import RECORDING_TRAINER, TRAIN_CLI_ARGS, run_trainer_script
+from conftest import TRAIN_CLI_ARGS, run_trainer_script
 from pmx.rl import portable
 from pmx.rl.bundle import load_bundle
 from pmx.run.checkpoint import Checkpointer
@@ -87,24 +87,6 @@ def test_sigterm_during_a_checkpoint_save_then_resume_equals_an_uninterrupted_ru
         assert sorted(a.files) == sorted(b.files)
         for k in a.files:
             np.testing.assert_array_equal(a[k], b[k], err_msg=k)
-
-
-@pytest.mark.slow
-@pytest.mark.timeout(1500)   # two trainer subprocesses of up to 900 s each (each compiles a training iteration)
-def test_two_devices_train_like_one(tmp_path, uninterrupted_training):
-    _, one_record = uninterrupted_training
-    record = tmp_path / "record"
-    proc = run_trainer_script(RECORDING_TRAINER, record, "--out", tmp_path / "two", *TRAIN_CLI_ARGS, devices=2)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    for rec, ndev in ((one_record, 1), (record, 2)):
-        lines = (rec / "sharding.txt").read_text().splitlines()
-        assert len(lines) == 4 and all(line.startswith(f"{ndev} ") for line in lines), lines   # 4 iterations
-    assert all("envs" in line for line in lines)     # the env axis really is split over the two devices
-    with np.load(one_record / "params.npz") as one, np.load(record / "params.npz") as two:
-        assert sorted(one.files) == sorted(two.files) and len(one.files) >= 8   # policy and value layers
-        for k in one.files:
-            # the same program up to the order of floating-point reductions across devices
-            np.testing.assert_allclose(two[k], one[k], atol=2e-3, rtol=1e-3, err_msg=k)
 
 
 @pytest.mark.slow
