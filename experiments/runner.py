@@ -22,6 +22,8 @@ of the wrong type or an unknown stage is an error naming the file.
 
 from __future__ import annotations
 
+import argparse
+
 import dataclasses
 import datetime
 import fnmatch
@@ -234,6 +236,19 @@ def _tail(path: Path, n: int) -> str:
         return "\n".join(Path(path).read_text(errors="replace").splitlines()[-n:])
     except FileNotFoundError:
         return ""
+
+
+def parser(name: str, doc: str | None, only_example: str = "") -> argparse.ArgumentParser:
+    """The command line both runners share: ``--config`` (experiments/NAME_cpu.json or NAME_gpu.json),
+    ``--out`` and ``--results`` (default: the config's), ``--only`` and ``--deadline-s``."""
+    p = argparse.ArgumentParser(prog=f"python -m experiments.{name}", description=doc,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--config", required=True, help=f"experiments/{name}_cpu.json or experiments/{name}_gpu.json")
+    p.add_argument("--out", help="run folder (default: the config's 'out')")
+    p.add_argument("--results", help="table folder (default: the config's 'results')")
+    p.add_argument("--only", nargs="+", default=(), help=f"run only these units or stages (globs{only_example})")
+    p.add_argument("--deadline-s", type=float, help="stop (SIGTERM, checkpoint) after this many seconds; exit 3")
+    return p
 
 
 def main_wrapper(name: str, body: Callable[[], Runner]) -> int:

@@ -16,13 +16,12 @@ c. ``table``: ``python -m pmx.eval mocap --table all`` over every row (MPJPE, PM
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
 import sys
 from pathlib import Path
 
-from experiments.runner import ConfigError, Runner, Unit, load_config, main_wrapper, python, stamp_seconds
+from experiments.runner import ConfigError, Runner, Unit, load_config, main_wrapper, parser, python, stamp_seconds
 
 STAGES = ("data", "estimators", "table")
 LETTER = dict(zip(STAGES, "abc"))
@@ -133,14 +132,7 @@ def build_units(cfg: dict, rows: list[tuple[str, int]], out: Path, results: Path
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m experiments.table3", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--config", required=True, help="experiments/table3_cpu.json or experiments/table3_gpu.json")
-    p.add_argument("--out", help="run folder (default: the config's 'out')")
-    p.add_argument("--results", help="table folder (default: the config's 'results')")
-    p.add_argument("--only", nargs="+", default=(), help="run only these units or stages (globs)")
-    p.add_argument("--deadline-s", type=float, help="stop (SIGTERM, checkpoint) after this many seconds; exit 3")
-    args = p.parse_args(argv)
+    args = parser("table3", __doc__).parse_args(argv)
 
     def body():
         cfg = load_config(args.config, SCHEMA, STAGES)

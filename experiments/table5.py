@@ -26,7 +26,6 @@ f. ``table``: ``python -m pmx.eval table --aggregate`` (text, markdown) and ``ta
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
 import sys
@@ -34,7 +33,7 @@ from pathlib import Path
 
 from pmx.eval import table as pmx_table
 
-from experiments.runner import Runner, Unit, load_config, main_wrapper, python
+from experiments.runner import Runner, Unit, load_config, main_wrapper, parser, python
 
 STAGES = ("data", "estimators", "references", "policies", "eval", "table")
 LETTER = dict(zip(STAGES, "abcdef"))
@@ -200,14 +199,7 @@ def build_units(cfg: dict, out: Path, results: Path) -> list[Unit]:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m experiments.table5", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--config", required=True, help="experiments/table5_cpu.json or experiments/table5_gpu.json")
-    p.add_argument("--out", help="run folder (default: the config's 'out')")
-    p.add_argument("--results", help="table folder (default: the config's 'results')")
-    p.add_argument("--only", nargs="+", default=(), help="run only these units or stages (globs: 'd.*', eval)")
-    p.add_argument("--deadline-s", type=float, help="stop (SIGTERM, checkpoint) after this many seconds; exit 3")
-    args = p.parse_args(argv)
+    args = parser("table5", __doc__, ": 'd.*', eval").parse_args(argv)
 
     def body():
         cfg = load_config(args.config, SCHEMA, STAGES)
