@@ -19,6 +19,14 @@
 #   bench/gpu_run.sh eval RUN MOTION TRIALS JOBS NAME [FLAGS...]
 #                                                  pmx.eval policy of RUN (a run folder or policy bundle) in
 #                                                  CPU MuJoCo on the host's cores (JAX on the CPU), JOBS processes
+#   bench/gpu_run.sh experiment MODULE CONFIG SECONDS JOBS [UNIT-GLOBS...]
+#                                                  python -m experiments.MODULE (table5, table3) with
+#                                                  --deadline-s SECONDS --jobs JOBS [--only GLOBS]: e.g. the six
+#                                                  policies of table5_gpu.json at once ('d.*'); carry the
+#                                                  finished stages' folders (e.g. runs/paper/motions); rerun it
+#                                                  on the warm machine to continue (runs/ stays there).
+#                                                  $OUT/experiment_MODULE.tgz: the runner's logs and each
+#                                                  policy's bundle, config, metrics, per-clip falls, plots, stamp
 #   bench/gpu_run.sh parallel "SUBCOMMAND" "SUBCOMMAND" ...
 #                                                  several subcommands at once, the GPU memory split between them
 # Carry .whl and assets/g1/generated (and the motion file's folder) with the command.
@@ -51,6 +59,17 @@ case "${1:-}" in
     JAX_PLATFORMS=cpu python3 -m pmx.eval policy --run "$run" --motion "$motion" --input-fps 60 --trials "$trials" \
       --jobs "$jobs" --json "$OUT/eval_${name}.json" "$@" > "$OUT/eval_${name}.log" 2>&1
     ;;
+  experiment)
+    module=${2:?table5|table3}; config=${3:?config}; seconds=${4:?seconds}; jobs=${5:?jobs}
+    shift $(( $# < 5 ? $# : 5 ))
+    only=(); [ $# -gt 0 ] && only=(--only "$@")
+    python3 -m "experiments.$module" --config "$config" --deadline-s "$seconds" --jobs "$jobs" "${only[@]}" \
+      > "$OUT/experiment_${module}.log" 2>&1
+    echo "[gpu_run] experiments.$module exited with status $?" >> "$OUT/experiment_${module}.log"
+    out=$(python3 -c "import json, sys; print(json.load(open(sys.argv[1]))['out'])" "$config")
+    (cd "$out" && tar czf "$OUT/experiment_${module}.tgz" logs $(ls -d policies/*/policy policies/*/config.json \
+      policies/*/metrics.jsonl policies/*/clips.jsonl policies/*/*.png policies/*/.pmx-complete 2>/dev/null))
+    ;;
   bench)
     python3 -m bench.env_throughput --envs 1024 4096 8192 --steps 100 --json "$OUT/bench.json" > "$OUT/bench.txt" 2>&1
     ;;
@@ -81,6 +100,6 @@ case "${1:-}" in
     tar czf "$OUT/${name}_run.tgz" -C runs "gpu_${name}/policy" "gpu_${name}/config.json" \
       $(cd runs && ls gpu_${name}/*.png 2>/dev/null) 2>/dev/null
     ;;
-  *) echo "usage: bench/gpu_run.sh bench | estimator | train POLICY SECONDS MOTION | eval RUN MOTION TRIALS JOBS NAME | parallel SUB..." >&2; exit 2;;
+  *) echo "usage: bench/gpu_run.sh bench | estimator | train POLICY SECONDS MOTION | eval RUN MOTION TRIALS JOBS NAME | experiment MODULE CONFIG SECONDS JOBS [GLOBS] | parallel SUB..." >&2; exit 2;;
 esac
 tail -n 5 "$OUT"/*.txt "$OUT"/*.log 2>/dev/null

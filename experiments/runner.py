@@ -5,7 +5,10 @@ each belonging to a *stage* (a, b, c, ...) and owning one output folder. A unit 
 holds the completion stamp ``.pmx-complete`` (a JSON line: unit, seconds, date), written only after
 every command of the unit exited 0 -- the convention of ``experiments/pipeline.sh``. So:
 
-* a unit with a stamp is skipped;
+* a unit with a stamp is skipped -- if the stamp records the same *spec* (the settings the unit's
+  output depends on, e.g. an estimator's preset, epochs, ablation and seed): a stamped folder made
+  with other settings is an error naming both, never silently reused (two runners may share one
+  ``out`` folder, as Table 3 and Table 5 share their data and two estimators);
 * a unit without one is run again: a *resumable* unit (training with checkpoints: the estimator, a
   policy) keeps its folder and its commands are given ``--resume`` when a checkpoint exists; any other
   unit's partial folder is deleted first, so an interrupted stage's output is never taken as done;
@@ -14,7 +17,12 @@ every command of the unit exited 0 -- the convention of ``experiments/pipeline.s
 * ``deadline_s`` (the runner's ``--deadline-s``) stops the current command with SIGTERM once the
   runner has run that long (pmx's trainers finish the iteration, checkpoint and exit) and ends the
   runner with status 3, "rerun to continue": the way to fit a long experiment into commands of at most
-  ten minutes (the GPU machine's limit).
+  ten minutes (the GPU machine's limit);
+* ``jobs`` (``--jobs``) > 1 runs up to that many units of the same stage at once (a unit waits for the
+  units it ``needs``); each command then gets ``XLA_PYTHON_CLIENT_PREALLOCATE=false`` unless the
+  environment sets it (JAX then takes GPU memory as it needs it instead of 75 % at start), so several
+  trainings share one GPU. A failing unit stops the others
+  (SIGTERM: trainers checkpoint) and the runner reports the first failure.
 
 Configs are JSON files checked against a schema (``check_config``): a missing or unknown key, a value
 of the wrong type or an unknown stage is an error naming the file.
@@ -33,7 +41,9 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -109,7 +119,10 @@ def _check(value, schema, source: str, where: str) -> None:
 class Unit:
     """One step of an experiment. ``commands(resume)`` returns the argv lists to run (``resume``:
     a resumable unit's folder already holds a checkpoint); ``after()`` (optional) runs in-process once
-    the commands succeeded (e.g. writing a table), before the stamp."""
+    the commands succeeded (e.g. writing a table), before the stamp. ``spec`` (JSON-able): the
+    settings the output depends on, kept in the stamp and compared when the unit is skipped;
+    ``needs``: names of units of the same stage that must be done first (parallel runs only: in order,
+    they are)."""
     name: str
     stage: str
     out: Path
@@ -117,18 +130,45 @@ class Unit:
     resumable: bool = False
     has_checkpoint: Callable[[Path], bool] | None = None
     after: Callable[[], None] | None = None
+    spec: dict | None = None
+    needs: tuple[str, ...] = ()
 
 
 def is_done(unit_out: Path) -> bool:
     return (Path(unit_out) / STAMP).is_file()
 
 
-def write_stamp(unit_out: Path, name: str, seconds: float) -> None:
+def _jsonable(x):
+    return json.loads(json.dumps(x, default=str))
+
+
+def write_stamp(unit_out: Path, name: str, seconds: float, spec: dict | None = None) -> None:
     rec = {"unit": name, "seconds": round(seconds, 1),
            "finished": datetime.datetime.now().isoformat(timespec="seconds")}
+    if spec is not None:
+        rec["spec"] = _jsonable(spec)
     tmp = Path(unit_out) / (STAMP + ".tmp")
     tmp.write_text(json.dumps(rec) + "\n")
     os.replace(tmp, Path(unit_out) / STAMP)
+
+
+def check_stamp_spec(u: Unit) -> None:
+    """A stamped unit's recorded spec must be the unit's own (see the module docstring)."""
+    if u.spec is None:
+        return
+    path = Path(u.out) / STAMP
+    try:
+        rec = json.loads(path.read_text())
+    except ValueError:
+        raise StageError(f"{u.name}: the stamp {path} is not JSON; delete {u.out} to redo the unit") from None
+    want = _jsonable(u.spec)
+    have = rec.get("spec")
+    if have != want:
+        diff = ("no spec recorded" if have is None else
+                ", ".join(f"{k}: {have.get(k)!r} there, {want.get(k)!r} here"
+                          for k in sorted(set(have) | set(want)) if have.get(k) != want.get(k)))
+        raise StageError(f"{u.name}: {u.out} was made with other settings ({diff}); delete it to redo the "
+                         f"unit with these, or give this config another 'out'")
 
 
 def stamp_seconds(unit_out: Path) -> float | None:
@@ -142,7 +182,7 @@ class Runner:
     """Runs units in order, skipping stamped ones (see the module docstring)."""
 
     def __init__(self, name: str, root: Path, deadline_s: float | None = None,
-                 log: Callable[[str], None] | None = None, env: dict | None = None):
+                 log: Callable[[str], None] | None = None, env: dict | None = None, jobs: int = 1):
         self.name = name
         self.root = Path(root)
         self.logs = self.root / "logs"
@@ -153,20 +193,62 @@ class Runner:
         # estimators) share most of their compiled programs
         self.env = dict(os.environ if env is None else env)
         self.env.setdefault("JAX_COMPILATION_CACHE_DIR", str(self.root.resolve() / "xla_cache"))
+        if jobs < 1:
+            raise ValueError(f"jobs must be at least 1, got {jobs}")
+        self.jobs = jobs
+        if jobs > 1:   # several JAX processes on one GPU: memory on demand instead of 75 % each at start
+            self.env.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
         self.times: dict[str, float] = {}   # stage -> seconds spent in this invocation
+        self._lock = threading.Lock()
+        self._stop = threading.Event()      # set when a parallel unit failed: the others stop too
 
     def _left(self) -> float | None:
         return None if self.deadline_s is None else self.deadline_s - (time.monotonic() - self.t0)
 
     def run(self, units: Sequence[Unit], only: Sequence[str] = ()) -> None:
-        for u in units:
-            if only and not any(fnmatch.fnmatch(u.name, p) or u.stage == p for p in only):
-                continue
-            self.run_unit(u)
+        chosen = [u for u in units if not only or any(fnmatch.fnmatch(u.name, p) or u.stage == p for p in only)]
+        if self.jobs == 1:
+            for u in chosen:
+                self.run_unit(u)
+            return
+        group: list[Unit] = []
+        for u in chosen:   # consecutive units of one stage run together
+            if group and u.stage != group[-1].stage:
+                self._run_parallel(group)
+                group = []
+            group.append(u)
+        if group:
+            self._run_parallel(group)
+
+    def _run_parallel(self, group: list[Unit]) -> None:
+        pending = list(group)
+        errors: list[BaseException] = []
+        with ThreadPoolExecutor(max_workers=self.jobs) as pool:
+            running: dict = {}
+            while pending or running:
+                busy = {u.name for u in pending} | {u.name for u in running.values()}
+                for u in list(pending):
+                    if len(running) >= self.jobs or errors:
+                        break
+                    if not any(n in busy for n in u.needs):
+                        pending.remove(u)
+                        running[pool.submit(self.run_unit, u)] = u
+                if not running:
+                    break
+                finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
+                for f in finished:
+                    running.pop(f)
+                    if f.exception() is not None:
+                        errors.append(f.exception())
+                        self._stop.set()   # the others get SIGTERM (trainers checkpoint)
+        self._stop.clear()
+        if errors:   # a real failure before a deadline stop
+            raise next((e for e in errors if not isinstance(e, DeadlineReached)), errors[0])
 
     def run_unit(self, u: Unit) -> None:
         tag = f"[{self.name}] {u.name}"
         if is_done(u.out):
+            check_stamp_spec(u)
             self.log(f"{tag}: done ({u.out / STAMP}), skipped")
             return
         left = self._left()
@@ -200,31 +282,33 @@ class Runner:
             except Exception as e:   # noqa: BLE001 -- any failure of the step is the stage's error
                 raise StageError(f"{tag} failed: {type(e).__name__}: {e} (log {log_path})") from e
         dt = time.monotonic() - t0
-        write_stamp(u.out, u.name, dt)
-        self.times[u.stage] = self.times.get(u.stage, 0.0) + dt
+        write_stamp(u.out, u.name, dt, u.spec)
+        with self._lock:
+            self.times[u.stage] = self.times.get(u.stage, 0.0) + dt
         self.log(f"{tag}: done in {dt:.1f} s")
 
     def _run_command(self, tag: str, argv: list[str], lf, log_path: Path) -> None:
         proc = subprocess.Popen(argv, stdout=lf, stderr=subprocess.STDOUT, env=self.env)
-        stopped = False
+        stopped_at = None   # when SIGTERM was sent (deadline, or another parallel unit failed)
         while True:
-            left = self._left()
             try:
-                rc = proc.wait(timeout=None if left is None else max(left, 0.0))
+                rc = proc.wait(timeout=1.0)
                 break
             except subprocess.TimeoutExpired:
-                if stopped:   # a second timeout: the graceful stop did not end it
-                    proc.kill()
-                    rc = proc.wait()
-                    break
-                self.log(f"{tag}: the deadline ({self.deadline_s:g} s) passed: SIGTERM to pid {proc.pid} "
-                         f"(it checkpoints and exits)")
+                pass
+            left = self._left()
+            if stopped_at is None and ((left is not None and left <= 0) or self._stop.is_set()):
+                why = (f"the deadline ({self.deadline_s:g} s) passed" if not self._stop.is_set()
+                       else "another unit failed")
+                self.log(f"{tag}: {why}: SIGTERM to pid {proc.pid} (it checkpoints and exits)")
                 proc.send_signal(signal.SIGTERM)
-                stopped = True
-                self.deadline_s += 120.0   # grace for the final checkpoint
-        if stopped:
-            raise DeadlineReached(f"{tag}: stopped at the deadline (exit {rc}); rerun the same command to "
-                                  f"continue (log {log_path})")
+                stopped_at = time.monotonic()
+            elif stopped_at is not None and time.monotonic() - stopped_at > 120.0:   # grace for the checkpoint
+                proc.kill()
+                rc = proc.wait()
+                break
+        if stopped_at is not None:
+            raise DeadlineReached(f"{tag}: stopped (exit {rc}); rerun the same command to continue (log {log_path})")
         if rc != 0:
             tail = _tail(log_path, 15)
             raise StageError(f"{tag} failed: `{' '.join(argv)}` exited with status {rc}; log {log_path}"
@@ -248,6 +332,8 @@ def parser(name: str, doc: str | None, only_example: str = "") -> argparse.Argum
     p.add_argument("--results", help="table folder (default: the config's 'results')")
     p.add_argument("--only", nargs="+", default=(), help=f"run only these units or stages (globs{only_example})")
     p.add_argument("--deadline-s", type=float, help="stop (SIGTERM, checkpoint) after this many seconds; exit 3")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="units of one stage run at once (e.g. 6 policy trainings sharing a GPU; default 1)")
     return p
 
 

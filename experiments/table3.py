@@ -21,6 +21,7 @@ import shutil
 import sys
 from pathlib import Path
 
+from experiments.estimators import data_unit, estimator_units, run_name
 from experiments.runner import ConfigError, Runner, Unit, load_config, main_wrapper, parser, python, stamp_seconds
 
 STAGES = ("data", "estimators", "table")
@@ -71,37 +72,12 @@ def build_units(cfg: dict, rows: list[tuple[str, int]], out: Path, results: Path
     data = out / "data"
     d, est = cfg["data"], cfg["estimator"]
     units: list[Unit] = []
-
-    def add(stage, name, path, commands, **kw):
-        if stage in cfg["stages"]:
-            units.append(Unit(f"{LETTER[stage]}.{name}", stage, path, commands, **kw))
-
-    add("data", "data", data, lambda r: [[py, "-m", "pmx.data", "synth", "--default", "--out", data,
-                                          "--occlusion", d["occlusion"], "--camera-drift", d["camera_drift"],
-                                          "--seed", d["seed"]]])
-
-    def test_root() -> Path:
-        roots = sorted(p for p in data.glob(f"*/{d['test_subject']}") if p.is_dir())
-        if len(roots) != 1:
-            raise FileNotFoundError(f"{data}: expected one {d['test_subject']} folder, found {roots}")
-        return roots[0]
-
-    names = [f"{ab}_s{seed}" for ab, seed in rows]
-    for (ab, seed), name in zip(rows, names):
-        run = out / "estimators" / name
-
-        def est_cmds(resume, ab=ab, seed=seed, run=run):
-            cmd = [py, "-m", "pmx.estimator", "train", "--data", data, "--out", run, "--config", est["preset"],
-                   "--ablation", ab, "--epochs", est["epochs"], "--seed", seed, *est["extra_args"]]
-            if est["max_minutes"] is not None:
-                cmd += ["--max-minutes", est["max_minutes"]]
-            return [cmd + (["--resume"] if resume else [])]
-        add("estimators", f"estimator.{name}", run, est_cmds, resumable=True,
-            has_checkpoint=lambda o: (o / "checkpoints").is_dir() and any((o / "checkpoints").iterdir()))
-        pred = out / "pred" / name
-        add("estimators", f"infer.{name}", pred, lambda r, run=run, pred=pred: [[
-            py, "-m", "pmx.estimator", "infer", "--ckpt", run, "--seq", test_root(),
-            "--out", pred / test_root().relative_to(data)]])
+    if "data" in cfg["stages"]:
+        units.append(data_unit(py, data, d, LETTER["data"]))
+    names = [run_name(ab, seed) for ab, seed in rows]
+    if "estimators" in cfg["stages"]:
+        for ab, seed in rows:
+            units += estimator_units(py, out, data, d, est, ab, seed, LETTER["estimators"])
 
     tdir = out / "table"
 
@@ -127,7 +103,9 @@ def build_units(cfg: dict, rows: list[tuple[str, int]], out: Path, results: Path
         for f in ("table.md", "metrics.json", "runs.json"):
             shutil.copyfile(tdir / f, results / f)
         print((tdir / "table.md").read_text(), flush=True)
-    add("table", "table", tdir, table_cmds, after=table_after)
+    if "table" in cfg["stages"]:
+        units.append(Unit(f"{LETTER['table']}.table", "table", tdir, table_cmds, after=table_after,
+                          spec={"rows": rows, "estimator": est, "body_model": cfg["body_model"]}))
     return units
 
 
@@ -138,7 +116,7 @@ def main(argv=None) -> int:
         cfg = load_config(args.config, SCHEMA, STAGES)
         rows = check_rows(cfg["rows"], args.config)
         out = Path(args.out or cfg["out"])
-        runner = Runner("table3", out, deadline_s=args.deadline_s)
+        runner = Runner("table3", out, deadline_s=args.deadline_s, jobs=args.jobs)
         units = build_units(cfg, rows, out, Path(args.results or cfg["results"]))
         print(f"[table3] config {args.config}: {len(rows)} rows, {len(units)} units -> {out}", flush=True)
         runner.run(units, args.only)

@@ -33,6 +33,7 @@ from pathlib import Path
 
 from pmx.eval import table as pmx_table
 
+from experiments.estimators import data_spec, data_unit, estimator_units, has_checkpoint, pred_file, run_name
 from experiments.runner import Runner, Unit, load_config, main_wrapper, parser, python
 
 STAGES = ("data", "estimators", "references", "policies", "eval", "table")
@@ -54,10 +55,6 @@ SCHEMA = {
     "eval": {"trials": int, "seed": int, "jobs": int},
     "notes": str,
 }
-
-
-def has_checkpoint(out: Path) -> bool:
-    return (out / "checkpoints").is_dir() and any((out / "checkpoints").iterdir())
 
 
 def test_sequences(data: Path, subject: str, motions) -> list[Path]:
@@ -122,24 +119,12 @@ def build_units(cfg: dict, out: Path, results: Path) -> list[Unit]:
         if stage in stages:
             units.append(Unit(f"{LETTER[stage]}.{name}", stage, path, commands, **kw))
 
-    add("data", "data", data, lambda r: [[py, "-m", "pmx.data", "synth", "--default", "--out", data,
-                                          "--occlusion", d["occlusion"], "--camera-drift", d["camera_drift"],
-                                          "--seed", d["seed"]]])
-    for ab in SOURCES[1:]:
-        run = out / "estimators" / ab
-        test_root = lambda: test_sequences(data, d["test_subject"], "all")[0].parent   # noqa: E731
-
-        def est_cmds(resume, run=run, ab=ab):
-            cmd = [py, "-m", "pmx.estimator", "train", "--data", data, "--out", run, "--config", est["preset"],
-                   "--ablation", ab, "--epochs", est["epochs"], "--seed", est["seed"], *est["extra_args"]]
-            if est["max_minutes"] is not None:
-                cmd += ["--max-minutes", est["max_minutes"]]
-            return [cmd + (["--resume"] if resume else [])]
-        add("estimators", f"estimator.{ab}", run, est_cmds, resumable=True, has_checkpoint=has_checkpoint)
-        human = out / "human" / ab
-        add("estimators", f"infer.{ab}", human,
-            lambda r, run=run, human=human: [[py, "-m", "pmx.estimator", "infer", "--ckpt", run,
-                                              "--seq", test_root(), "--out", human]])
+    if "data" in stages:
+        units.append(data_unit(py, data, d, LETTER["data"]))
+    est_names = {src: run_name(src, est["seed"]) for src in SOURCES[1:]}   # the sources that are estimates
+    if "estimators" in stages:
+        for src in SOURCES[1:]:
+            units += estimator_units(py, out, data, d, est, src, est["seed"], LETTER["estimators"])
     for src in SOURCES:
         mdir = out / "motions" / src
 
@@ -148,11 +133,14 @@ def build_units(cfg: dict, out: Path, results: Path) -> list[Unit]:
             reports = out / "motions" / f"report_{src}"
             reports.mkdir(parents=True, exist_ok=True)
             for seq in test_sequences(data, d["test_subject"], d["motions"]):
-                inp = [seq, "--format", "motionpro"] if src == "gt" else [out / "human" / src / f"{seq.name}.npz"]
+                inp = ([seq, "--format", "motionpro"] if src == "gt"
+                       else [pred_file(out, data, seq, est_names[src])])
                 cmds.append([py, "-m", "pmx.retarget", *inp, "--out", mdir / f"{seq.name}.npz",
                              "--report-json", reports / f"{seq.name}.json"])
             return cmds
-        add("references", f"retarget.{src}", mdir, ret_cmds)
+        add("references", f"retarget.{src}", mdir, ret_cmds,
+            spec={"data": data_spec(d), "test_subject": d["test_subject"], "motions": d["motions"],
+                  "estimator": None if src == "gt" else est})
     for src in SOURCES:
         for kind in pol["kinds"]:
             run = out / "policies" / f"{src}_{kind}"
@@ -163,7 +151,8 @@ def build_units(cfg: dict, out: Path, results: Path) -> list[Unit]:
                        "--checkpoint-every", pol["checkpoint_every"], "--seed", pol["seed"], "--out", run,
                        *pol["extra_args"]]
                 return [cmd + (["--resume"] if resume else [])]
-            add("policies", f"policy.{src}_{kind}", run, pol_cmds, resumable=True, has_checkpoint=has_checkpoint)
+            add("policies", f"policy.{src}_{kind}", run, pol_cmds, resumable=True, has_checkpoint=has_checkpoint,
+                spec={"policy": dict(pol, kinds=None), "kind": kind, "source": src})
     evals = out / "eval"
     for src in SOURCES:
         for kind in pol["kinds"]:
@@ -173,7 +162,8 @@ def build_units(cfg: dict, out: Path, results: Path) -> list[Unit]:
                     py, "-m", "pmx.eval", "policy", "--run", out / "policies" / f"{src}_{kind}",
                     "--motion", out / "motions" / src, "--ground-truth", out / "motions" / "gt",
                     "--trials", ev["trials"], "--seed", ev["seed"], "--jobs", ev["jobs"],
-                    "--reference-label", cfg["labels"][src], "--json", dest / "result.json", "--quiet"]])
+                    "--reference-label", cfg["labels"][src], "--json", dest / "result.json", "--quiet"]],
+                spec={"eval": dict(ev, jobs=None), "label": cfg["labels"][src]})
     labels = {cfg["labels"][s]: s for s in SOURCES}
 
     def table_files() -> list[Path]:
@@ -205,7 +195,7 @@ def main(argv=None) -> int:
         cfg = load_config(args.config, SCHEMA, STAGES)
         out = Path(args.out or cfg["out"])
         results = Path(args.results or cfg["results"])
-        runner = Runner("table5", out, deadline_s=args.deadline_s)
+        runner = Runner("table5", out, deadline_s=args.deadline_s, jobs=args.jobs)
         units = build_units(cfg, out, results)
         print(f"[table5] config {args.config}: {len(units)} units in stages {cfg['stages']} -> {out} "
               f"(table -> {results})", flush=True)

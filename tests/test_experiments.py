@@ -5,7 +5,9 @@ results, and ``pmx.eval policy``'s ``--ground-truth`` judging (plain CPU MuJoCo,
 from __future__ import annotations
 
 import json
+import os
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -163,7 +165,7 @@ def test_the_shipped_configs_are_valid():
         assert {ab for ab, _ in rows} == {"full", "no_pressure", "no_spe", "no_tcam", "frappe_baseline"}
         assert len(table3.build_units(cfg, rows, Path("/tmp/o"), Path("/tmp/r"))) == 1 + 2 * len(rows) + 1
     gpu = json.loads((ROOT / "experiments" / "table5_gpu.json").read_text())
-    assert gpu["policy"]["num_envs"] == 4096 and gpu["eval"]["trials"] >= 10 and gpu["data"]["motions"] == "all"
+    assert gpu["policy"]["num_envs"] >= 2048 and gpu["eval"]["trials"] >= 10 and gpu["data"]["motions"] == "all"
     check_config(gpu, table5.SCHEMA, table5.STAGES, "gpu")
 
 
@@ -253,3 +255,55 @@ def test_ground_truth_judging_of_the_same_clip_equals_the_reference_metrics(tmp_
     with pytest.raises(ValueError, match="clip clip: the ground-truth motion has"):
         evaluate_library(bundle, lib, settings, report=None, ground_truth=short)
     assert np.isfinite(clip["summary"]["WMPJPE_gt_raw"])
+
+
+def test_a_stamped_unit_made_with_other_settings_is_an_error_not_reused(tmp_path):
+    runner, _ = _runner(tmp_path)
+    out = tmp_path / "est"
+    unit = lambda spec: Unit("b.estimator.full_s0", "estimators", out,   # noqa: E731
+                             lambda r: [_writer(out / "w", "1")], spec=spec)
+    runner.run([unit({"preset": "cpu", "epochs": 40})])
+    runner.run([unit({"preset": "cpu", "epochs": 40})])        # same settings: skipped
+    with pytest.raises(StageError, match=r"other settings \(epochs: 40 there, 2 here\).*delete it"):
+        runner.run([unit({"preset": "cpu", "epochs": 2})])
+    assert (out / "w").read_text() == "1" and is_done(out)
+
+
+def test_parallel_jobs_run_units_of_a_stage_together_and_keep_their_order_constraints(tmp_path):
+    """--jobs 2: two 1-second units of one stage overlap in time; a unit that needs another starts
+    after it; the next stage starts after the whole stage; GPU memory is taken on demand (no process preallocates 75 %)."""
+    env = {k: v for k, v in os.environ.items() if k != "XLA_PYTHON_CLIENT_PREALLOCATE"}
+    runner, _ = _runner(tmp_path, jobs=2, env=env)
+    assert runner.env["XLA_PYTHON_CLIENT_PREALLOCATE"] == "false"
+
+    def timed(name):
+        f = tmp_path / name / "t"
+        script = ("import time, pathlib; t0 = time.time(); time.sleep(1.0); "
+                  f"pathlib.Path({str(f)!r}).write_text(f'{{t0}} {{time.time()}}')")
+        return lambda r: [[PY, "-c", script]]
+    units = [Unit("d.a", "d", tmp_path / "d.a", timed("d.a")), Unit("d.b", "d", tmp_path / "d.b", timed("d.b")),
+             Unit("d.c", "d", tmp_path / "d.c", timed("d.c"), needs=("d.a",)),
+             Unit("e.x", "e", tmp_path / "e.x", timed("e.x"))]
+    runner.run(units)
+    span = {u.name: tuple(map(float, (u.out / "t").read_text().split())) for u in units}
+    assert span["d.a"][0] < span["d.b"][1] and span["d.b"][0] < span["d.a"][1]   # overlapped
+    assert span["d.c"][0] >= span["d.a"][1]                                     # after what it needs
+    assert span["e.x"][0] >= max(span[n][1] for n in ("d.a", "d.b", "d.c"))     # stage barrier
+    assert all(is_done(u.out) for u in units)
+
+
+def test_a_failing_parallel_unit_stops_the_others_and_is_the_reported_error(tmp_path):
+    runner, _ = _runner(tmp_path, jobs=2)
+    slow_out = tmp_path / "slow"
+    script = ("import signal, sys, time, pathlib\n"
+              f"signal.signal(signal.SIGTERM, lambda *a: (pathlib.Path({str(slow_out / 'saved')!r}).write_text('ckpt'), "
+              "sys.exit(130)))\ntime.sleep(60)\n")
+    bad = [PY, "-c", "import sys, time; time.sleep(0.5); sys.exit(5)"]
+    t0 = time.monotonic()
+    with pytest.raises(StageError, match=r"d.bad failed: .*status 5"):
+        runner.run([Unit("d.slow", "d", slow_out, lambda r: [[PY, "-c", script]]),
+                    Unit("d.bad", "d", tmp_path / "bad", lambda r: [bad]),
+                    Unit("d.later", "d", tmp_path / "later", lambda r: [_writer(tmp_path / "later" / "f", "x")])])
+    assert time.monotonic() - t0 < 30
+    assert (slow_out / "saved").read_text() == "ckpt" and not is_done(slow_out)
+    assert not (tmp_path / "later").exists()   # not started after the failure
