@@ -13,7 +13,9 @@ b. ``estimators``: FRAPPE++ full and w/o pressure (``python -m pmx.estimator tra
 c. ``references``: every test-subject motion from three sources, each retargeted to the G1
    (``python -m pmx.retarget``; contacts and o_ref carried): the ground truth (the synthetic human
    motion, the optical-mocap stand-in), the FRAPPE++ full estimate, the w/o-pressure estimate (the
-   RGB-only stand-in). ``OUT/motions/<source>/<motion>.npz``: the same clip names in every source.
+   RGB-only stand-in). ``OUT/motions/<source>/<motion>.npz``: the same clip names in every source;
+   ``c.compare``: each estimated reference against the ground truth's before any policy runs
+   (``experiments.reference_quality``: WMPJPE, o_ref and contact labels per clip).
 d. ``policies``: per source, one BeyondMimic and one PSP policy on that source's clips as a motion
    library (``python -m pmx.train_policy --motion OUT/motions/<source>``), identical settings but the
    policy kind.
@@ -33,6 +35,7 @@ from pathlib import Path
 
 from pmx.eval import table as pmx_table
 
+from experiments import reference_quality
 from experiments.estimators import data_spec, data_unit, estimator_units, has_checkpoint, pred_file, run_name
 from experiments.runner import Runner, Unit, load_config, main_wrapper, parser, python
 
@@ -141,6 +144,18 @@ def build_units(cfg: dict, out: Path, results: Path) -> list[Unit]:
         add("references", f"retarget.{src}", mdir, ret_cmds,
             spec={"data": data_spec(d), "test_subject": d["test_subject"], "motions": d["motions"],
                   "estimator": None if src == "gt" else est})
+    cdir = out / "motions" / "compare"
+
+    def compare_after():
+        res = reference_quality.compare(out / "motions", list(SOURCES[1:]), gt=SOURCES[0])
+        (cdir / "references.json").write_text(json.dumps(res, indent=1) + "\n")
+        (cdir / "references.md").write_text(reference_quality.markdown(res, cfg["labels"]))
+        results.mkdir(parents=True, exist_ok=True)
+        for name in ("references.json", "references.md"):
+            shutil.copyfile(cdir / name, results / name)
+    add("references", "compare", cdir, lambda r: [], after=compare_after,
+        needs=tuple(f"{LETTER['references']}.retarget.{s}" for s in SOURCES),
+        spec={"data": data_spec(d), "test_subject": d["test_subject"], "motions": d["motions"], "estimator": est})
     for src in SOURCES:
         for kind in pol["kinds"]:
             run = out / "policies" / f"{src}_{kind}"

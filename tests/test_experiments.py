@@ -157,7 +157,7 @@ def test_the_shipped_configs_are_valid():
         cfg = load_config(ROOT / "experiments" / f"{name}.json", table5.SCHEMA, table5.STAGES)
         units = table5.build_units(cfg, Path("/tmp/out"), Path("/tmp/res"))
         kinds = cfg["policy"]["kinds"]
-        assert len(units) == 1 + 4 + 3 + 2 * 3 * len(kinds) + 1   # data, 2 x (train, infer), 3 retargets, ...
+        assert len(units) == 1 + 4 + 3 + 1 + 2 * 3 * len(kinds) + 1   # data, 2 x (train, infer), 3 retargets, compare, ...
         assert len({u.out for u in units}) == len(units)          # every unit owns its folder
     for name in ("table3_cpu", "table3_gpu"):
         cfg = load_config(ROOT / "experiments" / f"{name}.json", table3.SCHEMA, table3.STAGES)
@@ -307,3 +307,32 @@ def test_a_failing_parallel_unit_stops_the_others_and_is_the_reported_error(tmp_
     assert time.monotonic() - t0 < 30
     assert (slow_out / "saved").read_text() == "ckpt" and not is_done(slow_out)
     assert not (tmp_path / "later").exists()   # not started after the failure
+
+
+def test_reference_quality_against_hand_computations(tmp_path):
+    """The ground truth against itself is zero error and full agreement; a copy lifted 5 cm at every
+    frame after the first has WMPJPE and RPE of 5 cm x (T-1)/T (first-frame aligned); o_ref mirrored
+    about 1 (2 - o) and swapped contacts give mean |2 - 2 o| and the fraction of frames whose two labels
+    are equal."""
+    import dataclasses
+    from experiments import reference_quality as rq
+    from pmx.motion import default_motion
+    gt = default_motion(duration=0.4)
+    T = gt.num_frames
+    lift = np.zeros((T, 1, 3), np.float32)
+    lift[1:, :, 2] = 0.05
+    swapped = dataclasses.replace(gt, body_pos_w=gt.body_pos_w + lift, pressure_offset=2.0 - gt.pressure_offset,
+                                  foot_contact=gt.foot_contact[:, ::-1].copy())
+    for src, m in (("gt", gt), ("est", swapped)):
+        (tmp_path / src).mkdir()
+        m.save(tmp_path / src / "clip.npz")
+    res = rq.compare(tmp_path, ["est"])
+    g, e = res["sources"]["gt"]["mean"], res["sources"]["est"]["clips"]["clip"]
+    assert g["WMPJPE"] == 0 and g["o_ref MAE"] == 0 and g["contact acc"] == 1 and g["foot slide"] is None
+    assert e["WMPJPE"] == pytest.approx(0.05 * (T - 1) / T, rel=1e-5) and e["RPE"] == pytest.approx(0.05 * (T - 1) / T, rel=1e-5)
+    assert e["MJAE"] == 0 and e["o_ref MAE"] == pytest.approx(np.mean(np.abs(2.0 - 2.0 * gt.pressure_offset)), rel=1e-6)
+    assert e["contact acc"] == pytest.approx(np.mean(gt.foot_contact[:, 0] == gt.foot_contact[:, 1]))
+    assert "| est | **mean** |" in rq.markdown(res, {})
+    (tmp_path / "est" / "clip.npz").unlink()
+    with pytest.raises(FileNotFoundError, match="has no clip 'clip'"):
+        rq.compare(tmp_path, ["est"])

@@ -1,0 +1,20 @@
+#!/usr/bin/env bash
+# Packs the GPU machine's missing packages (the wheels ../shared/tools/device-wheels.sh put in .whl/) as one
+# unpacked site folder compressed with xz: .devsite/site.tar.xz (19 MB instead of the wheels' 34 MB), for
+# commands whose carried tree would pass the 64 MiB limit with the wheels. bench/gpu_run.sh unpacks it into
+# /tmp/site when .whl/ is not carried. A wheel is a zip of its site-packages files; these seven have no
+# .data folders or entry points that pip would install besides, so unzipping them is their install.
+set -euo pipefail
+top=$(git rev-parse --show-toplevel)
+cd "$top"
+ls .whl/*.whl > /dev/null || { echo "no wheels in .whl/: run ../shared/tools/device-wheels.sh first" >&2; exit 1; }
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+for w in .whl/*.whl; do
+  unzip -q -o "$w" -d "$tmp/site"
+  if unzip -l "$w" | grep -q '\.data/'; then echo "$w has a .data folder: install it with pip instead" >&2; exit 1; fi
+done
+mkdir -p .devsite
+grep -qx '/.devsite/' .git/info/exclude 2>/dev/null || echo '/.devsite/' >> .git/info/exclude
+tar cJf .devsite/site.tar.xz -C "$tmp/site" .
+du -h .devsite/site.tar.xz
