@@ -447,14 +447,11 @@ def test_predictor_matches_windowed_model(seqs, predictor):
     np.testing.assert_allclose(pred["rotmats"], np.asarray(ref["rotmats"]), atol=1e-4)
 
 
-def test_infer_writes_a_human_file(tmp_path, seqs, predictor):
-    """A MotionPRO-layout folder -> infer -> a pmx human npz that load_human reads back."""
+def _sequence_folder(tmp_path, s):
+    """A MotionPRO-layout folder (with its pressure mat) of the training sequence ``s``."""
     from pmx.data.human import MatGeometry
-    from pmx.data.load import load_human
     from pmx.data.motionpro import MotionProSequence, write_sequence
-    from pmx.estimator.infer import infer_sequence
 
-    s = seqs[1]
     T = s.num_frames
     mat = MatGeometry(rows=M.mat_rows, cols=M.mat_cols, cell_m=0.05, origin_x=-0.8, origin_y=-0.6)
     aa = rot.mat_to_axis_angle(s.rotmats.astype(np.float64))
@@ -464,6 +461,17 @@ def test_infer_writes_a_human_file(tmp_path, seqs, predictor):
     write_sequence(folder, MotionProSequence(folder=folder, pressure=s.pressure / 255.0, smpl=smpl, fps=30.0,
                                              features=s.image, mat=mat,
                                              metadata={"world_from_smpl": np.eye(3).tolist()}))
+    return folder
+
+
+def test_infer_writes_a_human_file(tmp_path, seqs, predictor):
+    """A MotionPRO-layout folder -> infer -> a pmx human npz that load_human reads back."""
+    from pmx.data.load import load_human
+    from pmx.estimator.infer import infer_sequence
+
+    s = seqs[1]
+    T = s.num_frames
+    folder = _sequence_folder(tmp_path, s)
     pr = predictor[1]
     info = infer_sequence(None, folder, tmp_path / "est.npz", predictor=pr)
     assert info["frames"] == T
@@ -481,6 +489,31 @@ def test_infer_writes_a_human_file(tmp_path, seqs, predictor):
     np.testing.assert_allclose(m.pressure_offset[~airborne], right[~airborne] / (left + right)[~airborne], atol=1e-5)
     assert airborne.any() and not airborne.all()   # both cases occur in this sequence
     assert m.metadata.get("estimator") == "FRAPPE++"
+
+
+def test_a_model_without_the_pressure_branch_takes_no_contacts_from_the_mat(tmp_path, seqs):
+    """The w/o-pressure ablation (the RGB-only stand-in) infers on a folder that has a mat: its
+    contact labels and o(t) come from its own predicted joints (the geometric rule), never from the
+    mat it did not read."""
+    from pmx.data.contacts import geometric_contacts, geometric_foot_loads
+    from pmx.data.load import load_human
+    from pmx.data.mat import human_pressure_offset
+    from pmx.estimator.config import with_ablation
+    from pmx.estimator.infer import Predictor, infer_sequence
+    from pmx.estimator.train import create_train_state
+
+    cfg = with_ablation(CFG, "no_pressure")
+    _, state = create_train_state(cfg, seed=3)
+    pr = Predictor(cfg=cfg, params=state.params, stats=D.compute_stats(seqs), run="test", encode_chunk=8,
+                   decode_batch=2)
+    folder = _sequence_folder(tmp_path, seqs[1])
+    infer_sequence(None, folder, tmp_path / "est.npz", predictor=pr)
+    m = load_human(tmp_path / "est.npz")
+    assert m.contact_source == "geometry"
+    contact = geometric_contacts(m.joints, m.joint_rot, m.fps, m.height)
+    np.testing.assert_array_equal(m.contact, contact)
+    loads = geometric_foot_loads(m.joints, m.joint_rot, contact, m.height)
+    np.testing.assert_allclose(m.pressure_offset, human_pressure_offset(loads=loads), atol=1e-9)
 
 
 # --------------------------------------------------------------------------------------------- schedule / splits

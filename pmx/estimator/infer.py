@@ -6,7 +6,8 @@
 fixed-size chunks so they compile once), cuts the encodings into non-overlapping windows of L frames
 with their N neighbours each side (the last window padded and masked), decodes the windows in fixed
 batches and returns per-frame SMPL parameters and world joints. ``write_estimate`` adds contact
-labels (the paper's rule on the predicted joints and the measured mat: ``pmx.data.contacts``), the
+labels (the paper's rule on the predicted joints and the measured mat: ``pmx.data.contacts``; for a
+model without the pressure branch, the geometric rule on the predicted joints alone), the
 per-foot loads and the pressure offset o(t) (``pmx.data.mat.human_pressure_offset``), and saves a
 ``HumanMotion`` with ``pmx.data.load.save_human`` -- ready for ``pmx.retarget``.
 """
@@ -119,14 +120,16 @@ def load_predictor(run_dir, step: int | None = None) -> Predictor:
     return Predictor(cfg=cfg, params=state.params, stats=stats, run=str(run))
 
 
-def to_human(pred: dict, seq, fps: float, source: str, metadata: dict):
+def to_human(pred: dict, seq, fps: float, source: str, metadata: dict, use_mat: bool = True):
     """``HumanMotion`` of a prediction with contacts, loads and pressure offset from the mat
-    (``seq`` a ``MotionProSequence``; without pressure, from geometry)."""
+    (``seq`` a ``MotionProSequence``), or from the predicted geometry when the sequence has no
+    pressure or ``use_mat`` is False: a model that does not read the mat (the w/o-pressure
+    ablation, the RGB-only stand-in) must not take its contact labels and o(t) from it."""
 
     joints, jrot = pred["joints"].astype(np.float64), pred["joint_rot"].astype(np.float64)
     height = float(np.mean(pred["height"]))
     aa = np.asarray(rot.mat_to_axis_angle(pred["rotmats"].astype(np.float64)))
-    if seq.pressure is not None:
+    if seq.pressure is not None and use_mat:
         contact = contact_labels(joints, seq.pressure, seq.mat, where=source)
         loads = foot_pressure_sums(seq.pressure, joints, seq.mat, jrot, height, where=source)
         offset = human_pressure_offset(loads=loads, where=source)
@@ -158,7 +161,8 @@ def infer_sequence(run_dir, seq_dir, out_path, smpl_path=None, predictor: Predic
     dt = time.time() - t0
     meta = {"estimator": "FRAPPE++", "run": pr.run, "ablation": pr.cfg.model.ablation, "preset": pr.cfg.preset,
             "sequence": str(seq_dir), "body_model": "smpl file" if body is not None else "builtin"}
-    motion = to_human(pred, seq, seq.fps, source=str(out_path), metadata=meta)
+    # contacts and o(t) from the mat only for a model that reads it
+    motion = to_human(pred, seq, seq.fps, source=str(out_path), metadata=meta, use_mat=pr.cfg.model.uses_pressure)
     Path(out_path).parent.mkdir(parents=True, exist_ok=True)
     save_human(motion, out_path)
     if body is not None and body.has_mesh:
