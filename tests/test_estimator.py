@@ -495,12 +495,12 @@ def test_a_model_without_the_pressure_branch_takes_no_contacts_from_the_mat(tmp_
     """The w/o-pressure ablation (the RGB-only stand-in) infers on a folder that has a mat: its
     contact labels and o(t) come from its own predicted joints (the geometric rule), never from the
     mat it did not read."""
-    from pmx.data.contacts import geometric_contacts, geometric_foot_loads
+    from pmx.data.contacts import foot_contact_from_joints, geometric_contacts, geometric_foot_loads
     from pmx.data.load import load_human
-    from pmx.data.mat import human_pressure_offset
     from pmx.estimator.config import with_ablation
     from pmx.estimator.infer import Predictor, infer_sequence
     from pmx.estimator.train import create_train_state
+    from pmx.pressure import pressure_offset
 
     cfg = with_ablation(CFG, "no_pressure")
     _, state = create_train_state(cfg, seed=3)
@@ -512,8 +512,17 @@ def test_a_model_without_the_pressure_branch_takes_no_contacts_from_the_mat(tmp_
     assert m.contact_source == "geometry"
     contact = geometric_contacts(m.joints, m.joint_rot, m.fps, m.height)
     np.testing.assert_array_equal(m.contact, contact)
-    loads = geometric_foot_loads(m.joints, m.joint_rot, contact, m.height)
-    np.testing.assert_allclose(m.pressure_offset, human_pressure_offset(loads=loads), atol=1e-9)
+    loads = geometric_foot_loads(m.joints, m.joint_rot, contact, m.height)   # in body weights
+    np.testing.assert_allclose(m.pressure_offset, pressure_offset(loads[:, 0], loads[:, 1]), atol=1e-9)
+    # double support: the CoM split, strictly between the feet (the mat's noise floor, in mat units,
+    # must not zero a body-weight load); single support 0 or 1; flight exactly 2
+    fc = foot_contact_from_joints(contact)                                   # (T, 2) [left, right]
+    both, left, right = fc.all(-1), fc[:, 0] & ~fc[:, 1], fc[:, 1] & ~fc[:, 0]
+    assert both.any()
+    assert np.all((m.pressure_offset[both] > 0) & (m.pressure_offset[both] < 1))
+    np.testing.assert_allclose(m.pressure_offset[left], 0.0, atol=1e-5)
+    np.testing.assert_allclose(m.pressure_offset[right], 1.0, atol=1e-5)
+    np.testing.assert_allclose(m.pressure_offset[~fc.any(-1)], 2.0, rtol=0, atol=1e-12)
 
 
 # --------------------------------------------------------------------------------------------- schedule / splits

@@ -29,6 +29,7 @@ from pmx.data.contacts import contact_labels, geometric_contacts, geometric_foot
 from pmx.data.human import HumanMotion
 from pmx.data.load import save_human
 from pmx.data.mat import foot_pressure_sums, human_pressure_offset
+from pmx.pressure import pressure_offset
 from pmx.data.motionpro import read_sequence
 from pmx.estimator import data as D
 from pmx.estimator.config import Config
@@ -136,8 +137,8 @@ def to_human(pred: dict, seq, fps: float, source: str, metadata: dict, use_mat: 
         src = "mat"
     else:
         contact = geometric_contacts(joints, jrot, fps, height)
-        loads = geometric_foot_loads(joints, jrot, contact, height)
-        offset = human_pressure_offset(loads=loads, where=source)
+        loads = geometric_foot_loads(joints, jrot, contact, height)   # body weights, not mat units:
+        offset = pressure_offset(loads[:, 0], loads[:, 1])            # no mat noise floor (as pmx.data.load)
         src = "geometry"
     return HumanMotion(fps=float(fps), global_orient=aa[:, 0], body_pose=aa[:, 1:], transl=pred["transl"].astype(np.float64),
                        joints=joints, joint_rot=jrot, betas=np.mean(pred["betas"], axis=0).astype(np.float64),
