@@ -128,6 +128,7 @@ def build_units(cfg: dict, out: Path, results: Path) -> list[Unit]:
     if "estimators" in stages:
         for src in SOURCES[1:]:
             units += estimator_units(py, out, data, d, est, src, est["seed"], LETTER["estimators"])
+    ref_spec = {"data": data_spec(d), "test_subject": d["test_subject"], "motions": d["motions"], "estimator": est}
     for src in SOURCES:
         mdir = out / "motions" / src
 
@@ -141,9 +142,7 @@ def build_units(cfg: dict, out: Path, results: Path) -> list[Unit]:
                 cmds.append([py, "-m", "pmx.retarget", *inp, "--out", mdir / f"{seq.name}.npz",
                              "--report-json", reports / f"{seq.name}.json"])
             return cmds
-        add("references", f"retarget.{src}", mdir, ret_cmds,
-            spec={"data": data_spec(d), "test_subject": d["test_subject"], "motions": d["motions"],
-                  "estimator": None if src == "gt" else est})
+        add("references", f"retarget.{src}", mdir, ret_cmds, spec=dict(ref_spec, estimator=None if src == "gt" else est))
     cdir = out / "motions" / "compare"
 
     def compare_after():
@@ -155,7 +154,7 @@ def build_units(cfg: dict, out: Path, results: Path) -> list[Unit]:
             shutil.copyfile(cdir / name, results / name)
     add("references", "compare", cdir, lambda r: [], after=compare_after,
         needs=tuple(f"{LETTER['references']}.retarget.{s}" for s in SOURCES),
-        spec={"data": data_spec(d), "test_subject": d["test_subject"], "motions": d["motions"], "estimator": est})
+        spec=ref_spec)
     for src in SOURCES:
         for kind in pol["kinds"]:
             run = out / "policies" / f"{src}_{kind}"
