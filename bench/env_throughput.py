@@ -27,7 +27,9 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-from mujoco import mjx
+
+import pmx  # noqa: F401 -- first, so pmx.warp_notice keeps mjx's Warp notice out of the output
+from mujoco import mjx  # noqa: E402
 
 from pmx.control_rate import CONTROL_FPS
 from pmx.motion import default_motion
