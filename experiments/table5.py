@@ -36,7 +36,8 @@ from pathlib import Path
 from pmx.eval import table as pmx_table
 
 from experiments import reference_quality
-from experiments.estimators import data_spec, data_unit, estimator_units, has_checkpoint, pred_file, run_name
+from experiments.estimators import (data_spec, data_unit, estimator_units, has_checkpoint, pred_file, run_name,
+                                    test_root)
 from experiments.runner import Runner, Unit, load_config, main_wrapper, parser, python
 
 STAGES = ("data", "estimators", "references", "policies", "eval", "table")
@@ -62,10 +63,9 @@ SCHEMA = {
 
 def test_sequences(data: Path, subject: str, motions) -> list[Path]:
     """The held-out subject's sequence folders (``DATA/<date>/<subject>/<motion>/``), sorted by motion."""
-    seqs = sorted(p for p in data.glob(f"*/{subject}/*") if p.is_dir())
+    seqs = sorted(p for p in test_root(data, subject).iterdir() if p.is_dir())
     if not seqs:
-        raise FileNotFoundError(f"{data}: no sequence of the test subject {subject!r} (expected "
-                                f"{data}/<date>/{subject}/<motion>/)")
+        raise FileNotFoundError(f"{test_root(data, subject)}: no sequence of the test subject {subject!r}")
     if motions != "all":
         have = {p.name: p for p in seqs}
         missing = [m for m in motions if m not in have]

@@ -25,6 +25,14 @@ def _writer(path: Path, text: str) -> list[str]:
     return [PY, "-c", f"import pathlib; pathlib.Path({str(path)!r}).write_text({text!r})"]
 
 
+def _checkpoints_on_sigterm(saved: Path, sleep_s: float) -> list[str]:
+    """A command that sleeps and, on SIGTERM, writes ``saved`` (its "checkpoint") and exits 130."""
+    script = ("import signal, sys, time, pathlib\n"
+              f"signal.signal(signal.SIGTERM, lambda *a: (pathlib.Path({str(saved)!r}).write_text('ckpt'), "
+              f"sys.exit(130)))\ntime.sleep({sleep_s})\n")
+    return [PY, "-c", script]
+
+
 def _runner(tmp_path, **kw):
     lines = []
     return Runner("test", tmp_path, log=lines.append, **kw), lines
@@ -99,11 +107,8 @@ def test_a_failing_command_names_the_unit_and_its_log_and_leaves_no_stamp(tmp_pa
 def test_the_deadline_stops_a_command_with_sigterm_and_leaves_no_stamp(tmp_path):
     runner, _ = _runner(tmp_path, deadline_s=0.5)
     out = tmp_path / "u"
-    script = ("import signal, sys, time, pathlib\n"
-              f"signal.signal(signal.SIGTERM, lambda *a: (pathlib.Path({str(out / 'saved')!r}).write_text('ckpt'), "
-              "sys.exit(130)))\ntime.sleep(30)\n")
     with pytest.raises(DeadlineReached):
-        runner.run([Unit("d.policy", "d", out, lambda r: [[PY, "-c", script]], resumable=True,
+        runner.run([Unit("d.policy", "d", out, lambda r: [_checkpoints_on_sigterm(out / "saved", 30)], resumable=True,
                          has_checkpoint=lambda o: (o / "saved").exists())])
     assert (out / "saved").read_text() == "ckpt" and not is_done(out)
 
@@ -270,7 +275,7 @@ def test_a_stamped_unit_made_with_other_settings_is_an_error_not_reused(tmp_path
 
 
 def test_parallel_jobs_run_units_of_a_stage_together_and_keep_their_order_constraints(tmp_path):
-    """--jobs 2: two 1-second units of one stage overlap in time; a unit that needs another starts
+    """--jobs 2: two 2-second units of one stage overlap in time; a unit that needs another starts
     after it; the next stage starts after the whole stage; GPU memory is taken on demand (no process preallocates 75 %)."""
     env = {k: v for k, v in os.environ.items() if k != "XLA_PYTHON_CLIENT_PREALLOCATE"}
     runner, _ = _runner(tmp_path, jobs=2, env=env)
@@ -278,7 +283,7 @@ def test_parallel_jobs_run_units_of_a_stage_together_and_keep_their_order_constr
 
     def timed(name):
         f = tmp_path / name / "t"
-        script = ("import time, pathlib; t0 = time.time(); time.sleep(1.0); "
+        script = ("import time, pathlib; t0 = time.time(); time.sleep(2.0); "
                   f"pathlib.Path({str(f)!r}).write_text(f'{{t0}} {{time.time()}}')")
         return lambda r: [[PY, "-c", script]]
     units = [Unit("d.a", "d", tmp_path / "d.a", timed("d.a")), Unit("d.b", "d", tmp_path / "d.b", timed("d.b")),
@@ -295,13 +300,10 @@ def test_parallel_jobs_run_units_of_a_stage_together_and_keep_their_order_constr
 def test_a_failing_parallel_unit_stops_the_others_and_is_the_reported_error(tmp_path):
     runner, _ = _runner(tmp_path, jobs=2)
     slow_out = tmp_path / "slow"
-    script = ("import signal, sys, time, pathlib\n"
-              f"signal.signal(signal.SIGTERM, lambda *a: (pathlib.Path({str(slow_out / 'saved')!r}).write_text('ckpt'), "
-              "sys.exit(130)))\ntime.sleep(60)\n")
     bad = [PY, "-c", "import sys, time; time.sleep(0.5); sys.exit(5)"]
     t0 = time.monotonic()
     with pytest.raises(StageError, match=r"d.bad failed: .*status 5"):
-        runner.run([Unit("d.slow", "d", slow_out, lambda r: [[PY, "-c", script]]),
+        runner.run([Unit("d.slow", "d", slow_out, lambda r: [_checkpoints_on_sigterm(slow_out / "saved", 60)]),
                     Unit("d.bad", "d", tmp_path / "bad", lambda r: [bad]),
                     Unit("d.later", "d", tmp_path / "later", lambda r: [_writer(tmp_path / "later" / "f", "x")])])
     assert time.monotonic() - t0 < 30
