@@ -211,17 +211,23 @@ def finish_episodes(state: CurriculumState, done, episode_return, cfg: Curriculu
     ret = jnp.asarray(episode_return, jnp.float32)
     n_clips = state.num_clips
     clip = jnp.zeros(done.shape, jnp.int32) if clip is None else jnp.asarray(clip, jnp.int32)
-    keep = select_top(done, ret, cfg.top_percentile, clip, n_clips)
-    n_keep = jax.ops.segment_sum(keep.astype(jnp.int32), clip, num_segments=n_clips)   # (C,)
-    kf = keep.astype(jnp.float32)
-    s = clip_sums(kf, clip, n_clips, state.record_sum)                        # (C, T) sums over kept envs
-    c = clip_sums(kf, clip, n_clips, state.record_count.astype(jnp.float32))  # (C, T) their counts
-    covered = c > 0
-    o_star = s / jnp.where(covered, c, 1.0)
-    do_clip = (state.stage == 2) & (n_keep >= cfg.min_episodes) & cfg.enabled   # (C,)
-    do_update = jnp.any(do_clip)
-    moved = (1.0 - cfg.kappa) * state.o_ref + cfg.kappa * o_star
-    o_ref = jnp.where(do_clip[:, None] & covered, moved, state.o_ref)
+    def update(_):
+        keep = select_top(done, ret, cfg.top_percentile, clip, n_clips)
+        n_keep = jax.ops.segment_sum(keep.astype(jnp.int32), clip, num_segments=n_clips)   # (C,)
+        kf = keep.astype(jnp.float32)
+        s = clip_sums(kf, clip, n_clips, state.record_sum)                        # (C, T) sums over kept envs
+        c = clip_sums(kf, clip, n_clips, state.record_count.astype(jnp.float32))  # (C, T) their counts
+        covered = c > 0
+        o_star = s / jnp.where(covered, c, 1.0)
+        do_clip = (n_keep >= cfg.min_episodes) & cfg.enabled                      # (C,)
+        moved = (1.0 - cfg.kappa) * state.o_ref + cfg.kappa * o_star
+        o_ref = jnp.where(do_clip[:, None] & covered, moved, state.o_ref)
+        return o_ref, jnp.any(do_clip).astype(jnp.int32), jnp.sum(jnp.where(do_clip, n_keep, 0)).astype(jnp.int32)
+
+    def no_update(_):   # stage 1: o_ref stays; the ranking and the (C, N) x (N, T) products are skipped
+        return state.o_ref, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32)
+
+    o_ref, n_updates, n_kept = jax.lax.cond(state.stage == 2, update, no_update, None)
 
     fin = done & jnp.isfinite(ret)
     clear = done[:, None]
@@ -230,8 +236,8 @@ def finish_episodes(state: CurriculumState, done, episode_return, cfg: Curriculu
         record_sum=jnp.where(clear, 0.0, state.record_sum),
         record_count=jnp.where(clear, 0, state.record_count),
         ep_length=jnp.where(done, 0, state.ep_length),
-        updates=state.updates + do_update.astype(jnp.int32),
-        kept_episodes=state.kept_episodes + jnp.sum(jnp.where(do_clip, n_keep, 0)),
+        updates=state.updates + n_updates,
+        kept_episodes=state.kept_episodes + n_kept,
         stats_return=state.stats_return + jnp.sum(jnp.where(fin, ret, 0.0)),
         stats_steps=state.stats_steps + jnp.sum(jnp.where(fin, state.ep_length, 0).astype(jnp.float32)),
         stats_episodes=state.stats_episodes + jnp.sum(fin.astype(jnp.float32)))
