@@ -26,7 +26,9 @@
 #                                                  finished stages' folders (e.g. runs/paper/motions); rerun it
 #                                                  on the warm machine to continue (runs/ stays there).
 #                                                  $OUT/experiment_MODULE.tgz: the runner's logs and each
-#                                                  policy's bundle, config, metrics, per-clip falls, plots, stamp
+#                                                  policy's bundle, config, metrics, per-clip falls, plots, stamp;
+#                                                  $OUT/portable/*.npz: the policies' portable states (carry them
+#                                                  as <out>/portable on a fresh machine: the runner goes on from them)
 #   bench/gpu_run.sh parallel "SUBCOMMAND" "SUBCOMMAND" ...
 #                                                  several subcommands at once, the GPU memory split between them
 # Carry .whl (or .devsite, the same packages in 19 MB: bench/pack_device_site.sh) and assets/g1/generated
@@ -76,6 +78,8 @@ case "${1:-}" in
     out=$(python3 -c "import json, sys; print(json.load(open(sys.argv[1]))['out'])" "$config")
     (cd "$out" && tar czf "$OUT/experiment_${module}.tgz" logs $(ls -d policies/*/policy policies/*/config.json \
       policies/*/metrics.jsonl policies/*/clips.jsonl policies/*/*.png policies/*/.pmx-complete 2>/dev/null))
+    # the policies' portable states, one file each (a later machine continues from them: carry <out>/portable)
+    [ -d "$out/portable" ] && mkdir -p "$OUT/portable" && cp "$out"/portable/*.npz "$OUT/portable/" 2>/dev/null
     ;;
   bench)
     python3 -m bench.env_throughput --envs 1024 4096 8192 --steps 100 --json "$OUT/bench.json" > "$OUT/bench.txt" 2>&1

@@ -159,12 +159,19 @@ def build_units(cfg: dict, out: Path, results: Path) -> list[Unit]:
         for kind in pol["kinds"]:
             run = out / "policies" / f"{src}_{kind}"
 
-            def pol_cmds(resume, src=src, kind=kind, run=run):
+            port = out / "portable" / f"{src}_{kind}.npz"
+
+            def pol_cmds(resume, src=src, kind=kind, run=run, port=port):
+                # the portable state (a few MB, written at the end and on a stop) lets another machine go on
+                # where this one stopped: a run folder without checkpoints starts from it if it exists
+                port.parent.mkdir(parents=True, exist_ok=True)
                 cmd = [py, "-m", "pmx.train_policy", "--motion", out / "motions" / src, "--policy", kind,
                        "--num-envs", pol["num_envs"], "--iterations", pol["iterations"],
                        "--checkpoint-every", pol["checkpoint_every"], "--seed", pol["seed"], "--out", run,
-                       *pol["extra_args"]]
-                return [cmd + (["--resume"] if resume else [])]
+                       "--export-portable", port, *pol["extra_args"]]
+                if resume:
+                    return [cmd + ["--resume"]]
+                return [cmd + (["--resume-portable", port] if port.is_file() else [])]
             add("policies", f"policy.{src}_{kind}", run, pol_cmds, resumable=True, has_checkpoint=has_checkpoint,
                 spec={"policy": dict(pol, kinds=None), "kind": kind, "source": src})
     evals = out / "eval"

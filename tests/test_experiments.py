@@ -174,6 +174,26 @@ def test_the_shipped_configs_are_valid():
     check_config(gpu, table5.SCHEMA, table5.STAGES, "gpu")
 
 
+def test_a_policy_unit_goes_on_from_its_portable_state_on_a_fresh_machine(tmp_path):
+    """Every policy training exports its portable state; a run folder without checkpoints (a fresh
+    machine, the state carried) starts from it, one with checkpoints resumes them."""
+    cfg = load_config(ROOT / "experiments" / "table5_gpu.json", table5.SCHEMA, table5.STAGES)
+    units = {u.name: u for u in table5.build_units(cfg, tmp_path, tmp_path / "res") if u.stage == "policies"}
+    assert len(units) == 6
+    u = units["d.policy.no_pressure_psp"]
+    port = tmp_path / "portable" / "no_pressure_psp.npz"
+    fresh = [str(a) for a in u.commands(False)[0]]
+    assert fresh[fresh.index("--export-portable") + 1] == str(port)
+    assert "--resume-portable" not in fresh and "--resume" not in fresh
+    port.write_bytes(b"state")
+    carried = [str(a) for a in u.commands(False)[0]]
+    assert carried[carried.index("--resume-portable") + 1] == str(port) and "--resume" not in carried
+    resumed = [str(a) for a in u.commands(True)[0]]
+    assert "--resume" in resumed and "--resume-portable" not in resumed
+    other = [str(a) for a in units["d.policy.no_pressure_beyondmimic"].commands(False)[0]]
+    assert "--resume-portable" not in other   # each policy its own state
+
+
 def _result(path: Path, reference: str, policy: str, clips: dict[str, tuple], trials: int) -> Path:
     """A hand-made `pmx.eval policy` result: clips name -> (duration_s, SR, WMPJPE_gt, FCA_gt)."""
     from pmx.eval.metrics import duration_weighted
