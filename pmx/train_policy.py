@@ -273,7 +273,14 @@ def main(argv=None) -> int:
         print(f"[pmx] resumed from iteration {start}", flush=True)
         for p in ckpt.remove_unfinished():
             print(f"[pmx] removed {p}: a checkpoint whose save was cut short", flush=True)
-    logger = PolicyLogger(run_dir, append=args.resume, resume_from=start if args.resume else None,
+    carried_logs = []
+    if args.resume_portable:   # the exported run's learning curves, up to the state's iteration
+        carried_logs = portable.restore_logs(portable_meta, run_dir, start)
+        if carried_logs:
+            print(f"[pmx] {', '.join(carried_logs)}: the exported run's rows up to iteration {start}, "
+                  f"continued here", flush=True)
+    cont = args.resume or bool(carried_logs)
+    logger = PolicyLogger(run_dir, append=cont, resume_from=start if cont else None,
                           clip_names=library.names)
 
     per_iter = env_steps_per_iteration(ppo)
@@ -311,7 +318,7 @@ def main(argv=None) -> int:
         plots = export(run_dir, ts, env, ppo, args.policy, motion_src, args.input_fps)
         if args.export_portable:
             where = f"the portable export of iteration {it}"
-            written = portable.save(args.export_portable, ts, written_cfg)
+            written = portable.save(args.export_portable, ts, written_cfg, run_dir=run_dir)
             print(f"[pmx] portable training state of iteration {it}: {written} ({portable.size_note(written)}; "
                   f"continue elsewhere with --resume-portable)", flush=True)
     except KeyboardInterrupt:   # a second request (or one from outside the handlers): stop now

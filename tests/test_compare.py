@@ -83,7 +83,8 @@ def test_throughput_and_tail_by_hand():
              "env_steps_per_s": [5.0, 40.0, 50.0, 60.0][i], "episode/fall_fraction": [0.9, 0.5, 0.1, 0.3][i],
              "ppo/learning_rate": 1e-3} for i in range(4)]
     text = compare.throughput_and_tail(rows, tail=2)
-    # median of the rows after the compiling first one: 50; overall 300 steps in 6 s: 50
-    assert "median per iteration 50, overall 50;" in text
+    # median of the rows after the compiling first one: 50; overall 300 steps in the rows' own
+    # durations, 100/40 + 100/50 + 100/60 = 6.17 s (not the wall clock's 6 s): 49
+    assert "median per iteration 50, overall 49;" in text
     assert "last 2 iterations: mean falls 0.2000;" in text
     assert "1.0e-03 (1.0e-03 - 1.0e-03)" in text

@@ -576,6 +576,48 @@ def test_portable_file_round_trip_and_bad_files_name_the_file(tmp_path):
         portable.load(tmp_path / "plain.npz")
 
 
+def test_portable_state_carries_the_run_logs_and_the_continued_run_extends_them(tmp_path):
+    """The exported run's metrics.jsonl and clips.jsonl ride in the file; the new run directory gets
+    their rows up to the state's iteration, its logger appends after them, and the learning curve's
+    time axis (pmx.rl.compare.elapsed) counts the training's own seconds, not the gap between the
+    two machines. A version-1 file (no logs) is still read."""
+    import json as _json
+    from pmx.rl import compare, portable
+    from pmx.rl.logging import PolicyLogger
+    old = tmp_path / "old"
+    old.mkdir()
+    rows = [{"iteration": i, "env_steps": 100 * i, "env_steps_per_s": 50.0, "wall_time": 1000.0 + 2 * i}
+            for i in range(1, 6)]
+    (old / "metrics.jsonl").write_text("".join(_json.dumps(r) + "\n" for r in rows))
+    (old / "clips.jsonl").write_text(_json.dumps({"iteration": 5, "env_steps": 500, "falls": [0, 1]}) + "\n")
+    path = portable.save(tmp_path / "s.npz", _tiny_state(iteration=3), {"library": {"clips": []}}, run_dir=old)
+    arrays, meta = portable.load(path)
+    assert not any(k.startswith(portable.LOG_PREFIX) for k in arrays) and meta["logs"] == ["clips.jsonl",
+                                                                                             "metrics.jsonl"]
+    new = tmp_path / "new"
+    new.mkdir()
+    assert portable.restore_logs(meta, new, 3) == ["clips.jsonl", "metrics.jsonl"]
+    kept = [_json.loads(x) for x in (new / "metrics.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in kept] == [1, 2, 3] and kept == rows[:3]
+    assert (new / "clips.jsonl").read_text() == ""   # its one row is after iteration 3
+    logger = PolicyLogger(new, append=True, resume_from=3)
+    logger.log(4, 400, 100, {"episode/length": 7.0})
+    logger.close()
+    got = [_json.loads(x) for x in (new / "metrics.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in got] == [1, 2, 3, 4] and got[3]["episode/length"] == 7.0
+    # elapsed: 2 s per iteration (100 steps at 50/s), whatever the wall clock between the machines
+    got[3]["env_steps_per_s"] = 25.0   # the continued run's first iteration: 4 s (its compile)
+    np.testing.assert_allclose(compare.elapsed(got), [0, 2, 4, 8])
+    assert got[3]["wall_time"] - got[2]["wall_time"] > 1e6   # the real gap, left out
+    # a version-1 file: no logs, still loaded
+    meta1 = {k: v for k, v in meta.items() if k not in ("log_texts", "logs")}
+    meta1["version"] = 1
+    np.savez_compressed(tmp_path / "v1.npz", **arrays, __portable__=np.frombuffer(_json.dumps(meta1).encode(),
+                                                                                  np.uint8))
+    a1, m1 = portable.load(tmp_path / "v1.npz")
+    assert sorted(a1) == sorted(arrays) and m1["log_texts"] == {} and portable.restore_logs(m1, new, 3) == []
+
+
 def test_cli_resume_portable_with_another_library_or_policy_is_a_named_error(tmp_path, capsys):
     """Checked before anything compiles: a portable state of another library names the clips, one of
     another policy kind names the config entry; --resume with --resume-portable is refused."""

@@ -1,6 +1,7 @@
 """``python -m pmx.rl.compare RUN [RUN ...] --out curves.png``: learning curves of several training
 runs on common axes (episode length, episode completion, fall fraction, episode return,
-|o_R - o_ref|; panels no run logged are left out), against env steps and against wall-clock time,
+|o_R - o_ref|; panels no run logged are left out), against env steps and against training time (the
+rows' own durations: the time between the commands of a resumed or continued run is not counted),
 with each run's curriculum switch marked. A RUN is a run directory (its ``metrics.jsonl``, or
 ``metrics.jsonl.gz`` where that is all it has) or a ``metrics.jsonl`` / ``metrics.jsonl.gz`` file;
 ``--labels`` names them (default: the run directory's or the file's name). A text summary per run
@@ -97,15 +98,30 @@ def settled_iteration(rows: list[dict], threshold: float, window: int = 1) -> in
     return None if i is None else int(rows[i]["iteration"])
 
 
+def elapsed(rows: list[dict]) -> np.ndarray:
+    """Seconds of training after the first iteration at each row: the sum of the later rows' own
+    durations (a row's env steps over its env-steps/s, i.e. the time since the row before, compiles
+    and checkpoints included). The time between the commands of a run that was resumed, or continued
+    on another machine from its portable state, is not counted, as wall-clock differences would.
+    Rows without env-steps/s fall back to the wall-clock difference."""
+    wall = np.array([r["wall_time"] for r in rows], float)
+    out = np.zeros(len(rows))
+    for i in range(1, len(rows)):
+        sps, d_steps = rows[i].get("env_steps_per_s"), rows[i]["env_steps"] - rows[i - 1]["env_steps"]
+        dt = d_steps / sps if sps and np.isfinite(sps) and sps > 0 and d_steps > 0 else wall[i] - wall[i - 1]
+        out[i] = out[i - 1] + dt
+    return out
+
+
 def summary(label: str, rows: list[dict], threshold: float, window: int = 1, tail: int = 200) -> str:
     last = rows[-1]
-    t = last["wall_time"] - rows[0]["wall_time"]
+    secs = elapsed(rows)
+    t = secs[-1]
     i = settled_index(rows, threshold, window)
     what = f"falls <= {threshold:g}" + (f" (mean of {window} iterations)" if window > 1 else "")
-    settled = ("never" if i is None else
-               f"iteration {rows[i]['iteration']} ({rows[i]['wall_time'] - rows[0]['wall_time']:.0f} s)")
-    switch = [f"{r['iteration']} ({r['wall_time'] - rows[0]['wall_time']:.0f} s)"
-              for r in rows if r.get("curriculum/switched", 0) > 0]
+    settled = "never" if i is None else f"iteration {rows[i]['iteration']} ({secs[i]:.0f} s)"
+    switch = [f"{r['iteration']} ({secs[j]:.0f} s)"
+              for j, r in enumerate(rows) if r.get("curriculum/switched", 0) > 0]
     return (f"{label}: {last['iteration']} iterations, {last['env_steps']:,} env steps, "
             f"{t:.0f} s after the first iteration; {what} from {settled}; "
             f"curriculum switch at {switch[0] if switch else 'none'}; last: "
@@ -122,7 +138,7 @@ def throughput_and_tail(rows: list[dict], tail: int = 200) -> str:
     iteration, checkpoints and logging included), the mean fall fraction over the last ``tail``
     iterations, and the learning rate's median and 5th-95th percentiles after the first 20."""
     sps = np.array([r.get("env_steps_per_s", np.nan) for r in rows[1:]], float)
-    span = rows[-1]["wall_time"] - rows[0]["wall_time"]
+    span = elapsed(rows)[-1]
     overall = (rows[-1]["env_steps"] - rows[0]["env_steps"]) / span if span > 0 else float("nan")
     falls = np.array([r.get("episode/fall_fraction", np.nan) for r in rows[-tail:]], float)
     lr = np.array([r.get("ppo/learning_rate", np.nan) for r in rows[20:] or rows], float)
@@ -144,8 +160,7 @@ def plot(runs: dict[str, list[dict]], out: Path, title: str = "") -> Path:
     fig, axes = plt.subplots(2, len(panels), figsize=(4.2 * len(panels), 7), squeeze=False)
     for label, rows in runs.items():
         steps = np.array([r["env_steps"] for r in rows], float)
-        secs = np.array([r["wall_time"] for r in rows], float)
-        secs -= secs[0]
+        secs = elapsed(rows)
         switch = [i for i, r in enumerate(rows) if r.get("curriculum/switched", 0) > 0]
         for col, (key, name) in enumerate(panels):
             y = np.array([r.get(key, np.nan) for r in rows], float)
@@ -155,7 +170,7 @@ def plot(runs: dict[str, list[dict]], out: Path, title: str = "") -> Path:
                 for i in switch:
                     ax.axvline(x[i], color=line.get_color(), ls="--", lw=0.8)
                 ax.set_title(name, fontsize=10)
-                ax.set_xlabel("env steps" if row_i == 0 else "seconds after the first (compiling) iteration")
+                ax.set_xlabel("env steps" if row_i == 0 else "training seconds after the first (compiling) iteration")
                 ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=9)
     if title:

@@ -8,7 +8,9 @@ that is returned between sessions. The portable state is everything else, which 
 with the number of worlds: network parameters, optimiser state (Adam moments, learning rate),
 observation normaliser, the adaptive-sampling statistics ``bin_failed`` / ``clip_failed``, the
 curriculum's stage, o_ref, o_human and counters, PBHC's tracking factors, the RNG and the
-iteration, together with the run's ``config.json`` content and its library record.
+iteration, together with the run's ``config.json`` content and its library record, and the text
+of its log files (``metrics.jsonl``, ``clips.jsonl``: version 2), which the continued run's log
+files start from, so its learning curves are whole.
 
 One file: a compressed ``.npz`` whose arrays are keyed by their pytree path, as in a checkpoint
 (``Checkpointer._flat``: ``.params.policy['params']['hidden_0']['kernel']``,
@@ -40,8 +42,11 @@ from pmx.rl.train import strong_types, task_params
 from pmx.run.checkpoint import Checkpointer, CheckpointError
 
 FORMAT = "pmx-portable-training-state"
-VERSION = 1
+VERSION = 2            # 2: the run's log files ride along (LOG_PREFIX); version 1 files are read too
+READABLE_VERSIONS = (1, 2)
 META_KEY = "__portable__"
+LOG_PREFIX = "__log__/"   # + a run file's name (metrics.jsonl, clips.jsonl): its text as uint8
+LOG_FILES = ("metrics.jsonl", "clips.jsonl")
 # the per-world leaves that the portable state leaves out (their pytree-path prefixes)
 PER_WORLD = (".env_state", ".curriculum.record_sum", ".curriculum.record_count", ".curriculum.ep_length")
 RESET_SALT = 0x70727462   # folded into the state's RNG for the fresh worlds' reset
@@ -62,23 +67,31 @@ def portable_arrays(ts) -> dict[str, np.ndarray]:
     return {k: v for k, v in Checkpointer._flat(jax.device_get(ts)).items() if is_portable(k)}
 
 
-def save(path, ts, config: dict) -> Path:
+def save(path, ts, config: dict, run_dir=None) -> Path:
     """Write the portable state of ``ts`` and the run's ``config`` (``pmx.train_policy.run_config``:
     it holds the library record) to ``path``, atomically (a temporary file renamed when complete,
-    so a cut-short write never replaces a good file). Returns the path."""
+    so a cut-short write never replaces a good file), with the text of ``run_dir``'s log files
+    (``LOG_FILES`` that exist: the run's learning curves, which the continued run takes over).
+    Returns the path."""
     path = Path(path)
     arrays = portable_arrays(ts)
+    logs = {}
+    for name in LOG_FILES if run_dir is not None else ():
+        f = Path(run_dir) / name
+        if f.is_file():
+            logs[LOG_PREFIX + name] = np.frombuffer(f.read_bytes(), np.uint8)
     meta = {"format": FORMAT, "version": VERSION, "iteration": int(np.asarray(jax.device_get(ts.iteration))),
             "config": json.loads(json.dumps(config, default=str)), "library": config.get("library"),
             "per_world_left_out": list(PER_WORLD), "jax": jax.__version__,
-            "arrays": {k: [list(v.shape), str(v.dtype)] for k, v in arrays.items()}}
-    if META_KEY in arrays:
+            "arrays": {k: [list(v.shape), str(v.dtype)] for k, v in arrays.items()},
+            "logs": sorted(k[len(LOG_PREFIX):] for k in logs)}
+    if META_KEY in arrays or any(k.startswith(LOG_PREFIX) for k in arrays):
         raise ValueError(f"a training-state leaf is named {META_KEY!r}")
     blob = np.frombuffer(json.dumps(meta, sort_keys=True).encode(), np.uint8)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as f:
-        np.savez_compressed(f, **arrays, **{META_KEY: blob})
+        np.savez_compressed(f, **arrays, **logs, **{META_KEY: blob})
     os.replace(tmp, path)
     return path
 
@@ -104,14 +117,35 @@ def load(path) -> tuple[dict[str, np.ndarray], dict]:
         raise PortableError(f"{path}: its {META_KEY!r} metadata is not JSON ({e})") from e
     if meta.get("format") != FORMAT:
         raise PortableError(f"{path}: format {meta.get('format')!r}, expected {FORMAT!r}")
-    if meta.get("version") != VERSION:
-        raise PortableError(f"{path}: portable state version {meta.get('version')!r}; this pmx reads version "
-                            f"{VERSION}")
+    if meta.get("version") not in READABLE_VERSIONS:
+        raise PortableError(f"{path}: portable state version {meta.get('version')!r}; this pmx reads versions "
+                            f"{', '.join(map(str, READABLE_VERSIONS))}")
+    logs = {k[len(LOG_PREFIX):]: stored.pop(k).tobytes() for k in list(stored) if k.startswith(LOG_PREFIX)}
+    if sorted(logs) != sorted(meta.get("logs", [])):
+        raise PortableError(f"{path}: its log files {sorted(logs)} are not those its metadata lists "
+                            f"{sorted(meta.get('logs', []))}")
+    meta["log_texts"] = logs
     listed = meta.get("arrays", {})
     if sorted(listed) != sorted(stored):
         raise PortableError(f"{path}: its arrays are not those its metadata lists (missing "
                             f"{sorted(set(listed) - set(stored))[:5]}, unlisted {sorted(set(stored) - set(listed))[:5]})")
     return stored, meta
+
+
+def restore_logs(meta: dict, run_dir, iteration: int) -> list[str]:
+    """Write the log files a portable state carried (``load``'s ``meta``) into the new run directory
+    ``run_dir``, keeping the rows up to ``iteration`` (the state's), so that the continued run's
+    ``metrics.jsonl`` / ``clips.jsonl`` hold the whole learning curve. Returns the names written."""
+    from pmx.run.metrics_log import drop_rows_after
+    written = []
+    for name, text in sorted((meta.get("log_texts") or {}).items()):
+        if name not in LOG_FILES:
+            raise PortableError(f"a portable state carries an unknown log file {name!r}")
+        f = Path(run_dir) / name
+        f.write_bytes(text)
+        drop_rows_after(f, "iteration", int(iteration))
+        written.append(name)
+    return written
 
 
 def restore(trainer, arrays: dict[str, np.ndarray], where) -> object:
