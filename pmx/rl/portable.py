@@ -40,6 +40,7 @@ import numpy as np
 
 from pmx.rl.train import strong_types, task_params
 from pmx.run.checkpoint import Checkpointer, CheckpointError
+from pmx.run.metrics_log import drop_rows_after
 
 FORMAT = "pmx-portable-training-state"
 VERSION = 2            # 2: the run's log files ride along (LOG_PREFIX); version 1 files are read too
@@ -86,7 +87,7 @@ def save(path, ts, config: dict, run_dir=None) -> Path:
             "arrays": {k: [list(v.shape), str(v.dtype)] for k, v in arrays.items()},
             "logs": sorted(k[len(LOG_PREFIX):] for k in logs)}
     if META_KEY in arrays or any(k.startswith(LOG_PREFIX) for k in arrays):
-        raise ValueError(f"a training-state leaf is named {META_KEY!r}")
+        raise ValueError(f"a training-state leaf is named {META_KEY!r} or starts with {LOG_PREFIX!r}")
     blob = np.frombuffer(json.dumps(meta, sort_keys=True).encode(), np.uint8)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
@@ -136,7 +137,6 @@ def restore_logs(meta: dict, run_dir, iteration: int) -> list[str]:
     """Write the log files a portable state carried (``load``'s ``meta``) into the new run directory
     ``run_dir``, keeping the rows up to ``iteration`` (the state's), so that the continued run's
     ``metrics.jsonl`` / ``clips.jsonl`` hold the whole learning curve. Returns the names written."""
-    from pmx.run.metrics_log import drop_rows_after
     written = []
     for name, text in sorted((meta.get("log_texts") or {}).items()):
         if name not in LOG_FILES:
