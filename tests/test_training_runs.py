@@ -116,8 +116,12 @@ def test_cli_export_portable_then_resume_portable_in_a_new_run(tmp_path, uninter
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert f"started from the portable state {state} (iteration 4, psp on 1 clip" in proc.stdout
     rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
-    assert [r["iteration"] for r in rows] == [5]
-    assert rows[0]["env_steps"] == 5 * 8 * 4
+    # the exported run's rows (they ride in the state) and then the new run's own
+    lines = (run / "metrics.jsonl").read_text().splitlines()
+    assert [r["iteration"] for r in rows] == [1, 2, 3, 4, 5]
+    assert lines[:4] == (ref / "metrics.jsonl").read_text().splitlines()[:4]   # as written there (NaN as text)
+    assert rows[4]["env_steps"] == 5 * 8 * 4
+    assert "metrics.jsonl: the exported run's rows up to iteration 4, continued here" in proc.stdout
     cfg = json.loads((run / "config.json").read_text())
     assert cfg["resumed_from_portable"] == {"file": str(state.resolve()), "iteration": 4}
     assert Checkpointer(run / "checkpoints").latest_step() == 5
