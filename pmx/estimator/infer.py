@@ -25,11 +25,8 @@ import numpy as np
 from pmx import rotations as rot
 from pmx.body.kinematics import forward_kinematics_mats
 from pmx.body.model import BodyModel
-from pmx.data.contacts import contact_labels, geometric_contacts, geometric_foot_loads
 from pmx.data.human import HumanMotion
-from pmx.data.load import save_human
-from pmx.data.mat import foot_pressure_sums, human_pressure_offset
-from pmx.pressure import pressure_offset
+from pmx.data.load import add_contacts, save_human
 from pmx.data.motionpro import read_sequence
 from pmx.estimator import data as D
 from pmx.estimator.config import Config
@@ -130,20 +127,14 @@ def to_human(pred: dict, seq, fps: float, source: str, metadata: dict, use_mat: 
     joints, jrot = pred["joints"].astype(np.float64), pred["joint_rot"].astype(np.float64)
     height = float(np.mean(pred["height"]))
     aa = np.asarray(rot.mat_to_axis_angle(pred["rotmats"].astype(np.float64)))
-    if seq.pressure is not None and use_mat:
-        contact = contact_labels(joints, seq.pressure, seq.mat, where=source)
-        loads = foot_pressure_sums(seq.pressure, joints, seq.mat, jrot, height, where=source)
-        offset = human_pressure_offset(loads=loads, where=source)
-        src = "mat"
-    else:
-        contact = geometric_contacts(joints, jrot, fps, height)
-        loads = geometric_foot_loads(joints, jrot, contact, height)   # body weights, not mat units:
-        offset = pressure_offset(loads[:, 0], loads[:, 1])            # no mat noise floor (as pmx.data.load)
-        src = "geometry"
-    return HumanMotion(fps=float(fps), global_orient=aa[:, 0], body_pose=aa[:, 1:], transl=pred["transl"].astype(np.float64),
-                       joints=joints, joint_rot=jrot, betas=np.mean(pred["betas"], axis=0).astype(np.float64),
-                       height=height, contact=contact, foot_load=loads, pressure_offset=np.asarray(offset, np.float64),
-                       mat=seq.mat, contact_source=src, source=source, metadata=metadata).validate()
+    mat_used = seq.pressure is not None and use_mat
+    motion = HumanMotion(fps=float(fps), global_orient=aa[:, 0], body_pose=aa[:, 1:],
+                         transl=pred["transl"].astype(np.float64), joints=joints, joint_rot=jrot,
+                         betas=np.mean(pred["betas"], axis=0).astype(np.float64), height=height,
+                         pressure=seq.pressure if mat_used else None, mat=seq.mat, source=source, metadata=metadata)
+    # the one rule of pmx.data.load: the mat's labels and sums when given, else the geometric rule and
+    # the CoM split of body weight (no mat noise floor); the mat itself is not kept in the estimate
+    return add_contacts(motion.validate()).replace(pressure=None).validate()
 
 
 def infer_sequence(run_dir, seq_dir, out_path, smpl_path=None, predictor: Predictor | None = None) -> dict:
