@@ -31,7 +31,7 @@
 #                                                  as <out>/portable on a fresh machine: the runner goes on from them)
 #   bench/gpu_run.sh parallel "SUBCOMMAND" "SUBCOMMAND" ...
 #                                                  several subcommands at once, the GPU memory split between them
-# Carry .whl (or .devsite, the same packages in 6.3 MB: bench/pack_device_site.sh) and assets/g1/generated
+# Carry .whl (or .devsite, the same packages in 6.2 MB: bench/pack_device_site.sh) and assets/g1/generated
 # (and the motion file's folder) with the command.
 set -uo pipefail
 : "${OUT:?set OUT to the output folder}"

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Packs the GPU machine's missing packages (the wheels ../shared/tools/device-wheels.sh put in .whl/) as one
-# unpacked site folder compressed with xz: .devsite/site.tar.xz (6.3 MB instead of the wheels' 34 MB), for
+# unpacked site folder compressed with xz: .devsite/site.tar.xz (6.2 MB instead of the wheels' 34 MB), for
 # commands whose carried tree would pass the 64 MiB limit with the wheels. bench/gpu_run.sh unpacks it into
 # /tmp/site when .whl/ is not carried. A wheel is a zip of its site-packages files; these seven have no
 # .data folders or entry points that pip would install besides, so unzipping them is their install.
@@ -15,7 +15,7 @@ for w in .whl/*.whl; do
   if unzip -l "$w" | grep -q '\.data/'; then echo "$w has a .data folder: install it with pip instead" >&2; exit 1; fi
 done
 # never imported by pmx (mujoco's experimental studio/viewer, its filament renderer, MJX's test models and
-# tests): 97 MB -> 36 MB unpacked, 19 MB -> 6.3 MB packed; `import mujoco`, mjx and brax do not read them
+# tests): 97 MB -> 36 MB unpacked, 19 MB -> 6.2 MB packed; `import mujoco`, mjx and brax do not read them
 rm -rf "$tmp/site/mujoco/experimental" "$tmp/site/mujoco/mjx/test_data" "$tmp/site"/mujoco/_render_filament*
 find "$tmp/site/mujoco/mjx" -name '*_test.py' -delete
 mkdir -p .devsite
