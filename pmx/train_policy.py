@@ -36,6 +36,7 @@ from pmx.motion.library import MotionLibrary, load_library
 from pmx.rl import curriculum as cur
 from pmx.rl import portable
 from pmx.rl.bundle import save_bundle
+from pmx.rl.compare import load_rows
 from pmx.rl.logging import PolicyLogger, write_plots
 from pmx.rl.onnx_export import export_onnx
 from pmx.rl.ppo_config import PPOConfig
@@ -282,6 +283,8 @@ def main(argv=None) -> int:
     cont = args.resume or bool(carried_logs)
     logger = PolicyLogger(run_dir, append=cont, resume_from=start if cont else None,
                           clip_names=library.names)
+    if "metrics.jsonl" in carried_logs:   # tb/ is this machine's: give it the carried rows too
+        logger.replay_tensorboard(load_rows(run_dir / "metrics.jsonl"))
 
     per_iter = env_steps_per_iteration(ppo)
     it = start

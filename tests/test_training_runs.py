@@ -90,6 +90,22 @@ def test_sigterm_during_a_checkpoint_save_then_resume_equals_an_uninterrupted_ru
 
 
 @pytest.mark.slow
+def tb_scalars(tb_dir, tag):
+    """(step, value) of ``tag`` in the TensorBoard event files of ``tb_dir``, in step order (the
+    TFRecord framing read by hand: length, its CRC, the Event proto, its CRC)."""
+    import struct
+    from tensorboardX.proto import event_pb2
+    out = []
+    for f in sorted(Path(tb_dir).glob("events.out.tfevents.*")):
+        data, i = f.read_bytes(), 0
+        while i < len(data):
+            (n,) = struct.unpack_from("<Q", data, i)
+            ev = event_pb2.Event.FromString(data[i + 12:i + 12 + n])
+            i += 12 + n + 4
+            out += [(ev.step, v.simple_value) for v in ev.summary.value if v.tag == tag]
+    return sorted(out)
+
+
 def test_cli_export_portable_then_resume_portable_in_a_new_run(tmp_path, uninterrupted_training, capsys):
     """The session's uninterrupted run wrote its portable state at the end (--export-portable): it
     equals the portable leaves of that run's last checkpoint. --resume-portable starts a new run
@@ -122,6 +138,9 @@ def test_cli_export_portable_then_resume_portable_in_a_new_run(tmp_path, uninter
     assert lines[:4] == (ref / "metrics.jsonl").read_text().splitlines()[:4]   # as written there (NaN as text)
     assert rows[4]["env_steps"] == 5 * 8 * 4
     assert "metrics.jsonl: the exported run's rows up to iteration 4, continued here" in proc.stdout
+    # TensorBoard is written where the run goes on: it too holds the carried rows, then its own
+    assert tb_scalars(run / "tb", "env_steps_per_s") == [(8 * 4 * i, pytest.approx(rows[i - 1]["env_steps_per_s"]))
+                                                         for i in range(1, 6)]
     cfg = json.loads((run / "config.json").read_text())
     assert cfg["resumed_from_portable"] == {"file": str(state.resolve()), "iteration": 4}
     assert Checkpointer(run / "checkpoints").latest_step() == 5

@@ -25,6 +25,11 @@ from pmx.run.metrics_log import drop_rows_after
 CLIP_KEYS = ("clip/falls", "clip/episodes", "clip/failure_rate_ema")
 
 
+def tb_scalars(row: dict) -> dict:
+    """The TensorBoard scalars of a metrics.jsonl row: all but its counters and clock."""
+    return {k: v for k, v in row.items() if k not in ("iteration", "wall_time")}
+
+
 class PolicyLogger(RunLogger):
     """One ``metrics.jsonl`` row per iteration, keyed by ``iteration``; TensorBoard at ``env_steps``;
     ``clips.jsonl`` for a motion library."""
@@ -48,6 +53,14 @@ class PolicyLogger(RunLogger):
         self._window = None   # falls and episodes per clip since the last clips.jsonl row
         self.t_last = time.perf_counter()
 
+    def replay_tensorboard(self, rows: list[dict]) -> int:
+        """TensorBoard scalars of ``rows`` already in metrics.jsonl (a portable state's carried rows,
+        written by the exported run on another machine), so that ``tb/`` too shows the whole curve.
+        Returns the number of rows replayed."""
+        for row in rows:
+            self.add_scalars(tb_scalars(row), int(row["env_steps"]))
+        return len(rows)
+
     def log(self, iteration: int, env_steps: int, steps_this_iter: int, metrics: dict, stage_msg: str = ""):
         now = time.perf_counter()
         dt, self.t_last = now - self.t_last, now
@@ -55,7 +68,7 @@ class PolicyLogger(RunLogger):
                "wall_time": time.time()}
         row.update({k: float(v) for k, v in metrics.items() if np.ndim(v) == 0})
         self._log_clips(iteration, env_steps, metrics)
-        self.write(row, env_steps, {k: v for k, v in row.items() if k not in ("iteration", "wall_time")})
+        self.write(row, env_steps, tb_scalars(row))
         terms = "  ".join(f"{k.split('/', 1)[1]}={row[k]:.4f}" for k in sorted(row)
                           if k.startswith("reward/") and k != "reward/step_mean")
         self.progress(

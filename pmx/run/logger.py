@@ -59,12 +59,16 @@ class RunLogger:
         row) to TensorBoard at ``step``: finite floats only, so counters and ids stay out of tb/."""
         self.jsonl.write(json.dumps(row) + "\n")
         self.jsonl.flush()
+        self.add_scalars(row if scalars is None else scalars, step)
+        return row
+
+    def add_scalars(self, scalars: dict, step: int) -> None:
+        """TensorBoard only (no metrics.jsonl row): the finite floats of ``scalars`` at ``step``."""
         if self.tb is not None:
-            for tag, v in (row if scalars is None else scalars).items():
+            for tag, v in scalars.items():
                 if isinstance(v, float) and math.isfinite(v):
                     self.tb.add_scalar(tag, v, step)
             self.tb.flush()
-        return row
 
     def close(self) -> None:   # idempotent: a trainer closes the log before its final save and on a stop
         self.jsonl.close()
