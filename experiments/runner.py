@@ -2,13 +2,15 @@
 
 A runner is a list of *units* (one command or a few, e.g. "b.estimator.full" or "d.policy.gt_psp"),
 each belonging to a *stage* (a, b, c, ...) and owning one output folder. A unit is done when its folder
-holds the completion stamp ``.pmx-complete`` (a JSON line: unit, seconds, date), written only after
+holds the completion stamp ``.pmx-complete`` (a JSON line: unit, seconds, date, code version), written only after
 every command of the unit exited 0 -- the convention of ``experiments/pipeline.sh``. So:
 
 * a unit with a stamp is skipped -- if the stamp records the same *spec* (the settings the unit's
   output depends on, e.g. an estimator's preset, epochs, ablation and seed): a stamped folder made
   with other settings is an error naming both, never silently reused (two runners may share one
-  ``out`` folder, as Table 3 and Table 5 share their data and two estimators);
+  ``out`` folder, as Table 3 and Table 5 share their data and two estimators); a stamp of another
+  code version (``code_version``: a hash of pmx's and the runners' sources) is reused with a note
+  saying so (delete the folder to redo it: a fix may or may not change a stage's output);
 * a unit without one is run again: a *resumable* unit (training with checkpoints: the estimator, a
   policy) keeps its folder and its commands are given ``--resume`` when a checkpoint exists; any other
   unit's partial folder is deleted first, so an interrupted stage's output is never taken as done;
@@ -35,6 +37,7 @@ import argparse
 import dataclasses
 import datetime
 import fnmatch
+import hashlib
 import json
 import os
 import shutil
@@ -142,9 +145,19 @@ def _jsonable(x):
     return json.loads(json.dumps(x, default=str))
 
 
+def code_version(root: Path = Path(__file__).resolve().parents[1]) -> str:
+    """The version of the code a unit's output was made with: the first 12 hex digits of the SHA-256
+    over the paths and bytes of ``pmx/**/*.py`` and ``experiments/*.py`` (works without git, e.g. on
+    the GPU machine, where only the working tree travels)."""
+    h = hashlib.sha256()
+    for f in sorted([*root.glob("pmx/**/*.py"), *root.glob("experiments/*.py")]):
+        h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()[:12]
+
+
 def write_stamp(unit_out: Path, name: str, seconds: float, spec: dict | None = None) -> None:
     rec = {"unit": name, "seconds": round(seconds, 1),
-           "finished": datetime.datetime.now().isoformat(timespec="seconds")}
+           "finished": datetime.datetime.now().isoformat(timespec="seconds"), "code": code_version()}
     if spec is not None:
         rec["spec"] = _jsonable(spec)
     tmp = Path(unit_out) / (STAMP + ".tmp")
@@ -152,15 +165,21 @@ def write_stamp(unit_out: Path, name: str, seconds: float, spec: dict | None = N
     os.replace(tmp, Path(unit_out) / STAMP)
 
 
-def check_stamp_spec(u: Unit) -> None:
-    """A stamped unit's recorded spec must be the unit's own (see the module docstring)."""
-    if u.spec is None:
-        return
+def check_stamp_spec(u: Unit) -> str | None:
+    """A stamped unit's recorded spec must be the unit's own (see the module docstring). Returns a
+    note when the stamp records another code version (the output is still reused: settings decide,
+    code changes are the user's to judge), else None."""
     path = Path(u.out) / STAMP
     try:
         rec = json.loads(path.read_text())
     except ValueError:
         raise StageError(f"{u.name}: the stamp {path} is not JSON; delete {u.out} to redo the unit") from None
+    note = None
+    if rec.get("code") not in (None, code_version()):
+        note = (f"made by other code (pmx {rec['code']}, this is {code_version()}: "
+                f"delete {u.out} to redo it with this code)")
+    if u.spec is None:
+        return note
     want = _jsonable(u.spec)
     have = rec.get("spec")
     if have != want:
@@ -169,6 +188,7 @@ def check_stamp_spec(u: Unit) -> None:
                           for k in sorted(set(have) | set(want)) if have.get(k) != want.get(k)))
         raise StageError(f"{u.name}: {u.out} was made with other settings ({diff}); delete it to redo the "
                          f"unit with these, or give this config another 'out'")
+    return note
 
 
 def stamp_seconds(unit_out: Path) -> float | None:
@@ -248,8 +268,8 @@ class Runner:
     def run_unit(self, u: Unit) -> None:
         tag = f"[{self.name}] {u.name}"
         if is_done(u.out):
-            check_stamp_spec(u)
-            self.log(f"{tag}: done ({u.out / STAMP}), skipped")
+            note = check_stamp_spec(u)
+            self.log(f"{tag}: done ({u.out / STAMP}), skipped{'; ' + note if note else ''}")
             return
         left = self._left()
         if left is not None and left <= 0:

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from experiments import table3, table5
-from experiments.runner import (STAMP, ConfigError, DeadlineReached, Runner, StageError, Unit, check_config,
+from experiments.runner import (STAMP, ConfigError, DeadlineReached, Runner, StageError, Unit, check_config, code_version,
                                 is_done, load_config, main_wrapper)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -50,6 +50,13 @@ def test_a_stamped_unit_is_skipped_and_an_unstamped_one_runs(tmp_path):
     runner.run([unit])
     assert ran == [False] and (out / "x.txt").read_text() == "kept"
     assert any("skipped" in line for line in lines)
+    assert not any("other code" in line for line in lines)
+    # a stamp of other code is reused, with a note naming both versions
+    rec = json.loads((out / STAMP).read_text())
+    assert rec["code"] == code_version() and len(rec["code"]) == 12
+    (out / STAMP).write_text(json.dumps({**rec, "code": "0123456789ab"}))
+    runner.run([unit])
+    assert ran == [False] and f"made by other code (pmx 0123456789ab, this is {code_version()}" in lines[-1]
     # without the stamp it runs again
     (out / STAMP).unlink()
     runner.run([unit])
