@@ -281,6 +281,37 @@ def test_model_shapes_every_ablation(ablation):
             jax.eval_shape(lambda pr: net.apply(pr, img, None, v), params)
 
 
+def test_spe_chunks_compute_the_same_function_with_the_same_parameters(seqs):
+    """spe_chunk (the SPE over chunks of frames, nn.scan + nn.remat): the same parameter tree as one
+    pass, the same output and the same gradients, for point sets (training) and dense maps (inference);
+    a chunk that does not divide the frames (4 windows x 12 frames = 48, chunks of 5) pads and cuts."""
+    stats = D.compute_stats(seqs)
+    win = D.make_windows([s.num_frames for s in seqs], M.window, M.window)
+    batch = D.make_batch(seqs, win.take(np.arange(4) % len(win)), stats, M)
+    one, chunked = FrappePP(M), FrappePP(dataclasses.replace(M, spe_chunk=5))
+    img, pts, v = batch["image"], batch["pressure"], batch["valid"]
+    params = one.init(jax.random.PRNGKey(0), img, pts, v)
+    params_c = chunked.init(jax.random.PRNGKey(0), img, pts, v)
+    assert jax.tree_util.tree_structure(params) == jax.tree_util.tree_structure(params_c)
+    assert [x.shape for x in jax.tree_util.tree_leaves(params)] == [x.shape for x in jax.tree_util.tree_leaves(params_c)]
+
+    def loss(net, pr):
+        return jnp.sum(net.apply(pr, img, pts, v) ** 2)
+
+    (l1, g1), (l2, g2) = (jax.value_and_grad(lambda pr: loss(net, pr))(params) for net in (one, chunked))
+    assert float(l2) == pytest.approx(float(l1), rel=1e-5)
+    scale = max(float(jnp.abs(a).max()) for a in jax.tree_util.tree_leaves(g1))   # some leaves are ~0 (noise)
+    for a, b in zip(jax.tree_util.tree_leaves(g1), jax.tree_util.tree_leaves(g2)):
+        np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-4, atol=1e-5 * scale)
+    maps = jnp.asarray(seqs[0].pressure[:7].astype(np.float32) / 255.0)      # 7 frames, chunks of 5
+    f1 = one.apply(params, img[0, :7], maps, method=FrappePP.encode)[1]
+    f2 = chunked.apply(params, img[0, :7], maps, method=FrappePP.encode)[1]
+    assert f2.shape == (7, M.width)
+    np.testing.assert_allclose(np.asarray(f2), np.asarray(f1), rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="spe_chunk must be >= 0"):
+        dataclasses.replace(M, spe_chunk=-1)
+
+
 def _perfect_theta(batch, stats):
     sixd = rot.mat_to_6d(batch["rotmats"]).reshape(batch["rotmats"].shape[:2] + (-1,))
     h = (batch["height"] - stats["height_mean"]) / stats["height_std"]

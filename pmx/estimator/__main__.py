@@ -29,7 +29,7 @@ from pmx.run.stop import TrainingStopped
 
 
 # the config fields that are `train` flags (pmx.cli; default: the preset's value)
-MODEL_FLAGS = ("image_input", "crop_size")
+MODEL_FLAGS = ("image_input", "crop_size", "spe_chunk")
 OPTIM_FLAGS = ("epochs", "batch_size", "lr", "schedule")
 DATA_FLAGS = ("seed",)
 

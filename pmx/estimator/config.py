@@ -60,6 +60,10 @@ class ModelConfig:
     regressor_iters: int = 3         # iterative refinement steps from the mean parameters
     regressor_hidden: int = 1024
     dropout: float = 0.0
+    spe_chunk: int = option(0, "frames per Sparse Pressure Encoder pass, each pass recomputed in the backward "
+                            "pass (activation checkpointing, pmx.estimator.model): bounds the training step's "
+                            "memory at about one more forward pass of compute; 0 encodes every frame at once "
+                            "(same result either way)")
 
     def __post_init__(self):
         if self.ablation not in ABLATIONS:
@@ -68,6 +72,8 @@ class ModelConfig:
             raise ValueError(f"image_input must be 'features' or 'crops', got {self.image_input!r}")
         if self.width % self.heads:
             raise ValueError(f"width {self.width} is not divisible by heads {self.heads}")
+        if self.spe_chunk < 0:
+            raise ValueError(f"spe_chunk must be >= 0 (0: no chunking), got {self.spe_chunk}")
         if (1 << self.hilbert_order) < max(self.mat_rows, self.mat_cols):
             raise ValueError(f"Hilbert order {self.hilbert_order} covers {1 << self.hilbert_order} cells per "
                              f"side, the mat is {self.mat_rows} x {self.mat_cols}")
@@ -172,7 +178,9 @@ class Config:
 
 
 def paper_config() -> Config:
-    return Config()
+    """The paper's sizes; the SPE in chunks of 512 frames (``ModelConfig.spe_chunk``): one training step
+    at batch 64 then asks XLA for about 15 GB instead of 111 (``python -m bench.estimator_speed --memory``)."""
+    return Config(model=ModelConfig(spe_chunk=512))
 
 
 def cpu_config() -> Config:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import flax.linen as nn
 import jax.numpy as jnp
+import numpy as np
 
 from pmx.estimator.config import ModelConfig
 from pmx.estimator.conv_pressure import ConvPressureEncoder
@@ -64,8 +65,39 @@ class FrappePP(nn.Module):
         if self.cfg.uses_pressure:
             if pressure is None:
                 raise ValueError(f"ablation {self.cfg.ablation!r} needs pressure maps")
-            f_p = self.pressure_encoder(pressure)
+            f_p = self._encode_pressure(pressure)
         return f_rgb, f_p
+
+    def _encode_pressure(self, pressure):
+        """``pressure_encoder`` over every frame; with ``spe_chunk`` (SPE only) the frames are cut into
+        chunks of that many, encoded one after another by ``nn.scan`` with the parameters broadcast
+        (the same parameter tree as one pass) and ``nn.remat`` (each chunk's activations recomputed
+        in the backward pass): a step's memory then grows with the chunk, not with batch x frames.
+        Padded frames (no active point) are cut off again."""
+        chunk = self.cfg.spe_chunk
+        if not chunk or not isinstance(self.pressure_encoder, SparsePressureEncoder):
+            return self.pressure_encoder(pressure)
+        # per-frame trailing dims: dense maps (..., rows, cols); a point set (..., K, 3) and (..., K)
+        inputs, tails = (pressure, {"points": 2, "mask": 1}) if isinstance(pressure, dict) else \
+            ({"maps": pressure}, {"maps": 2})
+        if set(inputs) != set(tails):
+            raise ValueError(f"SPE point input needs keys 'points' and 'mask', got {sorted(inputs)}")
+        first = next(iter(tails))
+        lead = inputs[first].shape[:inputs[first].ndim - tails[first]]
+        m = int(np.prod(lead, dtype=np.int64))
+        n = -(-m // chunk)
+
+        def cut(name, x):
+            x = x.reshape((m,) + x.shape[x.ndim - tails[name]:])
+            x = jnp.pad(x, [(0, n * chunk - m)] + [(0, 0)] * (x.ndim - 1))
+            return x.reshape((n, chunk) + x.shape[1:])
+
+        def body(encoder, carry, x):
+            return carry, encoder(x["maps"] if "maps" in x else x)
+
+        scan = nn.scan(nn.remat(body), variable_broadcast="params", split_rngs={"params": False})
+        _, out = scan(self.pressure_encoder, None, {k: cut(k, v) for k, v in inputs.items()})   # (n, chunk, W)
+        return out.reshape((n * chunk, -1))[:m].reshape(lead + (self.cfg.width,))
 
     def decode(self, f_rgb, f_p, valid):
         """Window decoding: f_rgb, f_p (B, C, W) over the extended window, valid (B, C) bool ->

@@ -28,6 +28,7 @@ refused with a ``CheckpointError``).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import time
@@ -297,10 +298,11 @@ def train_and_evaluate(cfg: Config, data_root, out, epochs: int | None = None, r
         if not cfg_path.is_file():
             raise CheckpointError(f"{out}: nothing to resume (no config.json)")
         saved = Config.from_dict(json.loads(cfg_path.read_text()))
-        if saved.model != cfg.model:
+        if dataclasses.replace(saved.model, spe_chunk=cfg.model.spe_chunk) != cfg.model:
             say(f"resuming with the run's saved config (preset {saved.preset}, ablation {saved.model.ablation})")
-        cfg = Config(model=saved.model, loss=saved.loss, optim=cfg.optim if epochs else saved.optim,
-                     data=saved.data, preset=saved.preset)
+        # spe_chunk is how a step runs, not what it computes: this invocation's value holds
+        cfg = Config(model=dataclasses.replace(saved.model, spe_chunk=cfg.model.spe_chunk), loss=saved.loss,
+                     optim=cfg.optim if epochs else saved.optim, data=saved.data, preset=saved.preset)
     epochs = cfg.optim.epochs if epochs is None else int(epochs)
     if seqs is None:
         seqs = D.load_dataset(data_root, cfg, body, progress=not quiet)
