@@ -34,6 +34,7 @@ bench: $(STAMP)
 	$(PYTHON) -m bench.retarget_speed
 	$(PYTHON) -m bench.synth_speed
 	$(PYTHON) -m bench.estimator_speed --preset cpu
+	$(PYTHON) -m bench.estimator_speed --memory --preset paper --spe-chunk 0 512
 
 train-policy: $(STAMP)
 	$(PYTHON) -m pmx.train_policy --policy psp --num-envs 64 --iterations 20 --checkpoint-every 10 \
