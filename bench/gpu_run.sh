@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # One command on the GPU machine (see docs/installation.md, "On the GPU machine"). Writes everything under $OUT.
 #   bench/gpu_run.sh bench                         env throughput at 1024/4096/8192 worlds
-#   bench/gpu_run.sh estimator                     FRAPPE++ inference frames/s and train-step time
+#   bench/gpu_run.sh estimator                     FRAPPE++ train-step time (CPU preset; paper preset in SPE
+#                                                  chunks of 512 and 256 frames) and inference frames/s
 #   bench/gpu_run.sh train POLICY SECONDS MOTION [NAME [FLAGS...]]
 #                                                  train psp|beyondmimic|pbhc for at most SECONDS
 #                                                  into runs/gpu_NAME (default POLICY), extra
@@ -85,8 +86,11 @@ case "${1:-}" in
     python3 -m bench.env_throughput --envs 1024 4096 8192 --steps 100 --json "$OUT/bench.json" > "$OUT/bench.txt" 2>&1
     ;;
   estimator)
-    python3 -m bench.estimator_speed --preset cpu paper --frames 600 --repeats 3 > "$OUT/estimator.txt" 2>&1
-    python3 -m bench.estimator_speed --train-step --preset cpu paper --ablation full no_pressure >> "$OUT/estimator.txt" 2>&1
+    # cheapest first, each bounded, so one slow row does not cost the others
+    timeout 120 python3 -m bench.estimator_speed --train-step --preset cpu --ablation full no_pressure \
+      --spe-chunk 0 240 > "$OUT/estimator.txt" 2>&1
+    timeout 200 python3 -m bench.estimator_speed --train-step --preset paper --spe-chunk 512 256 >> "$OUT/estimator.txt" 2>&1
+    timeout 200 python3 -m bench.estimator_speed --preset cpu paper --frames 600 --repeats 3 >> "$OUT/estimator.txt" 2>&1
     ;;
   train)
     policy=${2:?policy}; seconds=${3:?seconds}; motion=$(motion_spec "${4:?motion file}"); name=${5:-$policy}
