@@ -31,9 +31,11 @@ def synthetic_sequence(cfg, T: int, seed: int = 0) -> D.SequenceArrays:
     m = cfg.model
     rng = np.random.default_rng(seed)
     p = np.zeros((T, m.mat_rows, m.mat_cols), np.uint8)
-    for foot, c0 in ((0, m.mat_cols // 2 - 14), (1, m.mat_cols // 2 + 6)):
-        r0 = m.mat_rows // 2 - 10
-        p[:, r0:r0 + 20, c0:c0 + 8] = rng.integers(1, 255, (T, 20, 8)) * (rng.random((T, 20, 8)) < 0.6)
+    # two footprints of 20 x 8 cells on the 160 x 120 mat (~200 active cells), scaled to smaller mats
+    fr, fc = max(1, min(20, m.mat_rows // 2)), max(1, min(8, m.mat_cols // 4))
+    r0 = (m.mat_rows - fr) // 2
+    for c0 in (m.mat_cols // 2 - fc - max(1, fc * 3 // 4), m.mat_cols // 2 + max(1, fc * 3 // 4)):
+        p[:, r0:r0 + fr, c0:c0 + fc] = rng.integers(1, 255, (T, fr, fc)) * (rng.random((T, fr, fc)) < 0.6)
     return D.SequenceArrays(name="bench", subject="bench", fps=30.0,
                             image=rng.normal(size=(T, m.feature_dim)).astype(np.float32), pressure=p,
                             cam_axis=np.array([1.0, 0, 0], np.float32))
