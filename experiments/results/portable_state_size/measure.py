@@ -1,7 +1,9 @@
 """Size of the portable training state (pmx.rl.portable) of a PSP run on the 48 G1 Moves CSV clips at
 4096 worlds: shapes from the real trainer (eval_shape, nothing compiled), network and optimiser leaves
 random normal (incompressible: an upper bound), o_ref / o_human the library's own. Run from the repo root:
-PYTHONPATH=$PWD python experiments/results/portable_state_size/measure.py"""
+PYTHONPATH=$PWD python experiments/results/portable_state_size/measure.py [MOTION [NUM_ENVS [INPUT_FPS]]]
+(default: the G1 Moves CSVs, 4096 worlds, 60 fps; INPUT_FPS "-" for npz motions)."""
+import sys
 import time
 import jax
 import numpy as np
@@ -9,7 +11,9 @@ from pmx.train_policy import parse_args, build, run_config
 from pmx.rl.train import Trainer
 from pmx.rl import portable
 from pmx.run.checkpoint import Checkpointer
-args = parse_args(["--motion", "../shared/data/g1_moves/**/*.csv", "--input-fps", "60", "--out", "/tmp/pmx_portable_size_run", "--num-envs", "4096"])
+motion, envs, fps = (sys.argv[1:] + ["../shared/data/g1_moves/**/*.csv", "4096", "60"][len(sys.argv) - 1:])[:3]
+args = parse_args(["--motion", motion, *(["--input-fps", fps] if fps != "-" else []),
+                   "--out", "/tmp/pmx_portable_size_run", "--num-envs", envs])
 library, src, env, ppo, ccfg = build(args)
 tr = Trainer(env, ppo, ccfg)
 shapes = jax.eval_shape(tr.init)
