@@ -312,6 +312,17 @@ def test_spe_chunks_compute_the_same_function_with_the_same_parameters(seqs):
         dataclasses.replace(M, spe_chunk=-1)
 
 
+def test_a_resume_keeps_the_runs_config_but_this_invocations_spe_chunk():
+    from pmx.estimator.train import resume_config
+    saved = CFG
+    given = dataclasses.replace(CFG, model=dataclasses.replace(M, spe_chunk=7, width=32),
+                                optim=dataclasses.replace(CFG.optim, epochs=9))
+    r = resume_config(saved, given, keep_optim=False)
+    assert r.model == dataclasses.replace(M, spe_chunk=7) and r.optim == saved.optim and r.data == saved.data
+    assert resume_config(saved, given, keep_optim=True).optim == given.optim
+    assert r.preset == saved.preset
+
+
 def _perfect_theta(batch, stats):
     sixd = rot.mat_to_6d(batch["rotmats"]).reshape(batch["rotmats"].shape[:2] + (-1,))
     h = (batch["height"] - stats["height_mean"]) / stats["height_std"]

@@ -25,7 +25,7 @@ from pmx.estimator.conv_pressure import ConvPressureEncoder
 from pmx.estimator.fcam import FCAM
 from pmx.estimator.image_encoder import ImageEncoder
 from pmx.estimator.regressor import Regressor
-from pmx.estimator.spe import SparsePressureEncoder
+from pmx.estimator.spe import SparsePressureEncoder, check_point_input
 from pmx.estimator.tcam import TCAM, GRUBlock, PerFrameBlock
 
 
@@ -78,10 +78,10 @@ class FrappePP(nn.Module):
         if not chunk or not isinstance(self.pressure_encoder, SparsePressureEncoder):
             return self.pressure_encoder(pressure)
         # per-frame trailing dims: dense maps (..., rows, cols); a point set (..., K, 3) and (..., K)
+        if isinstance(pressure, dict):
+            check_point_input(pressure)
         inputs, tails = (pressure, {"points": 2, "mask": 1}) if isinstance(pressure, dict) else \
             ({"maps": pressure}, {"maps": 2})
-        if set(inputs) != set(tails):
-            raise ValueError(f"SPE point input needs keys 'points' and 'mask', got {sorted(inputs)}")
         first = next(iter(tails))
         lead = inputs[first].shape[:inputs[first].ndim - tails[first]]
         m = int(np.prod(lead, dtype=np.int64))

@@ -137,6 +137,12 @@ def points_of_maps(pressure, cfg: ModelConfig, chunk: int = 256) -> dict:
     return {"points": pts.reshape(lead + (k, 3)), "mask": mask.reshape(lead + (k,))}
 
 
+def check_point_input(pressure: dict) -> None:
+    """A precomputed point set must hold exactly ``points`` and ``mask`` (a ``ValueError`` otherwise)."""
+    if set(pressure) != {"points", "mask"}:
+        raise ValueError(f"SPE point input needs keys 'points' and 'mask', got {sorted(pressure)}")
+
+
 def fourier_features(points, num_freqs: int):
     """(..., C) -> (..., C * (1 + 2F)): the raw value and sin/cos at frequencies 2^k * pi."""
     freqs = (2.0 ** jnp.arange(num_freqs)) * jnp.pi
@@ -191,8 +197,7 @@ class SparsePressureEncoder(nn.Module):
         ``{"points": (..., K, 3), "mask": (..., K)}`` (``points_of_maps``); same result."""
         cfg = self.cfg
         if isinstance(pressure, dict):
-            if set(pressure) != {"points", "mask"}:
-                raise ValueError(f"SPE point input needs keys 'points' and 'mask', got {sorted(pressure)}")
+            check_point_input(pressure)
             pts, mask = pressure["points"], pressure["mask"]
             k = min(cfg.max_points, cfg.mat_rows * cfg.mat_cols)
             if pts.shape[-2:] != (k, 3) or mask.shape != pts.shape[:-1]:

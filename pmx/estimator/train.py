@@ -127,6 +127,14 @@ def make_train_step(cfg: Config, body=None):
     return train_step
 
 
+def resume_config(saved: Config, given: Config, keep_optim: bool) -> Config:
+    """The config a resume runs with: the run's ``saved`` one (model, loss, data, preset; the optimiser
+    too unless ``keep_optim``, i.e. new epochs were asked for), except ``spe_chunk``, which is how a
+    step runs, not what it computes: the ``given`` invocation's value holds."""
+    return Config(model=dataclasses.replace(saved.model, spe_chunk=given.model.spe_chunk), loss=saved.loss,
+                  optim=given.optim if keep_optim else saved.optim, data=saved.data, preset=saved.preset)
+
+
 @functools.lru_cache(maxsize=16)
 def make_eval_step(cfg: Config, body=None):
     """Jitted ``eval_step(params, batch, stats) -> (terms with loss, joints (B, L, 24, 3), theta)``."""
@@ -298,11 +306,10 @@ def train_and_evaluate(cfg: Config, data_root, out, epochs: int | None = None, r
         if not cfg_path.is_file():
             raise CheckpointError(f"{out}: nothing to resume (no config.json)")
         saved = Config.from_dict(json.loads(cfg_path.read_text()))
-        if dataclasses.replace(saved.model, spe_chunk=cfg.model.spe_chunk) != cfg.model:
+        resumed = resume_config(saved, cfg, keep_optim=bool(epochs))
+        if resumed.model != cfg.model:
             say(f"resuming with the run's saved config (preset {saved.preset}, ablation {saved.model.ablation})")
-        # spe_chunk is how a step runs, not what it computes: this invocation's value holds
-        cfg = Config(model=dataclasses.replace(saved.model, spe_chunk=cfg.model.spe_chunk), loss=saved.loss,
-                     optim=cfg.optim if epochs else saved.optim, data=saved.data, preset=saved.preset)
+        cfg = resumed
     epochs = cfg.optim.epochs if epochs is None else int(epochs)
     if seqs is None:
         seqs = D.load_dataset(data_root, cfg, body, progress=not quiet)
