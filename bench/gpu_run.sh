@@ -80,7 +80,9 @@ case "${1:-}" in
     (cd "$out" && tar czf "$OUT/experiment_${module}.tgz" logs $(ls -d policies/*/policy policies/*/config.json \
       policies/*/metrics.jsonl policies/*/clips.jsonl policies/*/*.png policies/*/.pmx-complete 2>/dev/null))
     # the policies' portable states, one file each (a later machine continues from them: carry <out>/portable)
-    [ -d "$out/portable" ] && mkdir -p "$OUT/portable" && cp "$out"/portable/*.npz "$OUT/portable/" 2>/dev/null
+    if ls "$out"/portable/*.npz > /dev/null 2>&1; then   # (table3 has none: not an error)
+      mkdir -p "$OUT/portable" && cp "$out"/portable/*.npz "$OUT/portable/"
+    fi
     ;;
   bench)
     python3 -m bench.env_throughput --envs 1024 4096 8192 --steps 100 --json "$OUT/bench.json" > "$OUT/bench.txt" 2>&1
