@@ -4,15 +4,16 @@
 #   --(PSP and BeyondMimic training in MJX)--> policies --(CPU MuJoCo evaluation)--> the paper's table
 # with two references for each motion (the synthetic ground truth, "Optical MoCap"'s stand-in, and the
 # FRAPPE++ estimate) and two control policies (BeyondMimic, PSP).
-#   experiments/pipeline.sh [OUT_DIR] [MOTION] [ITERATIONS] [NUM_ENVS] [ESTIMATOR_MINUTES]
+#   experiments/pipeline.sh [OUT_DIR] [MOTION] [ITERATIONS] [NUM_ENVS] [ESTIMATOR_EPOCHS]
 # MOTION is a motion of the held-out test subject (S04 of the bundled dataset: 4 subjects x 9 motions,
 # each motion also performed by the three training subjects), or "auto" for its first one.
-# e.g. experiments/pipeline.sh runs/pipeline_cpu auto 20 64 4              (CPU smoke run, ~30 min)
-#      experiments/pipeline.sh runs/pipeline step_forward 2000 4096 30     (GPU-sized)
+# e.g. experiments/pipeline.sh runs/pipeline_cpu auto 20 64 16             (CPU smoke run, ~30 min)
+#      experiments/pipeline.sh runs/pipeline step_forward 2000 4096 40     (GPU-sized)
+# The estimator trains a fixed number of epochs (its cosine schedule is set by the count, not the clock).
 # Every step is skipped when its output exists, so a re-run continues where it stopped.
 # SMPL_MODEL=path/SMPL_NEUTRAL.pkl (optional) gives the mocap table its PVE column (--body-model).
 set -euo pipefail
-out=${1:-runs/pipeline_cpu}; motion=${2:-auto}; iters=${3:-20}; envs=${4:-64}; est_min=${5:-4}
+out=${1:-runs/pipeline_cpu}; motion=${2:-auto}; iters=${3:-20}; envs=${4:-64}; est_epochs=${5:-16}
 py=${PYTHON:-python}
 step() { echo; echo "== $*"; }
 mkdir -p "$out"
@@ -21,12 +22,12 @@ step "1. synthetic MotionPRO-style data (occlusion 0.3, camera drift 0.3 m) -> $
 [ -f "$out/data/.pmx-complete" ] || { rm -rf "$out/data";
   "$py" -m pmx.data synth --default --out "$out/data" --occlusion 0.3 --camera-drift 0.3 && touch "$out/data/.pmx-complete"; }
 
-step "2. FRAPPE++ training (CPU preset, ${est_min} min budget) -> $out/estimator"
+step "2. FRAPPE++ training (CPU preset, ${est_epochs} epochs) -> $out/estimator"
 resume=()
 if compgen -G "$out/estimator/checkpoints/*" > /dev/null; then resume=(--resume)
 else rm -rf "$out/estimator"; fi   # a run stopped before its first checkpoint starts again
-"$py" -m pmx.estimator train --data "$out/data" --out "$out/estimator" --config cpu --epochs 1000 \
-  --max-minutes "$est_min" "${resume[@]}"
+"$py" -m pmx.estimator train --data "$out/data" --out "$out/estimator" --config cpu --epochs "$est_epochs" \
+  "${resume[@]}"
 
 # The held-out (test) subject's sequence of this motion (split.json is written by the trainer).
 seq=$("$py" - "$out" "$motion" <<'PY'

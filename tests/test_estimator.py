@@ -24,6 +24,9 @@ from pmx.estimator.tcam import pool_neighbours
 
 CFG = tiny_config()
 M = CFG.model
+# the reduce-on-plateau rule (an option since issue 29; the default schedule is the fixed cosine): the
+# tests of its state in checkpoints and of its signal
+PLATEAU_CFG = dataclasses.replace(CFG, optim=dataclasses.replace(CFG.optim, schedule="plateau"))
 
 
 pytestmark = pytest.mark.usefixtures("fast_compile")   # tiny models: compile time dominates
@@ -386,7 +389,7 @@ def test_checkpoint_resume_is_exact_and_corruption_is_reported(tmp_path, seqs):
     from pmx.run.stop import TrainingStopped
 
     kw = dict(seqs=seqs, quiet=True, log_every=1)
-    train_and_evaluate(CFG, None, tmp_path / "a", epochs=2, **kw)
+    train_and_evaluate(PLATEAU_CFG, None, tmp_path / "a", epochs=2, **kw)
     recs = _records(tmp_path / "a")
     assert any(r["kind"] == "val" and r.get("test/MPJPE") is not None for r in recs)
     # the plateau state (here driven by the training loss: no subject has enough sequences for a val
@@ -395,23 +398,23 @@ def test_checkpoint_resume_is_exact_and_corruption_is_reported(tmp_path, seqs):
     assert sum(r["kind"] == "train" and r["epoch"] == 1 for r in recs) >= 2   # the mid-epoch stop below
     # b: SIGTERM while epoch 1's checkpoint is written: the save finishes, the run stops after it
     with _signals_during_saves({1: 1}), pytest.raises(TrainingStopped) as stopped:
-        train_and_evaluate(CFG, None, tmp_path / "b", epochs=2, **kw)
+        train_and_evaluate(PLATEAU_CFG, None, tmp_path / "b", epochs=2, **kw)
     assert str(stopped.value).startswith(f"SIGTERM: stopped after epoch 1; checkpoint 1 ({tmp_path / 'b'}")
     assert "is the final one" in str(stopped.value) and "unfinished" not in str(stopped.value)
     assert stopped.value.last["train/loss"] == [r for r in recs if r["kind"] == "val"][0]["train/loss"]
     # c: a second SIGTERM during epoch 2's save cuts it short; checkpoint 1 stays the final one
     with _signals_during_saves({2: 2}), pytest.raises(TrainingStopped) as stopped:
-        train_and_evaluate(CFG, None, tmp_path / "c", epochs=2, **kw)
+        train_and_evaluate(PLATEAU_CFG, None, tmp_path / "c", epochs=2, **kw)
     assert str(stopped.value).startswith("stopped at once during the checkpoint of epoch 2; checkpoint 1 (")
     assert "the unfinished 2.orbax-checkpoint-tmp is ignored" in str(stopped.value)
     assert Checkpointer(tmp_path / "c" / "checkpoints").latest_step() == 1
     # d: SIGTERM after epoch 2's first training step: the rest of the epoch is not run
     with _signal_at_train_record(step=_first_step_of(recs, epoch=1)), pytest.raises(TrainingStopped) as stopped:
-        train_and_evaluate(CFG, None, tmp_path / "d", epochs=2, **kw)
+        train_and_evaluate(PLATEAU_CFG, None, tmp_path / "d", epochs=2, **kw)
     assert str(stopped.value).startswith("SIGTERM: stopped in epoch 2 after 1 training steps, which are dropped")
     assert "checkpoint 1 (" in str(stopped.value)
     for run in "bcd":   # each resumes from checkpoint 1 and ends as the uninterrupted run did
-        train_and_evaluate(CFG, None, tmp_path / run, epochs=2, resume=True, **kw)
+        train_and_evaluate(PLATEAU_CFG, None, tmp_path / run, epochs=2, resume=True, **kw)
         pa, pb = load_predictor(tmp_path / "a"), load_predictor(tmp_path / run)
         for x, y in zip(jax.tree_util.tree_leaves(pa.params), jax.tree_util.tree_leaves(pb.params)):
             np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
@@ -601,7 +604,8 @@ def test_cosine_schedule_follows_its_closed_form():
     from pmx.estimator.train import cosine_scale, schedule_update
 
     E, floor = 7, 1 / 16
-    cfg = dataclasses.replace(CFG, optim=dataclasses.replace(CFG.optim, schedule="cosine", min_lr_scale=floor))
+    cfg = dataclasses.replace(CFG, optim=dataclasses.replace(CFG.optim, schedule="cosine", min_lr_scale=floor,
+                                                             decay_start=0.0))
     state = _bare_state()
     for done in range(1, E + 3):                 # the scale of epoch `done` (0-based), the loss is ignored
         state = schedule_update(state, done, 123.0 * done, cfg, E)
@@ -610,8 +614,75 @@ def test_cosine_schedule_follows_its_closed_form():
     assert cosine_scale(0, E, floor) == 1.0 and cosine_scale(E - 1, E, floor) == pytest.approx(floor)
     assert cosine_scale((E - 1) / 2, E, floor) == pytest.approx((1 + floor) / 2)
     assert np.isinf(float(state.best_val))       # the plateau state is untouched
+    # with a hold: 21 epochs, decay_start 0.75 -> the full rate through epoch 15, then a cosine over the
+    # last 5 epochs to the floor (epoch 20), half-way at epoch 17.5
+    hold = [cosine_scale(e, 21, floor, 0.75) for e in range(21)]
+    assert hold[:16] == [1.0] * 16 and hold[20] == pytest.approx(floor)
+    assert cosine_scale(17.5, 21, floor, 0.75) == pytest.approx((1 + floor) / 2)
+    assert all(a > b for a, b in zip(hold[15:], hold[16:]))
     with pytest.raises(ValueError, match="schedule"):
         dataclasses.replace(CFG.optim, schedule="step")
+    with pytest.raises(ValueError, match="decay_start"):
+        dataclasses.replace(CFG.optim, decay_start=1.0)
+
+
+def test_default_schedule_does_not_depend_on_validation_noise():
+    """Every preset's default schedule gives the same learning rates for a validation-loss sequence
+    and a copy perturbed by 0.2 % (the size of the differences between two processors' runs): the
+    rates are a function of the epoch alone. The plateau rule, given two such sequences, does not
+    (so the comparison can fail)."""
+    from pmx.estimator.config import PRESETS
+    from pmx.estimator.train import schedule_update
+
+    E = 20
+    rng = np.random.default_rng(0)
+    losses = 1.0 / (1.0 + 0.3 * np.arange(E)) + 0.02 * rng.standard_normal(E)
+    noisy = losses * (1.0 + 0.002 * rng.standard_normal(E))
+
+    def rates(cfg, seq):
+        state, out = _bare_state(), []
+        for e, loss in enumerate(seq):
+            state = schedule_update(state, e + 1, float(loss), cfg, E)
+            out.append(float(state.lr_scale))
+        return out
+
+    for name, make in PRESETS.items():
+        cfg = make()
+        assert cfg.optim.schedule == "cosine", name
+        assert rates(cfg, losses) == rates(cfg, noisy), name
+        assert rates(cfg, losses)[-1] == pytest.approx(cfg.optim.min_lr_scale), name
+    # the plateau rule on a loss that stalls within its 0.1 % threshold: a 0.2 % wobble moves a halving
+    flat = np.full(E, 1.0)
+    wobble = flat * (1.0 - 0.002 * (np.arange(E) % 2))
+    plateau = dataclasses.replace(CFG, optim=dataclasses.replace(CFG.optim, schedule="plateau", plateau_patience=2))
+    assert rates(plateau, flat) != rates(plateau, wobble)
+
+
+def test_training_steps_with_one_seed_give_identical_parameters(seqs):
+    """Two runs of the training step sequence from the same seed, in one process, end with the same
+    parameters and optimiser state bit for bit (the property behind ``--resume``); another seed gives
+    other parameters. Across processors the bits differ, which is why results are reported over seeds."""
+    from pmx.estimator.train import _jnp_stats, create_train_state, make_train_step
+
+    stats = D.compute_stats(seqs)
+    jstats = _jnp_stats(stats)
+    win = D.make_windows([s.num_frames for s in seqs], M.window, CFG.data.stride)
+    step = make_train_step(CFG)
+
+    def run(seed):
+        _, state = create_train_state(CFG, seed)
+        for epoch in range(2):
+            for batch in D.iterate_batches(seqs, win, stats, M, CFG.optim.batch_size,
+                                           epoch_seed=seed * 100003 + epoch):
+                state, _ = step(state, batch, jstats)
+        return jax.device_get(state)
+
+    a, b, other = run(0), run(0), run(1)
+    assert int(a.step) >= 2
+    la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
+    assert len(la) == len(lb) and all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(la, lb))
+    assert not all(np.array_equal(np.asarray(x), np.asarray(y))
+                   for x, y in zip(jax.tree_util.tree_leaves(a.params), jax.tree_util.tree_leaves(other.params)))
 
 
 def _named(subject: str, motion: str):
@@ -665,7 +736,7 @@ def test_schedule_signal_comes_from_the_training_subjects_only(tmp_path, monkeyp
 
     monkeypatch.setattr(T, "validate", spy_validate)
     monkeypatch.setattr(T, "plateau_update", spy_plateau)
-    last = T.train_and_evaluate(CFG, None, tmp_path / "r", epochs=2, seqs=seqs, quiet=True)
+    last = T.train_and_evaluate(PLATEAU_CFG, None, tmp_path / "r", epochs=2, seqs=seqs, quiet=True)
     split = json.loads((tmp_path / "r" / "split.json").read_text())
     test_names = {s.name for s in seqs if s.subject == "c"}
     assert set(split["test"]) == test_names and split["test_subjects"] == ["c"] and split["test_frames"] == 24
@@ -676,10 +747,10 @@ def test_schedule_signal_comes_from_the_training_subjects_only(tmp_path, monkeyp
     assert all(set(names) == set(split["val"]) for p, names, _ in calls if p == "val")
     assert all(set(names) == test_names for p, names, _ in calls if p == "test")
     assert last["test/loss"] not in signals
-    line = T.summary_line(last, split)
+    line = T.summary_line(last, split, schedule="plateau")
     assert f"MPJPE {1e3 * last['test/MPJPE']:.1f}" in line and "held-out subject c (2 sequences, 24 frames)" in line
     assert "Jitter 10 m/s^3" in line and "val split of the training subjects (2 sequences)" in line
     # a run written before the split existed (its 'val' was the held-out subject) is not resumed
     json.dump({"train": split["train"] + split["val"], "val": split["test"]}, open(tmp_path / "r" / "split.json", "w"))
     with pytest.raises(CheckpointError, match="validation split of the training subjects"):
-        T.train_and_evaluate(CFG, None, tmp_path / "r", epochs=3, seqs=seqs, quiet=True, resume=True)
+        T.train_and_evaluate(PLATEAU_CFG, None, tmp_path / "r", epochs=3, seqs=seqs, quiet=True, resume=True)

@@ -2,7 +2,7 @@
 
     python -m pmx.estimator train --data DIR --out RUN [--config cpu|paper] [--ablation full|no_pressure|
         no_spe|no_tcam|frappe_baseline] [--image-input features|crops] [--crop-size H W] [--epochs E]
-        [--batch-size B] [--lr LR] [--schedule plateau|cosine] [--max-minutes M] [--resume]
+        [--batch-size B] [--lr LR] [--schedule cosine|plateau] [--decay-start F] [--max-minutes M] [--resume]
     python -m pmx.estimator infer --ckpt RUN --seq SEQ_DIR --out OUT.npz [--smpl SMPL.pkl]
     python -m pmx.estimator infer --ckpt RUN --seq ROOT --out OUT_DIR      # every sequence under ROOT
 
@@ -30,7 +30,7 @@ from pmx.run.stop import TrainingStopped
 
 # the config fields that are `train` flags (pmx.cli; default: the preset's value)
 MODEL_FLAGS = ("image_input", "crop_size", "spe_chunk")
-OPTIM_FLAGS = ("epochs", "batch_size", "lr", "schedule")
+OPTIM_FLAGS = ("epochs", "batch_size", "lr", "schedule", "decay_start")
 DATA_FLAGS = ("seed",)
 
 
@@ -101,11 +101,10 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--config", default="cpu", choices=("cpu", "paper", "tiny"))
     t.add_argument("--ablation", default="full")
     add_dataclass_args(t, ModelConfig, include=MODEL_FLAGS, override="the preset's")
-    add_dataclass_args(t, OptimConfig, include=OPTIM_FLAGS, override="the preset's",
-                       help={"schedule": "learning-rate schedule: reduce-on-plateau on the training subjects' val "
-                                         "split, or cosine to 1/16 over --epochs"})
+    add_dataclass_args(t, OptimConfig, include=OPTIM_FLAGS, override="the preset's")
     add_dataclass_args(t, DataConfig, include=DATA_FLAGS, override="the preset's")
-    t.add_argument("--max-minutes", type=float, help="stop after the epoch in which this budget runs out")
+    t.add_argument("--max-minutes", type=float, help="stop after the epoch in which this budget runs out (the result "
+                   "then depends on the machine's speed; with the cosine schedule the run has not annealed)")
     t.add_argument("--smpl", help="SMPL model file (.pkl/.npz); default the built-in skeleton")
     t.add_argument("--resume", action="store_true")
     i = sub.add_parser("infer", help="estimate SMPL motion of a sequence with a trained run")

@@ -106,19 +106,28 @@ class LossConfig:
 
 @dataclass(frozen=True)
 class OptimConfig:
-    """AdamW with linear warm-up and reduce-on-plateau (x ``plateau_factor`` after ``plateau_patience``
-    epochs without a validation-loss improvement of ``plateau_threshold`` relative), never below
-    ``min_lr_scale`` of ``lr`` (1/16: four halvings). The validation loss is that of the training
-    subjects' validation split (``DataConfig.train_val_fraction``), never the held-out subject's.
-    ``lr`` x scale is therefore max(min_lr_scale, plateau_factor^k) x ``lr`` after k reductions
-    (``pmx.estimator.train.plateau_update``). ``schedule="cosine"`` instead decays the scale per
-    epoch from 1 to ``min_lr_scale`` at the run's last epoch (``train.cosine_scale``): for runs of a
-    fixed number of epochs (``make train-estimator``); a run stopped early by a time budget has not
-    annealed, which is why the plateau rule is the default."""
+    """AdamW with linear warm-up, then a learning-rate scale per epoch set by ``schedule``:
+
+    * ``"cosine"`` (the default): a schedule of the epoch count alone. The full rate for the first
+      ``decay_start`` of the run's epochs, then a cosine from 1 down to ``min_lr_scale`` at the last
+      epoch (``train.cosine_scale``). Nothing it does depends on a measured loss, so float
+      differences between processors (XLA's CPU code differs between an Intel and an AMD box) change
+      the parameters a little but never the rates; the reduce-on-plateau rule turned such differences
+      into halvings at other epochs (Table 3's seed spread, issue 29).
+    * ``"plateau"``: the predecessor FRAPPE's (and the paper's) reduce-on-plateau, x ``plateau_factor``
+      after ``plateau_patience`` epochs without a validation-loss improvement of ``plateau_threshold``
+      relative, never below ``min_lr_scale`` (1/16: four halvings); the validation loss is that of the
+      training subjects' validation split (``DataConfig.train_val_fraction``), never the held-out
+      subject's. After k reductions the scale is max(min_lr_scale, plateau_factor^k)
+      (``train.plateau_update``). It needs no horizon, so it suits runs stopped by a time budget.
+    """
 
     def __post_init__(self):
         if self.schedule not in ("plateau", "cosine"):
-            raise ValueError(f"unknown learning-rate schedule {self.schedule!r}; choose 'plateau' or 'cosine'")
+            raise ValueError(f"unknown learning-rate schedule {self.schedule!r}; choose 'cosine' or 'plateau'")
+        if not 0.0 <= self.decay_start < 1.0:
+            raise ValueError(f"decay_start must be in [0, 1): the fraction of the epochs at the full rate, "
+                             f"got {self.decay_start}")
 
     lr: float = option(5e-5, "peak AdamW learning rate")
     weight_decay: float = 1e-3
@@ -128,8 +137,12 @@ class OptimConfig:
     plateau_patience: int = 3
     plateau_threshold: float = 1e-3
     min_lr_scale: float = 1.0 / 16.0
-    schedule: str = option("plateau", "learning-rate schedule: reduce-on-plateau on the training subjects' val "
-                           "split, or cosine to min_lr_scale over the run's epochs", choices=("plateau", "cosine"))
+    schedule: str = option("cosine", "learning-rate schedule: cosine (the full rate for decay_start of the epochs, "
+                           "then a cosine to min_lr_scale at the last one; depends on the epoch count only) or "
+                           "plateau (reduce-on-plateau on the training subjects' val split)",
+                           choices=("cosine", "plateau"))
+    decay_start: float = option(0.75, "cosine schedule: the fraction of the run's epochs at the full rate "
+                                "before the decay starts")
     grad_clip: float = 1.0
     epochs: int = option(50, "training epochs")
 

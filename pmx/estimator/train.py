@@ -1,4 +1,5 @@
-"""Training of FRAPPE++: optax AdamW (warm-up, reduce-on-plateau with a floor), jitted step, orbax
+"""Training of FRAPPE++: optax AdamW (warm-up, then a fixed hold-and-cosine schedule or reduce-on-plateau
+with a floor), jitted step, orbax
 checkpoints with exact resume, progress lines, ``metrics.jsonl``, TensorBoard events and, per epoch,
 the motion-capture metrics of ``pmx.eval.mocap`` on two evaluation splits.
 
@@ -6,9 +7,9 @@ Splits (``RUN/split.json``, deterministic, from the sorted names only): ``test``
 the held-out subjects (``data.split_by_subject``, ``DataConfig.val_fraction``), what the tables
 and the final ``done:`` line report (``test/...`` in ``metrics.jsonl``) and what never steers
 training; ``val`` = ``DataConfig.train_val_fraction`` of each training subject's sequences
-(``data.split_within_subjects``), whose loss drives the plateau rule (``val/...``); ``train`` = the
-rest. Without a ``val`` split (too few sequences per subject) the plateau rule follows the epoch's
-mean training loss.
+(``data.split_within_subjects``), logged per epoch (``val/...``) and, with ``schedule="plateau"``,
+what drives the plateau rule; ``train`` = the rest. Without a ``val`` split (too few sequences per
+subject) the plateau rule follows the epoch's mean training loss.
 
 Run directory layout::
 
@@ -165,19 +166,26 @@ def plateau_update(state: TrainState, val_loss: float, cfg: Config) -> TrainStat
     return state.replace(bad_epochs=jnp.asarray(bad, jnp.int32), lr_scale=jnp.asarray(scale, jnp.float32))
 
 
-def cosine_scale(epoch: int, epochs: int, floor: float) -> float:
-    """Per-epoch cosine decay from 1 (epoch 0) to ``floor`` (the last epoch, ``epochs - 1``):
-    floor + (1 - floor) (1 + cos(pi e / (E - 1))) / 2; ``floor`` from there on."""
-    frac = min(1.0, epoch / max(epochs - 1, 1))
+def cosine_scale(epoch: int, epochs: int, floor: float, start: float = 0.0) -> float:
+    """The cosine schedule's scale of epoch ``epoch`` (0-based) of ``epochs``: 1 for the epochs before
+    ``h = round(start (E - 1))``, then floor + (1 - floor) (1 + cos(pi (e - h) / (E - 1 - h))) / 2 down
+    to ``floor`` at the last epoch (``E - 1``), ``floor`` from there on. ``start`` 0 is the plain
+    cosine over the whole run."""
+    last = max(epochs - 1, 1)
+    hold = int(round(start * last))
+    if epoch <= hold:
+        return 1.0
+    frac = min(1.0, (epoch - hold) / max(last - hold, 1))
     return float(floor + (1.0 - floor) * 0.5 * (1.0 + np.cos(np.pi * frac)))
 
 
 def schedule_update(state: TrainState, epochs_done: int, signal: float, cfg: Config, epochs: int) -> TrainState:
-    """The learning-rate scale for the next epoch, after ``epochs_done`` epochs: the plateau rule on
-    ``signal`` (``OptimConfig.schedule = "plateau"``), or the cosine over the run's ``epochs``
-    (``"cosine"``; the plateau state is left as it is)."""
-    if cfg.optim.schedule == "cosine":
-        return state.replace(lr_scale=jnp.asarray(cosine_scale(epochs_done, epochs, cfg.optim.min_lr_scale),
+    """The learning-rate scale for the next epoch, after ``epochs_done`` epochs: the cosine over the
+    run's ``epochs`` after its hold (``OptimConfig.schedule = "cosine"``; ``signal`` is not read and the
+    plateau state is left as it is), or the plateau rule on ``signal`` (``"plateau"``)."""
+    o = cfg.optim
+    if o.schedule == "cosine":
+        return state.replace(lr_scale=jnp.asarray(cosine_scale(epochs_done, epochs, o.min_lr_scale, o.decay_start),
                                                   jnp.float32))
     return plateau_update(state, signal, cfg)
 
@@ -244,7 +252,7 @@ def check_split(saved: dict, record: dict, path: Path) -> None:
                                   f"run's own data, or start a new run")
 
 
-def summary_line(last: dict, split: dict, convention: str | None = None, schedule: str = "plateau") -> str:
+def summary_line(last: dict, split: dict, convention: str | None = None, schedule: str = "cosine") -> str:
     """The final line of a run: the held-out subject's mocap metrics in the tables' units
     (``pmx.eval.mocap.to_paper``, default the peers' convention) and the split they come from, then
     the schedule's validation loss and learning-rate scale."""
@@ -262,6 +270,10 @@ def summary_line(last: dict, split: dict, convention: str | None = None, schedul
                      f"({M.UNIT_LABELS[convention]}, others mm)")
     else:
         parts.append("no held-out test subject (the data has one subject)")
+    if "epochs" in last:
+        resumed = last["epochs"] - last.get("epochs_this_invocation", last["epochs"])
+        parts.append(f"{last['epochs']} of {last.get('epochs_planned', last['epochs'])} epochs trained"
+                     + (f" ({resumed} before this resume)" if resumed else ""))
     n_val = len(split.get("val", []))
     if "val/loss" in last:
         signal = f"val split of the training subjects ({n_val} sequences), loss {last['val/loss']:.4g}"
@@ -351,6 +363,7 @@ def train_and_evaluate(cfg: Config, data_root, out, epochs: int | None = None, r
                        prefix="[pmx.estimator]", quiet=quiet)
     t0 = time.time()
     last: dict = {}
+    first_epoch = int(state.epoch)
     # SIGTERM / Ctrl-C: stop before the next training step (an unfinished epoch is dropped: resume is
     # per epoch) or after the epoch's checkpoint; a second one stops at once (see pmx.run.stop)
     stop = StopRequest("training step", prefix="[pmx.estimator]").install()
@@ -406,4 +419,7 @@ def train_and_evaluate(cfg: Config, data_root, out, epochs: int | None = None, r
         stop.restore()
         logger.close()
         ckpt.close()
+    if last:   # how many epochs the run has trained, and how many of them this invocation
+        last.update({"epochs": int(state.epoch), "epochs_this_invocation": int(state.epoch) - first_epoch,
+                     "epochs_planned": epochs})
     return last
