@@ -3,6 +3,8 @@ PY      ?= python3.11
 VENV    ?= .venv
 PYTHON  := $(VENV)/bin/python
 STAMP   := $(VENV)/.pmx-installed
+EXTRAS  ?= dev
+# (EXTRAS=dev,cuda on an NVIDIA box: jax's CUDA build; docs/installation.md)
 export PYTHONUNBUFFERED := 1
 
 .PHONY: setup test test-fast bench train-policy train-estimator assets clean-venv
@@ -10,7 +12,7 @@ export PYTHONUNBUFFERED := 1
 $(STAMP): pyproject.toml
 	@test -x $(PYTHON) || $(PY) -m venv $(VENV) || python3 -m venv $(VENV)
 	$(PYTHON) -m pip install -q --upgrade pip
-	$(PYTHON) -m pip install -q -e ".[dev]"
+	$(PYTHON) -m pip install -q -e ".[$(EXTRAS)]"
 	$(PYTHON) -m pmx.g1 build
 	@touch $(STAMP)
 
@@ -50,14 +52,14 @@ $(SYNTH_STAMP): $(STAMP) $(wildcard pmx/data/*.py pmx/body/*.py)
 	$(PYTHON) -m pmx.data synth --default --out $(SYNTH_DATA) --occlusion 0.3 --camera-drift 0.3
 	@touch $@
 
-# A fixed number of epochs (so the result does not depend on the machine's load: 20 take 5-6 min in all on
-# the idle 2-core box), with a wall-clock cap as a safety; the last line prints the held-out subject's
-# metrics (docs/estimator.md).
+# A fixed number of epochs and the fixed (cosine) schedule, no wall-clock cap: the result does not depend
+# on the machine's speed or load (20 epochs take 5-6 min on the idle 2-core box). The last line prints the
+# epochs trained and the held-out subject's metrics (docs/estimator.md). EST_SEED picks the seed.
 EST_EPOCHS  ?= 20
-EST_MINUTES ?= 10
+EST_SEED    ?= 0
 train-estimator: $(SYNTH_STAMP)
-	$(PYTHON) -m pmx.estimator train --data $(SYNTH_DATA) --config cpu --epochs $(EST_EPOCHS) --max-minutes $(EST_MINUTES) \
-		--out runs/estimator_cpu_$$(date +%Y%m%d_%H%M%S)
+	$(PYTHON) -m pmx.estimator train --data $(SYNTH_DATA) --config cpu --epochs $(EST_EPOCHS) --seed $(EST_SEED) \
+		--out runs/estimator_cpu_s$(EST_SEED)_$$(date +%Y%m%d_%H%M%S)
 
 clean-venv:
 	rm -rf $(VENV)
