@@ -251,43 +251,35 @@ def test_old_layout_checkpoint_resumes_or_fails_by_name(trainer, history, tmp_pa
         restore(Checkpointer(tmp_path / "ck"), states[0], step=2)
 
 
-# Metrics of the three iterations of ``history`` as main's single-motion code computed them before
-# motion libraries (recorded on the 2-core CPU dev box, jax 0.9.2, 2026-12-16; /tmp script running this
-# module's trainer fixture): sha256 of the JSON of the metrics (float.hex, sorted keys) per iteration,
-# and of the state's bytes after each. The one-clip library must reproduce them bit for bit.
-MAIN_RECORD = {"jax": "0.9.2", "backend": "cpu",
-               "metrics": ["a29f4c24e7069666b15c7fd5", "ccc510f65e918b42ce1980c4", "c6af3a2ca6f0632c0e96b8cd"],
-               "episode/return": ["-0x1.a0accc0000000p-5", None, "-0x1.3680160000000p+0"],
-               "state": [{"params": "9c6d52b574bc937c", "o_ref": "322501c126e6a239", "bin_failed": "374708fff7719dd5",
-                          "frame": "33e5a89959326aaf", "record_sum": "efb1d2a95b96ad8b"},
-                         {"params": "138cbdd388158e57", "o_ref": "f3ffbdcfd2d145f9", "bin_failed": "f7a156d0a17c75f2",
-                          "frame": "92ea0e0fa03b5601", "record_sum": "fc53e7ad38c44780"},
-                         {"params": "db174786dfa6d836", "o_ref": "1169b7385ce16bc3", "bin_failed": "a6ec8fa21066169e",
-                          "frame": "3c5bd7776fa040cd", "record_sum": "f73566088f0df238"}]}
+# The episode returns of the three iterations of ``history`` as main's single-motion code computed them
+# before motion libraries existed (2-core CPU dev box, jax 0.9.2, 2026-12-16; iteration 2's was not
+# recorded). They are compared with a tolerance, never bit for bit: XLA's CPU code differs between
+# processors, and on an AMD EPYC box the same run's first return differs in its 7th significant digit
+# (-0x1.a0acd0p-5 against -0x1.a0accc p-5: 2.4e-7 relative). A change of what the run computes (the
+# sampler's start frames, a reward term, the curriculum's o_ref) moves these returns by percents.
+MAIN_EPISODE_RETURN = [float.fromhex("-0x1.a0accc0000000p-5"), None, float.fromhex("-0x1.3680160000000p+0")]   # None: not recorded
+MAIN_RETURN_RTOL = 1e-3
 
 
-@pytest.mark.slow   # the module's trainer (see below)
-@pytest.mark.skipif(jax.__version__ != MAIN_RECORD["jax"] or jax.default_backend() != MAIN_RECORD["backend"],
-                    reason="main's values were recorded with jax 0.9.2 on the CPU; XLA's float results differ elsewhere")
-def test_single_clip_library_reproduces_main_bit_for_bit(history):
+@pytest.mark.slow   # the module's trainer
+def test_single_clip_library_reproduces_main(trainer, history):
     """A single motion is a one-clip library: the clip axis, the per-clip sampler, the per-clip
-    curriculum and the per-clip metrics leave every number of a fixed-seed run as it was."""
-    import hashlib
-
-    def digest(x):
-        return hashlib.sha256(np.ascontiguousarray(np.asarray(x)).ravel().tobytes()).hexdigest()[:16]
-
+    curriculum and the per-clip metrics leave the numbers of a fixed-seed run as they were: in this
+    process, the same three iterations from the initial state again give the same bits (metrics and
+    state); against main's recorded episode returns, agreement within ``MAIN_RETURN_RTOL``."""
     states, metrics, _ = history
-    for i, m in enumerate(metrics):
-        scalars = {k: float(v).hex() for k, v in sorted(jax.device_get(m).items()) if not k.startswith("clip/")}
-        if MAIN_RECORD["episode/return"][i] is not None:
-            assert scalars["episode/return"] == MAIN_RECORD["episode/return"][i]
-        assert hashlib.sha256(json.dumps(scalars, sort_keys=True).encode()).hexdigest()[:24] == MAIN_RECORD["metrics"][i]
-        ts = states[i + 1]
-        got = {"params": digest(np.concatenate([np.ravel(x) for x in jax.tree_util.tree_leaves(ts.params)])),
-               "o_ref": digest(ts.curriculum.o_ref), "bin_failed": digest(ts.bin_failed),
-               "frame": digest(ts.env_state.info["frame"]), "record_sum": digest(ts.curriculum.record_sum)}
-        assert got == MAIN_RECORD["state"][i], i
+    ts = trainer.init()
+    for i in range(3):
+        ts, m = trainer.iteration(ts)
+        assert _leaves_equal(ts, states[i + 1]), i
+        got = {k: np.asarray(v) for k, v in jax.device_get(m).items()}
+        want = {k: np.asarray(v) for k, v in jax.device_get(metrics[i]).items()}
+        assert got.keys() == want.keys()
+        assert all(np.array_equal(got[k], want[k], equal_nan=True) for k in got), i
+    for i, ret in enumerate(MAIN_EPISODE_RETURN):
+        if ret is not None:
+            got = float(metrics[i]["episode/return"])
+            assert got == pytest.approx(ret, rel=MAIN_RETURN_RTOL), (i, got.hex(), float(ret).hex())
 
 
 def _pre_library_layout(ts) -> dict:
@@ -375,7 +367,8 @@ def test_bundle_reproduces_the_brax_policy(trainer, history, tmp_path):
         obs, jax.random.PRNGKey(0))
     np.testing.assert_allclose(bundle.act(np.asarray(obs["state"])), np.asarray(brax_action), rtol=1e-4, atol=1e-4)
     # the ONNX export runs the same policy in onnxruntime and carries the deployment metadata
-    ort = pytest.importorskip("onnxruntime")
+    import onnxruntime as ort
+
     from pmx.rl.onnx_export import export_onnx
     path = export_onnx(tmp_path)
     assert path == tmp_path / "policy" / "policy.onnx"
@@ -454,7 +447,6 @@ def test_checkpoint_of_another_shape_names_the_leaf_and_the_hint(tmp_path):
 
 
 def test_onnx_export_of_a_missing_bundle_is_a_clear_error(tmp_path, capsys):
-    pytest.importorskip("onnx")
     from pmx.rl import onnx_export
     assert onnx_export.main([str(tmp_path / "nothing")]) == 2
     assert "policy bundle file missing" in capsys.readouterr().err
