@@ -10,8 +10,10 @@ b. ``estimators``: one ``python -m pmx.estimator train --ablation A --seed S`` p
    ``rows`` (Full, w/o pressure, w/o SPE, w/o TCAM, the FRAPPE baseline; a second seed for Full and
    w/o pressure), same data, preset and epochs; then inference on the held-out subject.
 c. ``table``: ``python -m pmx.eval mocap --table all`` over every row (MPJPE, PMPJPE, PVE with
-   ``body_model``, Accel, GTraj/WMPJPE, RTE, Jitter, FS, ...): ``table.md`` and ``metrics.json``, and
-   ``runs.json`` (per row: ablation, seed, epochs run, training wall clock, last validation MPJPE).
+   ``body_model``, Accel, GTraj/WMPJPE, RTE, Jitter, FS, ...): ``table.md`` and ``metrics.json`` (one
+   row per ablation and seed), ``runs.json`` (per row: ablation, seed, epochs run, training wall clock,
+   last validation MPJPE), and over the seeds of each ablation ``seeds.json`` (per metric: mean, sample
+   standard deviation, n, and the value of every seed) and ``table_seeds.md`` (mean +- sd).
 """
 
 from __future__ import annotations
@@ -67,6 +69,50 @@ def last_val(run: Path) -> dict:
     return {k: v for k, v in rec.items() if k in ("epoch", "step") or "mpjpe" in k.lower()}
 
 
+# the columns of table_seeds.md (paper units: mm, Accel mm/frame^2, Jitter 10 m/s^3)
+SEED_COLUMNS = ("MPJPE", "PMPJPE", "LPM", "GTraj", "WMPJPE", "RTE", "Jitter", "Accel", "FS")
+
+
+def row_label(ablation: str, seed: int) -> str:
+    return f"{ABLATION_LABELS[ablation]} (seed {seed})"
+
+
+def seed_summary(metrics: dict, rows: list[tuple[str, int]]) -> dict:
+    """Per ablation (in the order of ``rows``), per metric of ``metrics`` (``pmx.eval mocap --json``:
+    label -> {"paper_units": {...}}): the mean over its seeds, the sample standard deviation (n - 1;
+    0 for one seed), n, and each seed's value. Non-finite values (PVE without a body model) are left
+    out of the statistics and counted in ``n_missing``."""
+    import numpy as np
+
+    out: dict = {}
+    for ab, seed in rows:
+        out.setdefault(ab, {"label": ABLATION_LABELS[ab], "seeds": [], "metrics": {}})["seeds"].append(seed)
+    for ab, entry in out.items():
+        keys = metrics[row_label(ab, entry["seeds"][0])]["paper_units"].keys()
+        for k in keys:
+            per_seed = {str(sd): metrics[row_label(ab, sd)]["paper_units"][k] for sd in entry["seeds"]}
+            vals = np.array([v for v in per_seed.values() if v is not None and np.isfinite(v)], float)
+            entry["metrics"][k] = {
+                "mean": float(vals.mean()) if len(vals) else None,
+                "sd": (float(vals.std(ddof=1)) if len(vals) > 1 else 0.0) if len(vals) else None,
+                "n": int(len(vals)), "n_missing": len(per_seed) - int(len(vals)),
+                "per_seed": {sd: (None if v is None or not np.isfinite(v) else float(v)) for sd, v in per_seed.items()}}
+    return out
+
+
+def seed_table(summary: dict, columns=SEED_COLUMNS) -> str:
+    """``seed_summary`` as a markdown table: mean +- sd (n seeds) per ablation."""
+    lines = ["| Model | seeds | " + " | ".join(columns) + " |", "|---|---|" + "---|" * len(columns)]
+    for entry in summary.values():
+        cells = []
+        for c in columns:
+            m = entry["metrics"].get(c)
+            cells.append("n/a" if m is None or m["mean"] is None else
+                         (f"{m['mean']:.1f} +- {m['sd']:.1f}" if m["n"] > 1 else f"{m['mean']:.1f}"))
+        lines.append(f"| {entry['label']} | {len(entry['seeds'])} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def build_units(cfg: dict, rows: list[tuple[str, int]], out: Path, results: Path) -> list[Unit]:
     py = python()
     data = out / "data"
@@ -84,7 +130,7 @@ def build_units(cfg: dict, rows: list[tuple[str, int]], out: Path, results: Path
     def table_cmds(resume):
         cmd = [py, "-m", "pmx.eval", "mocap", "--gt", data, "--table", "all", "--json", tdir / "metrics.json"]
         for (ab, seed), name in zip(rows, names):
-            cmd += ["--pred", out / "pred" / name, "--label", f"{ABLATION_LABELS[ab]} (seed {seed})"]
+            cmd += ["--pred", out / "pred" / name, "--label", row_label(ab, seed)]
         if cfg["body_model"]:
             cmd += ["--body-model", cfg["body_model"]]
         return [cmd]
@@ -99,10 +145,15 @@ def build_units(cfg: dict, rows: list[tuple[str, int]], out: Path, results: Path
                           "preset": cfg["estimator"]["preset"],
                           "train_wall_s_last_invocation": stamp_seconds(run), "last_val": last_val(run)}
         (tdir / "runs.json").write_text(json.dumps(runs, indent=1) + "\n")
+        summary = seed_summary(json.loads((tdir / "metrics.json").read_text()), rows)
+        (tdir / "seeds.json").write_text(json.dumps(summary, indent=1) + "\n")
+        (tdir / "table_seeds.md").write_text(
+            "Mean +- sample standard deviation over seeds (Jitter 10 m/s^3, Accel mm/frame^2, others mm)\n\n"
+            + seed_table(summary))
         results.mkdir(parents=True, exist_ok=True)
-        for f in ("table.md", "metrics.json", "runs.json"):
+        for f in ("table.md", "metrics.json", "runs.json", "seeds.json", "table_seeds.md"):
             shutil.copyfile(tdir / f, results / f)
-        print((tdir / "table.md").read_text(), flush=True)
+        print((tdir / "table.md").read_text() + "\n" + (tdir / "table_seeds.md").read_text(), flush=True)
     if "table" in cfg["stages"]:
         units.append(Unit(f"{LETTER['table']}.table", "table", tdir, table_cmds, after=table_after,
                           spec={"rows": rows, "estimator": est, "body_model": cfg["body_model"]}))

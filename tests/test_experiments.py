@@ -365,3 +365,23 @@ def test_reference_quality_against_hand_computations(tmp_path):
     (tmp_path / "est" / "clip.npz").unlink()
     with pytest.raises(FileNotFoundError, match="has no clip 'clip'"):
         rq.compare(tmp_path, ["est"])
+
+
+def test_table3_seed_summary_by_hand():
+    """Mean and sample standard deviation over each ablation's seeds, every seed's value kept, a
+    missing metric (PVE without a body model) left out and counted."""
+    rows = [("full", 0), ("no_pressure", 0), ("full", 1), ("full", 2), ("no_pressure", 3)]
+    mpjpe = {("full", 0): 30.0, ("full", 1): 34.0, ("full", 2): 38.0, ("no_pressure", 0): 40.0,
+             ("no_pressure", 3): 41.0}
+    metrics = {table3.row_label(ab, sd): {"paper_units": {"MPJPE": v, "PVE": float("nan")}}
+               for (ab, sd), v in mpjpe.items()}
+    s = table3.seed_summary(metrics, rows)
+    assert list(s) == ["full", "no_pressure"] and s["full"]["seeds"] == [0, 1, 2]
+    m = s["full"]["metrics"]["MPJPE"]
+    assert m["mean"] == pytest.approx(34.0) and m["sd"] == pytest.approx(4.0) and m["n"] == 3   # sqrt(32/2)
+    assert m["per_seed"] == {"0": 30.0, "1": 34.0, "2": 38.0}
+    assert s["no_pressure"]["metrics"]["MPJPE"]["sd"] == pytest.approx(np.sqrt(0.5))
+    pve = s["full"]["metrics"]["PVE"]
+    assert pve["mean"] is None and pve["n"] == 0 and pve["n_missing"] == 3
+    md = table3.seed_table(s, columns=("MPJPE", "PVE"))
+    assert "| Full Model | 3 | 34.0 +- 4.0 | n/a |" in md and "| w/o Pressure | 2 | 40.5 +- 0.7 | n/a |" in md
