@@ -30,10 +30,7 @@ def test_missing_description_names_the_fix(tmp_path, monkeypatch):
 
 
 def test_cached_description_has_its_notice():
-    try:
-        path = g1_assets.upstream_dir()
-    except g1_assets.AssetError as e:
-        pytest.skip(str(e))
+    path = g1_assets.upstream_dir()   # installed by `make setup`: missing is a failure (AssetError says how)
     notice = (path / "NOTICE")
     if notice.is_file():   # the pmx cache (a PMX_G1_DIR copy need not carry one)
         text = notice.read_text()

@@ -23,7 +23,8 @@ def test_settled_iteration_is_the_start_of_the_final_run_below_threshold():
 
 
 def test_trailing_mean_and_the_windowed_settling_rule():
-    np = pytest.importorskip("numpy")
+    import numpy as np
+
     x = np.array([4.0, 0.0, 2.0, 6.0])
     assert np.allclose(compare.trailing_mean(x, 2), [4.0, 2.0, 1.0, 4.0])
     assert np.allclose(compare.trailing_mean(x, 10), [4.0, 2.0, 2.0, 3.0])

@@ -9,6 +9,8 @@ import re
 from pathlib import Path
 
 import numpy as np
+import onnx
+import onnxruntime as ort
 import pytest
 
 from pmx import rotations as R
@@ -17,8 +19,6 @@ from pmx.rl.bundle import file_sha256, load_bundle, save_bundle, tracked_referen
 from pmx.g1 import constants as g1
 from pmx.sim import observations
 
-pytest.importorskip("onnx")
-ort = pytest.importorskip("onnxruntime")
 
 RESULTS = Path(__file__).resolve().parents[1] / "experiments" / "results" / "psp_vs_beyondmimic_gpu"
 CLIP = "B_HandsUp.csv"
@@ -69,7 +69,6 @@ def test_reference_outputs_are_the_clip_at_the_clamped_time_step(exported, motio
 
 
 def test_inputs_outputs_and_metadata_follow_beyondmimic(exported):
-    import onnx
     path, sess = exported
     model = onnx.load(str(path))
     assert [o.version for o in model.opset_import] == [ox.BEYONDMIMIC_OPSET] == [11]

@@ -15,9 +15,6 @@ import pytest
 
 from pmx import rotations as R
 
-pytest.importorskip("onnx")
-ort = pytest.importorskip("onnxruntime")
-
 RESULTS = Path(__file__).resolve().parents[1] / "experiments" / "results" / "psp_vs_beyondmimic_gpu"
 TRIALS = 2   # noisy trials per path: ~5 s each on the CPU
 

@@ -23,7 +23,6 @@ UNIT = RetargetConfig(scale_mode="fixed", scale={"legs": 1.0, "spine": 1.0, "arm
 
 @pytest.fixture(scope="module")
 def robot():
-    pytest.importorskip("placo")
     from pmx.retarget.robot import G1Robot
 
     return G1Robot()
@@ -191,7 +190,8 @@ CMU_SLICE_S = (2.0, 4.0)  # 4 s of walking from 2 s in
 
 def test_cmu_clip(robot, real_data):
     path = real_data("01_01.bvh.gz")
-    load = pytest.importorskip("pmx.data.load")
+    from pmx.data import load
+
     human = load.load_human(path, format="bvh")
     from pmx.retarget.__main__ import slice_human
 
@@ -335,7 +335,6 @@ def test_ground_correction_puts_planted_feet_on_the_floor():
 
 def test_video_plot_and_cli(robot, tmp_path, monkeypatch):
     """--video (human beside the G1, same framing) and --plot on a tiny clip; camera consistency."""
-    pytest.importorskip("PIL")
     from pmx.data import render
     from pmx.data.load import save_human
     from pmx.retarget import __main__ as cli

@@ -21,7 +21,6 @@ import mujoco
 import numpy as np
 import pytest
 
-from pmx.g1 import description as g1_assets
 from pmx.g1 import constants as g1
 from pmx.g1 import scene as g1_scene
 
@@ -36,10 +35,7 @@ SOLE_GEOMS = {side: [f"{side}_sole_{p}_{s}" for p in ("heel", "toe") for s in ("
 
 
 def _load(variant):
-    try:
-        return g1_scene.load_model(variant)
-    except g1_assets.AssetError as err:
-        pytest.skip(str(err))
+    return g1_scene.load_model(variant)   # `make setup` fetches the description: missing is a failure
 
 
 @pytest.fixture(scope="module")
