@@ -68,6 +68,7 @@ def test_qpos_npz_reproduces_csv_bodies(hands_up, tmp_path):
     assert m.metadata["source_format"] == "qpos_npz"
     assert m.metadata["fk_bodies_checked"] == len(g1.BODY_NAMES)
     assert sorted(m.metadata["file_bodies_ignored"]) == ["head_link", "world"]
+    assert readers.body_offset_warning(m.metadata) is None  # pmx's own model: no offset to report
     err = np.abs(m.body_pos_w - ref.body_pos_w).max()
     print(f"qpos npz vs CSV: max body position error {err:.2e} m")
     assert err < 1e-5
@@ -148,6 +149,104 @@ def test_qpos_npz_fps_mismatch_and_bodies_optional(hands_up, tmp_path):
     m = readers.load_motion(path)  # qpos alone: bodies by FK, nothing to cross-check
     assert "fk_bodies_checked" not in m.metadata
     assert np.abs(m.body_pos_w - ref.body_pos_w[:20]).max() < 2e-5
+
+
+# ------------------------------------------------------------------------------ a peer's qpos npz
+
+HOLOSOMA = "holosoma_sub3_largebox_003_mj_40-80.npz"  # tests/data/README.md: holosoma 0.0.3, frames 40-79
+# pmx bodies that holosoma's G1 description places elsewhere: waist_roll_link 9 mm lower along the waist
+# yaw axis, and with it everything above (torso, both arms)
+HOLOSOMA_OFFSET_BODIES = ["waist_roll_link", "torso_link"] + [
+    f"{side}_{link}_link" for side in ("left", "right")
+    for link in ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow", "wrist_roll", "wrist_pitch", "wrist_yaw")]
+
+
+@pytest.fixture(scope="module")
+def holosoma():
+    """The committed slice of holosoma's own qpos npz: its path and arrays."""
+    from conftest import data_file
+    path = data_file(HOLOSOMA)
+    return path, dict(np.load(path))
+
+
+def test_holosoma_file_loads_with_its_body_offsets_reported(holosoma):
+    """A peer's own file: the qpos is the motion (joints, root taken as they are), the file's bodies
+    agree in every rotation (float64 rounding, measured 9e-8 rad) and in the position of every body
+    below the waist; above it they sit where holosoma's description puts them, reported per body."""
+    path, data = holosoma
+    m = readers.load_motion(path)
+    assert m.fps == 50.0 and m.num_frames == 40 and m.metadata["source_format"] == "qpos_npz"
+    assert list(data["joint_names"]) == list(g1.JOINT_NAMES)  # holosoma's column order is pmx's
+    np.testing.assert_allclose(m.joint_pos, data["joint_pos"][:, 7:], atol=1e-6)
+    np.testing.assert_allclose(m.body_pos_w[:, m.body_index(g1.ROOT_BODY)], data["joint_pos"][:, :3], atol=1e-6)
+    meta = m.metadata
+    assert meta["fk_bodies_checked"] == len(g1.BODY_NAMES)
+    assert "world" in meta["file_bodies_ignored"] and len(meta["file_bodies_ignored"]) == 21
+    assert meta["fk_body_rot_max_error_rad"] < 1e-6
+    offsets = meta["fk_body_pos_offset_m"]
+    assert sorted(offsets) == sorted(g1.BODY_NAMES)
+    over = sorted(n for n, v in offsets.items() if v > readers.BODY_POS_TOL_M)
+    assert over == sorted(HOLOSOMA_OFFSET_BODIES)
+    assert max(v for n, v in offsets.items() if n not in over) < 1e-6
+    assert offsets["waist_roll_link"] == pytest.approx(0.009, abs=1e-6)
+    assert 0.0095 < offsets["torso_link"] == meta["fk_body_pos_max_error_m"] < 0.011
+    # a link offset, not a motion: in pmx's waist_yaw_link frame the file's waist_roll_link is the
+    # same 9 mm below pmx's on every frame
+    names = list(data["body_names"])
+    yaw = m.body_index("waist_yaw_link")
+    local = rotations.quat_rotate_inv(m.body_quat_w[:, yaw].astype(np.float64),
+                                      data["body_pos_w"][:, names.index("waist_roll_link")]
+                                      - m.body_pos_w[:, m.body_index("waist_roll_link")])
+    np.testing.assert_allclose(local, np.tile([0.0, 0.0, -0.009], (40, 1)), atol=1e-6)
+    warning = readers.body_offset_warning(meta)
+    assert warning.startswith(f"{path}: 16 of the file's 30 bodies are more than 1 mm from pmx's forward "
+                              "kinematics of its qpos (up to 10."), warning
+    assert warning.split("mm, ")[1].startswith("torso_link)")
+
+
+def _xyzw_root(p):
+    p["joint_pos"][:, 3:7] = rotations.wxyz_to_xyzw(p["joint_pos"][:, 3:7])
+
+
+def _xyzw_everywhere(p):
+    _xyzw_root(p)
+    p["body_quat_w"] = rotations.wxyz_to_xyzw(p["body_quat_w"])
+
+
+def _xyzw_everywhere_no_body_quats(p):
+    _xyzw_everywhere(p)
+    del p["body_quat_w"]
+
+
+def _swap_joint_names(p):
+    names = list(p["joint_names"])
+    i, j = names.index("left_elbow_joint"), names.index("right_elbow_joint")
+    names[i], names[j] = names[j], names[i]
+    p["joint_names"] = np.asarray(names)
+
+
+def _shift_root(p):
+    p["joint_pos"][:, 0] += 0.002
+
+
+@pytest.mark.parametrize("tamper, expected", [
+    (_xyzw_root, "quaternion order: joint_pos columns 3:7 hold the root quaternion x y z w"),
+    (_xyzw_everywhere, "quaternion order: the file's quaternions (joint_pos columns 3:7, body_quat_w) are x y z w"),
+    (_xyzw_everywhere_no_body_quats, "more than two descriptions of the G1 differ (limit 0.05 m)"),
+    (_swap_joint_names, "joint angles: body 'left_wrist_roll_link' at frame 38 is rotated 0.1115 rad"),
+    (_shift_root, "root position: the file's 'pelvis' body at frame 0 is 0.002 m from joint_pos columns 0:3"),
+])
+def test_holosoma_file_with_a_wrong_qpos_is_refused(holosoma, tmp_path, tamper, expected):
+    """The real file made wrong the ways a writer gets a qpos wrong: each is still a named error (the
+    body offsets of the description are not)."""
+    _, data = holosoma
+    payload = {k: v.copy() for k, v in data.items()}
+    tamper(payload)
+    path = tmp_path / "wrong.npz"
+    np.savez(path, **payload)
+    with pytest.raises(MotionFileError) as exc:
+        readers.load_motion(path)
+    assert str(exc.value).startswith(f"{path}: ") and expected in str(exc.value), str(exc.value)
 
 
 # ------------------------------------------------------------------------------ motion_files

@@ -15,10 +15,21 @@ qpos-layout npz (what holosoma's ``convert_data_format_mj.py`` writes, e.g. holo
     body_names   (B,)            every body of the writer's model (holosoma's includes ``world``)
     body_pos_w   (T, B, 3), body_quat_w (T, B, 4, w x y z)   xpos / xquat of those bodies (optional)
 
-It is told from a BeyondMimic / pmx npz by the column count of ``joint_pos``. pmx rebuilds the
-bodies by forward kinematics of the qpos on its own model (the robot it simulates) and checks the
-file's bodies against them wherever a body name is one of pmx's (the others, e.g. ``world``, are
-ignored); a disagreement (another robot model, or a root quaternion stored x y z w) is an error.
+It is told from a BeyondMimic / pmx npz by the column count of ``joint_pos``. The qpos is the
+motion: pmx rebuilds the bodies by forward kinematics of it on its own model (the robot it
+simulates). The file's bodies whose names are pmx's (the others, e.g. ``world``, are ignored) are
+then compared with that FK, and how depends on what a disagreement means:
+
+* what the qpos alone fixes is checked, and a disagreement is an error naming it: the root body's
+  position and orientation (the free joint's qpos; a root quaternion stored x y z w is named), and
+  every body's orientation relative to the root (the joint angles turned through the joint axes,
+  which every description of the G1 shares; a wrong joint order, or every quaternion of the file
+  stored x y z w, turns bodies by tenths of a radian);
+* the other bodies' positions also depend on the link offsets of the writer's robot description,
+  which need not be pmx's (holosoma 0.0.3's own files: ``waist_roll_link`` 9 mm lower, so the torso
+  and arms sit 5 to 10.6 mm from pmx's FK): they are reported per body
+  (``metadata["fk_body_pos_offset_m"]``; ``body_offset_warning``), and refused only beyond
+  ``BODY_OFFSET_MAX_M``, far more than two descriptions of one robot differ.
 """
 
 from __future__ import annotations
@@ -37,10 +48,11 @@ CSV_COLUMNS = 3 + 4 + g1.NUM_JOINTS  # 36
 QPOS_COLUMNS = 3 + 4 + g1.NUM_JOINTS  # 36: the free joint's qpos, then the hinges
 QVEL_COLUMNS = 3 + 3 + g1.NUM_JOINTS  # 35
 QPOS_QUAT_NORM_TOL = 1e-2  # a stored root quaternion must be unit to this (float32 files: ~1e-7)
-# The file's bodies against pmx's FK of the file's qpos. Same model: float32 rounding (~1e-7 m);
-# a wrong link offset, joint order or quaternion order moves some body by centimetres.
-BODY_CHECK_POS_TOL_M = 1e-3
-BODY_CHECK_ROT_TOL_RAD = 1e-2
+# The file's bodies against pmx's FK of the file's qpos (module docstring). Same qpos: float rounding
+# (~1e-7 m, ~1e-7 rad); a quaternion or joint order that is wrong turns bodies by tenths of a radian.
+BODY_POS_TOL_M = 1e-3      # the root's position must agree to this; other bodies beyond it are reported
+BODY_ROT_TOL_RAD = 1e-2    # the root's orientation, and every body's relative to the root
+BODY_OFFSET_MAX_M = 0.05   # any body farther is refused: 5x the 10.6 mm between holosoma's G1 and pmx's
 
 
 class RootJointTrajectory(NamedTuple):
@@ -151,32 +163,117 @@ def _file_bodies(path, data: dict, t: int):
     return names, pos, quat
 
 
-def _check_file_bodies(path, motion: Motion, bodies, meta: dict) -> None:
-    """The file's bodies whose names are pmx bodies against pmx's FK of the file's qpos."""
+def _relative_rotation_error(file_root, file_quat, fk_root, fk_quat) -> np.ndarray:
+    """(T, M) angle between each body's orientation relative to its root in the file and in pmx's FK:
+    what the joint angles fix, whatever the root."""
+    def relative(root, quat):
+        return rotations.quat_mul(rotations.quat_conj(root)[:, None], quat)
+    return rotations.quat_error_angle(relative(file_root, file_quat), relative(fk_root, fk_quat))
+
+
+def _worst(err: np.ndarray) -> tuple[int, int]:
+    """(frame, column) of the largest entry of a (T, M) error."""
+    f, b = np.unravel_index(np.argmax(err), err.shape)
+    return int(f), int(b)
+
+
+def _check_root_rotation(path, file_root, qpos_root) -> np.ndarray:
+    """(T,) angle between the file's root body and the qpos root quaternion; an error beyond
+    ``BODY_ROT_TOL_RAD``, which names a quaternion stored x y z w when that reading agrees."""
+    err = rotations.quat_error_angle(file_root, qpos_root)
+    if err.max() <= BODY_ROT_TOL_RAD:
+        return err
+    f = int(np.argmax(err))
+    if rotations.quat_error_angle(file_root, rotations.xyzw_to_wxyz(qpos_root)).max() <= BODY_ROT_TOL_RAD:
+        raise MotionFileError(path, "quaternion order: joint_pos columns 3:7 hold the root quaternion x y z w "
+                                    f"(read so, they give the file's {g1.ROOT_BODY!r} orientation on every frame; "
+                                    f"read w x y z, as MuJoCo's qpos is, frame {f} is {err[f]:.4g} rad off)")
+    raise MotionFileError(path, f"root orientation: the file's {g1.ROOT_BODY!r} body at frame {f} is rotated "
+                                f"{err[f]:.4g} rad from joint_pos columns 3:7 (the root quaternion w x y z; "
+                                f"tolerance {BODY_ROT_TOL_RAD:g} rad): the qpos is not the motion of the file's bodies")
+
+
+def _check_joint_rotations(path, names, file_root, file_quat, fk_root, fk_quat) -> np.ndarray:
+    """(T, M) relative-rotation error of the bodies ``names``; an error beyond ``BODY_ROT_TOL_RAD``,
+    which names the quaternion order when the file's quaternions read x y z w agree."""
+    err = _relative_rotation_error(file_root, file_quat, fk_root, fk_quat)
+    if err.max() <= BODY_ROT_TOL_RAD:
+        return err
+    f, b = _worst(err)
+    as_xyzw = _relative_rotation_error(rotations.xyzw_to_wxyz(file_root), rotations.xyzw_to_wxyz(file_quat),
+                                       fk_root, fk_quat)
+    if as_xyzw.max() <= BODY_ROT_TOL_RAD:
+        raise MotionFileError(path, "quaternion order: the file's quaternions (joint_pos columns 3:7, body_quat_w) "
+                                    "are x y z w (read so, every body agrees with pmx's forward kinematics; read "
+                                    f"w x y z, as MuJoCo writes them, body {names[b]!r} at frame {f} is "
+                                    f"{err[f, b]:.4g} rad off)")
+    raise MotionFileError(path, f"joint angles: body {names[b]!r} at frame {f} is rotated {err[f, b]:.4g} rad, "
+                                f"relative to {g1.ROOT_BODY!r}, from pmx's forward kinematics of joint_pos "
+                                f"(tolerance {BODY_ROT_TOL_RAD:g} rad): the joint columns are not pmx's joints "
+                                "(wrong joint order or joint_names, or another robot's joints)")
+
+
+def _check_root_position(path, offset: np.ndarray) -> None:
+    """``offset`` (T,): the file's root body to the qpos root position; an error beyond ``BODY_POS_TOL_M``."""
+    if offset.max() > BODY_POS_TOL_M:
+        f = int(np.argmax(offset))
+        raise MotionFileError(path, f"root position: the file's {g1.ROOT_BODY!r} body at frame {f} is "
+                                    f"{offset[f]:.4g} m from joint_pos columns 0:3 (the root position; "
+                                    f"tolerance {BODY_POS_TOL_M:g} m): the qpos is not the motion of the file's bodies")
+
+
+def _check_offset_limit(path, names, offset: np.ndarray) -> None:
+    """``offset`` (T, M): the file's bodies ``names`` to pmx's FK; an error beyond ``BODY_OFFSET_MAX_M``."""
+    if offset.max() > BODY_OFFSET_MAX_M:
+        f, b = _worst(offset)
+        raise MotionFileError(path, f"body {names[b]!r} at frame {f} is {offset[f, b]:.4g} m from pmx's forward "
+                                    f"kinematics of joint_pos, more than two descriptions of the G1 differ "
+                                    f"(limit {BODY_OFFSET_MAX_M:g} m): the file's qpos and bodies disagree (wrong "
+                                    "joint order or joint_names, a root quaternion stored x y z w, or another robot)")
+
+
+def _check_file_bodies(path, root_quat, motion: Motion, bodies) -> dict:
+    """The file's bodies whose names are pmx bodies against pmx's FK ``motion`` of the file's qpos
+    (root quaternion ``root_quat``, w x y z): checked where a disagreement means a wrong qpos, the
+    position offsets reported (module docstring). Returns the report (metadata keys)."""
     names, pos, quat = bodies
     matched = [(i, motion.body_index(n)) for i, n in enumerate(names) if n in g1.BODY_NAMES]
-    meta["fk_bodies_checked"] = len(matched)
-    meta["file_bodies_ignored"] = [n for n in names if n not in g1.BODY_NAMES]
+    report = {"fk_bodies_checked": len(matched),
+              "file_bodies_ignored": [n for n in names if n not in g1.BODY_NAMES]}
     if not matched:
-        return
+        return report
     fi, mi = (np.asarray(x) for x in zip(*matched))
-    pos_err = np.linalg.norm(pos[:, fi] - motion.body_pos_w[:, mi], axis=-1)
-    meta["fk_body_pos_max_error_m"] = float(pos_err.max())
-    hint = ("the file's qpos and its bodies disagree: another robot model, other joint names, or a root "
-            "quaternion stored x y z w (pmx reads qpos as MuJoCo writes it, w x y z)")
-    if pos_err.max() > BODY_CHECK_POS_TOL_M:
-        f, b = np.unravel_index(np.argmax(pos_err), pos_err.shape)
-        raise MotionFileError(path, f"body {names[fi[b]]!r} at frame {f} is {pos_err[f, b]:.4g} m from pmx's "
-                                    f"forward kinematics of joint_pos (tolerance {BODY_CHECK_POS_TOL_M:g} m): {hint}")
+    checked = [names[i] for i in fi]
+    root = checked.index(g1.ROOT_BODY) if g1.ROOT_BODY in checked else None
+    offset = np.linalg.norm(pos[:, fi] - motion.body_pos_w[:, mi], axis=-1)
+    if root is not None:
+        _check_root_position(path, offset[:, root])
     if quat is not None:
-        rot_err = rotations.quat_error_angle(rotations.quat_normalize(quat[:, fi]),
-                                             motion.body_quat_w[:, mi].astype(np.float64))
-        meta["fk_body_rot_max_error_rad"] = float(rot_err.max())
-        if rot_err.max() > BODY_CHECK_ROT_TOL_RAD:
-            f, b = np.unravel_index(np.argmax(rot_err), rot_err.shape)
-            raise MotionFileError(path, f"body {names[fi[b]]!r} at frame {f} is rotated {rot_err[f, b]:.4g} rad from "
-                                        f"pmx's forward kinematics of joint_pos (tolerance "
-                                        f"{BODY_CHECK_ROT_TOL_RAD:g} rad): {hint}")
+        file_quat = rotations.quat_normalize(quat[:, fi])
+        file_root = root_quat if root is None else file_quat[:, root]  # no root body: the qpos's
+        root_err = _check_root_rotation(path, file_root, root_quat)
+        joint_err = _check_joint_rotations(path, checked, file_root, file_quat, root_quat,
+                                           motion.body_quat_w[:, mi].astype(np.float64))
+        report["fk_body_rot_max_error_rad"] = float(max(root_err.max(), joint_err.max()))
+    _check_offset_limit(path, checked, offset)
+    report["fk_body_pos_max_error_m"] = float(offset.max())
+    report["fk_body_pos_offset_m"] = {n: float(v) for n, v in zip(checked, offset.max(axis=0))}
+    return report
+
+
+def body_offset_warning(metadata: dict) -> str | None:
+    """The warning for a motion whose source file's bodies sit more than ``BODY_POS_TOL_M`` from pmx's
+    FK of its qpos (``metadata["fk_body_pos_offset_m"]``, the qpos-layout reader's report), or None."""
+    offsets = metadata.get("fk_body_pos_offset_m") or {}
+    over = {n: v for n, v in offsets.items() if v > BODY_POS_TOL_M}
+    if not over:
+        return None
+    worst = max(over, key=over.get)
+    return (f"{metadata.get('source_file', 'the motion')}: {len(over)} of the file's {len(offsets)} bodies are "
+            f"more than {BODY_POS_TOL_M * 1000:g} mm from pmx's forward kinematics of its qpos (up to "
+            f"{over[worst] * 1000:.1f} mm, {worst}): the file's body frames come from another description of "
+            "the robot; the motion is its qpos, its bodies are rebuilt on pmx's model "
+            "(`python -m pmx.motion info` lists the offsets)")
 
 
 def read_qpos_npz(path, data: dict) -> tuple[RootJointTrajectory, float, dict]:
@@ -210,7 +307,8 @@ def read_qpos_npz(path, data: dict) -> tuple[RootJointTrajectory, float, dict]:
 
 def motion_from_qpos_npz(path, data: dict, fps: float | None = None, target_fps: float | None = None) -> Motion:
     """A full ``Motion`` from a qpos-layout npz (arrays ``data`` read from ``path``): FK on pmx's model,
-    the file's bodies checked against it by name (module docstring), optionally resampled."""
+    the file's bodies checked against it by name and their offsets reported in the metadata (module
+    docstring), optionally resampled."""
     path = Path(path)
     traj, file_rate, meta = read_qpos_npz(path, data)
     if fps is not None and float(fps) != file_rate:
@@ -218,7 +316,7 @@ def motion_from_qpos_npz(path, data: dict, fps: float | None = None, target_fps:
     bodies = _file_bodies(path, data, traj.joint_pos.shape[0])
     motion = build.motion_from_trajectory(*traj, fps=file_rate, target_fps=None, metadata=meta)
     if bodies is not None:
-        _check_file_bodies(path, motion, bodies, meta)
+        meta.update(_check_file_bodies(path, traj.root_quat, motion, bodies))
     if target_fps is not None and float(target_fps) != file_rate:
         return build.motion_from_trajectory(*traj, fps=file_rate, target_fps=target_fps, metadata=meta)
     return motion.replace(metadata={**motion.metadata, **meta})
