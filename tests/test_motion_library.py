@@ -204,6 +204,27 @@ def test_holosoma_file_loads_with_its_body_offsets_reported(holosoma):
     assert warning.split("mm, ")[1].startswith("torso_link)")
 
 
+def test_cli_convert_and_info_of_holosoma_file(holosoma, tmp_path):
+    path, _ = holosoma
+    out = tmp_path / "holosoma.npz"
+    r = subprocess.run([sys.executable, "-m", "pmx.motion", "convert", str(path), "--out", str(out)],
+                       capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith(f"wrote {out}: 40 frames at 50 fps")
+    assert r.stderr.startswith(f"warning: {path}: 16 of the file's 30 bodies"), r.stderr
+    np.testing.assert_array_equal(load(out).joint_pos, readers.load_motion(path).joint_pos)
+    # info of the converted file lists the source file's offsets (kept in its metadata)
+    r = subprocess.run([sys.executable, "-m", "pmx.motion", "info", str(out)], capture_output=True, text=True,
+                       cwd=REPO, timeout=120)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    head = lines.index("source bodies     30 of the file's bodies against pmx's FK of its qpos: 14 within 1 mm; "
+                       "largest offset over frames:")
+    listed = [line.split() for line in lines[head + 1:]]
+    assert [n for n, _, _ in listed] == [n for n in g1.BODY_NAMES if n in HOLOSOMA_OFFSET_BODIES]
+    assert dict((n, v) for n, v, _ in listed)["waist_roll_link"] == "9.000"
+
+
 def _xyzw_root(p):
     p["joint_pos"][:, 3:7] = rotations.wxyz_to_xyzw(p["joint_pos"][:, 3:7])
 

@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 
 from pmx.control_rate import CONTROL_FPS
+from pmx.g1 import constants as g1
 from pmx.motion import library, readers, stats, synthetic
 from pmx.motion.format import MotionFileError
 from pmx.progress import progress
@@ -43,8 +44,27 @@ def _print_summary(s: dict) -> None:
         _stability_line(s["com_stability"]),
         f"pressure source   {s['pressure_source']}",
         f"source format     {s['source_format']}",
-    ]
+    ] + _body_offset_lines(s["source_body_offset_m"])
     print("\n".join(lines))
+
+
+def _body_offset_lines(offsets: dict | None) -> list[str]:
+    """The source file's bodies against pmx's FK of its qpos: the largest offset over frames of each
+    body beyond ``readers.BODY_POS_TOL_M``, in the model's body order (none for a file without bodies)."""
+    if not offsets:
+        return []
+    tol = readers.BODY_POS_TOL_M
+    over = [n for n in g1.BODY_NAMES if offsets.get(n, 0.0) > tol]
+    head = (f"source bodies     {len(offsets)} of the file's bodies against pmx's FK of its qpos: "
+            f"{len(offsets) - len(over)} within {tol * 1000:g} mm" + ("; largest offset over frames:" if over else ""))
+    return [head] + [f"  {n:<28} {offsets[n] * 1000:7.3f} mm" for n in over]
+
+
+def _warn_body_offsets(motion) -> None:
+    """``warning: <file>: ...`` on stderr when the source file's bodies are off pmx's FK of its qpos."""
+    warning = readers.body_offset_warning(motion.metadata)
+    if warning:
+        print(f"warning: {warning}", file=sys.stderr, flush=True)
 
 
 def _stability_line(st: dict) -> str:
@@ -71,6 +91,7 @@ def cmd_info(args) -> int:
 def cmd_convert(args) -> int:
     if len(args.input) == 1 and Path(args.input[0]).is_file() and args.out.lower().endswith(".npz"):
         motion = readers.load_motion(args.input[0], fps=args.input_fps, target_fps=args.fps)
+        _warn_body_offsets(motion)
         path = motion.save(args.out)
         print(f"wrote {path}: {motion.num_frames} frames at {motion.fps:g} fps "
               f"(pressure {motion.metadata.get('pressure_source', 'unknown')})")
@@ -99,6 +120,7 @@ def convert_library(specs, out_dir: Path, input_fps, fps) -> int:
         except MotionFileError as exc:
             errors.append((exc.path, exc.problem))
             continue
+        _warn_body_offsets(motion)
         motion.save(dst)
         frames += motion.num_frames
         seconds += motion.duration

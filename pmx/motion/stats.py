@@ -144,4 +144,6 @@ def motion_summary(motion: Motion, model=None) -> dict:
         "com_stability": stability_report(kin.com_w, kin.sole_pos_w, c, motion.fps),
         "pressure_source": motion.metadata.get("pressure_source", "unknown"),
         "source_format": motion.metadata.get("source_format", "unknown"),
+        # the source file's own bodies against pmx's FK of its qpos (qpos-layout npz only)
+        "source_body_offset_m": motion.metadata.get("fk_body_pos_offset_m"),
     }
