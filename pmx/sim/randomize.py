@@ -1,7 +1,9 @@
-"""Domain randomisation of the MJX model, one draw per environment (ranges in
-``RandomizationConfig``; BeyondMimic's, except friction, see its comment):
-floor friction of every contact pair and the torso's centre-of-mass offset. Per-episode draws
-(default joint offsets, pushes) live in the environment's reset and step."""
+"""Domain randomisation (ranges in ``RandomizationConfig``; BeyondMimic's, except friction, see its
+comment): the per-environment draw of the MJX model (floor friction of every contact pair and the
+torso's centre-of-mass offset, ``randomize_model``) and the push process (root-velocity kicks at
+random intervals, ``push_interval`` / ``push_velocity`` / ``push_step``), which the training env
+steps and the CPU evaluation replays for a whole trial (``push_schedule``): one definition of both.
+The per-episode default joint offsets are drawn in the environment's reset."""
 
 from __future__ import annotations
 
@@ -29,3 +31,49 @@ def randomize_model(mjx_model, rng: jax.Array, num_envs: int, cfg: Randomization
     in_axes = in_axes.tree_replace({"pair_friction": 0, "body_ipos": 0})
     return model, in_axes
 
+
+# --- pushes: a kick added to the free joint's velocity (qvel[:6]: linear, world frame; angular, the
+# pelvis frame) whenever a countdown of control steps runs out, the countdown then drawn afresh
+
+def push_interval_steps(cfg: RandomizationConfig, ctrl_dt: float) -> tuple[int, int]:
+    """The smallest and largest number of control steps between two pushes (``push_interval_s``)."""
+    lo, hi = cfg.push_interval_s
+    return int(lo / ctrl_dt), int(hi / ctrl_dt)
+
+
+def push_interval(rng: jax.Array, cfg: RandomizationConfig, ctrl_dt: float) -> jax.Array:
+    """Control steps until the next push: uniform over the integers of ``push_interval_steps``."""
+    lo, hi = push_interval_steps(cfg, ctrl_dt)
+    return jax.random.randint(rng, (), lo, hi + 1)
+
+
+def push_velocity(rng: jax.Array, cfg: RandomizationConfig) -> jax.Array:
+    """(6,) one kick: linear U(±push_lin_vel) m/s, then angular U(±push_ang_vel) rad/s."""
+    lin, ang = jnp.asarray(cfg.push_lin_vel), jnp.asarray(cfg.push_ang_vel)
+    return jnp.concatenate([jax.random.uniform(rng, (3,), minval=-lin, maxval=lin),
+                            jax.random.uniform(jax.random.fold_in(rng, 1), (3,), minval=-ang, maxval=ang)])
+
+
+def push_step(k_push: jax.Array, k_interval: jax.Array, countdown, cfg: RandomizationConfig,
+              ctrl_dt: float) -> tuple[jax.Array, jax.Array]:
+    """One control step of the push process: ``(kick (6,), countdown)``. The countdown drops by one;
+    where it reaches 0 the kick is ``push_velocity(k_push)`` and the countdown restarts at
+    ``push_interval(k_interval)``, elsewhere the kick is zero."""
+    countdown = countdown - 1
+    do_push = countdown <= 0
+    kick = jnp.where(do_push, push_velocity(k_push, cfg), 0.0)
+    return kick, jnp.where(do_push, push_interval(k_interval, cfg, ctrl_dt), countdown)
+
+
+def push_schedule(rng: jax.Array, cfg: RandomizationConfig, ctrl_dt: float, n: int) -> jax.Array:
+    """(n, 6) the kicks of an episode's first ``n`` control steps (zero rows where none): the env's
+    process from its reset (a countdown of ``push_interval``, then ``push_step`` every step), in
+    one scan."""
+    k0, k = jax.random.split(rng)
+
+    def step(countdown, key):
+        k_push, k_interval = jax.random.split(key)
+        kick, countdown = push_step(k_push, k_interval, countdown, cfg, ctrl_dt)
+        return countdown, kick
+
+    return jax.lax.scan(step, push_interval(k0, cfg, ctrl_dt), jax.random.split(k, n))[1]

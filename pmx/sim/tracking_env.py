@@ -39,7 +39,7 @@ from pmx.sim.commands import (MotionRef, TaskParams, clip_table, frame_at, initi
                               pad_frames, sample_start)
 from pmx.sim.config import EnvConfig
 from pmx.sim.quantities import SceneIndex, relative_reference, robot_pressure, robot_view
-from pmx.sim.randomize import randomize_model
+from pmx.sim.randomize import push_interval, push_step, randomize_model
 from pmx.sim.reference_state import check_motion, reference_state, reset_keys, soft_joint_range
 
 
@@ -112,10 +112,6 @@ class TrackingEnv:
         return {"state": observations.build(ctx, self.policy_terms, self.cfg.noise, rng),
                 "privileged_state": observations.build(ctx, self.critic_terms)}
 
-    def _push_interval(self, rng):
-        lo, hi = self.cfg.randomization.push_interval_s
-        return jax.random.randint(rng, (), int(lo / self.cfg.ctrl_dt), int(hi / self.cfg.ctrl_dt) + 1)
-
     def _fresh(self, model, rng, params: TaskParams, frame=None, clip=None):
         """Data, obs and per-episode info of a newly initialised world (no physics step)."""
         k_init, k_off, k_push, k_obs, k_next = jax.random.split(rng, 5)
@@ -136,7 +132,7 @@ class TrackingEnv:
         info = {
             "rng": k_next, "clip": clip, "frame": jnp.asarray(frame, jnp.int32), "start_frame": jnp.asarray(frame, jnp.int32),
             "step": jnp.zeros((), jnp.int32), "last_action": zeros, "joint_offset": offset,
-            "push_countdown": self._push_interval(k_push), "o_robot": o_ref, "o_ref": o_ref,
+            "push_countdown": push_interval(k_push, self.cfg.randomization, self.cfg.ctrl_dt), "o_robot": o_ref, "o_ref": o_ref,
             "foot_contact": ref.foot_contact,
             "episode_return": jnp.zeros(()),
         }
@@ -171,18 +167,12 @@ class TrackingEnv:
         joint_default = self.default_joint_pos + info["joint_offset"]
         ctrl = joint_default + self.action_scale * action
 
-        # pushes (root velocity kicks every 1-3 s)
-        rc = cfg.randomization
-        countdown = info["push_countdown"] - 1
-        if rc.enabled:
-            push = jnp.concatenate([
-                jax.random.uniform(k_push, (3,), minval=-jnp.asarray(rc.push_lin_vel), maxval=jnp.asarray(rc.push_lin_vel)),
-                jax.random.uniform(jax.random.fold_in(k_push, 1), (3,), minval=-jnp.asarray(rc.push_ang_vel),
-                                   maxval=jnp.asarray(rc.push_ang_vel))])
-            do_push = countdown <= 0
-            qvel = data.qvel.at[:6].add(jnp.where(do_push, push, 0.0))
-            data = data.replace(qvel=qvel)
-            countdown = jnp.where(do_push, self._push_interval(k_push_t), countdown)
+        # pushes (root velocity kicks, linear and angular, every 1-3 s: pmx.sim.randomize.push_step)
+        if cfg.randomization.enabled:
+            kick, countdown = push_step(k_push, k_push_t, info["push_countdown"], cfg.randomization, cfg.ctrl_dt)
+            data = data.replace(qvel=data.qvel.at[:6].add(kick))
+        else:
+            countdown = info["push_countdown"] - 1
 
         data = data.replace(ctrl=ctrl)
         data = jax.lax.fori_loop(0, self.n_substeps, lambda _, d: mjx.step(model, d), data)
