@@ -190,7 +190,9 @@ def bundle_metadata(env: TrackingEnv, ppo: PPOConfig, policy: str, motion_src, i
         "observation_layout": observations.layout(env.policy_terms),
         "state_estimation": env.cfg.state_estimation,
         "activation": ppo.activation, "policy_hidden": list(ppo.policy_hidden),
-        "pressure": dataclasses.asdict(env.cfg.pressure), "scene": dataclasses.asdict(env.cfg.scene),
+        # the run's whole environment config (scene, pressure, noise, reset, randomisation and pushes,
+        # terminations): what pmx.eval rebuilds its evaluation from (pmx.eval.rollout.bundle_env_config)
+        "env_config": env_config.to_record(env.cfg),
     }
 
 

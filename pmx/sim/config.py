@@ -163,6 +163,37 @@ def default() -> EnvConfig:
     return EnvConfig()
 
 
+def to_record(cfg: EnvConfig) -> dict:
+    """The config as plain JSON-able values (``dataclasses.asdict``): what a policy bundle records of
+    its run (``policy.json["env_config"]``); ``from_record`` reads it back."""
+    return dataclasses.asdict(cfg)
+
+
+def from_record(record: dict, cls=EnvConfig):
+    """The ``cls`` instance (default ``EnvConfig``) of a ``to_record`` dict, also after a JSON round
+    trip (lists back to tuples where the field's default is a tuple). A field the record lacks (a
+    record older than the field) takes its default; a key the config has no field for is an error."""
+    if not isinstance(record, dict):
+        raise ValueError(f"{cls.__name__}: expected a dict, got {type(record).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(record) - set(fields))
+    if unknown:
+        raise ValueError(f"{cls.__name__} has no field {', '.join(map(repr, unknown))}")
+    values = {}
+    for name, value in record.items():
+        f = fields[name]
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        if dataclasses.is_dataclass(default):
+            try:
+                value = from_record(value, type(default))
+            except ValueError as e:
+                raise ValueError(f"{name}: {e}") from None
+        elif isinstance(default, tuple):
+            value = tuple(value)
+        values[name] = value
+    return cls(**values)
+
+
 def beyondmimic() -> EnvConfig:
     """Plain BeyondMimic: pressure weight 0."""
     return default()
@@ -211,8 +242,12 @@ def pbhc() -> EnvConfig:
                                extra_critic_terms=("ref_body_pos_b",))
 
 
+def without_reset_noise(cfg: EnvConfig) -> EnvConfig:
+    """Worlds start exactly at the reference state (every ``ResetConfig`` half-width 0)."""
+    return dataclasses.replace(cfg, reset=ResetConfig(**{f.name: 0.0 for f in dataclasses.fields(ResetConfig)}))
+
+
 def deterministic(cfg: EnvConfig) -> EnvConfig:
     """No observation noise, reset noise, randomisation or pushes (tests, evaluation baselines)."""
-    zero_reset = ResetConfig(**{f.name: 0.0 for f in dataclasses.fields(ResetConfig)})
-    return dataclasses.replace(cfg, noise=dataclasses.replace(cfg.noise, enabled=False), reset=zero_reset,
+    return dataclasses.replace(without_reset_noise(cfg), noise=dataclasses.replace(cfg.noise, enabled=False),
                                randomization=dataclasses.replace(cfg.randomization, enabled=False))
