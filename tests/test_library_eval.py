@@ -1,12 +1,11 @@
-"""Evaluation over a motion library: the bundle's o_ref of each clip (``clip_o_ref``), per-clip
-results and their duration-weighted aggregate, worker processes, the table and the worst-clips plot.
+"""Evaluation over a motion library: per-clip results and their duration-weighted aggregate, worker
+processes, the table and the worst-clips plot.
 
 Two short synthetic clips of different lengths, the hand-built reference-following bundle
 (``pmx.eval.reference_bundle``), a few trials each: plain CPU MuJoCo, no MJX compile."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import subprocess
 import sys
@@ -17,9 +16,9 @@ import pytest
 
 from pmx.eval import metrics as M
 from pmx.eval.rollout import EvalSettings
-from pmx.motion import default_motion, load_motion
-from pmx.motion.library import clip_sha256, load_library
-from pmx.rl.bundle import NOT_IN_LIBRARY, clip_o_ref, file_sha256, load_bundle
+from pmx.motion import default_motion
+from pmx.motion.library import load_library
+from pmx.rl.bundle import load_bundle
 
 RESULTS = Path(__file__).resolve().parents[1] / "experiments" / "results" / "psp_vs_beyondmimic_gpu"
 SETTINGS = EvalSettings(trials=2, seed=3)   # noisy trials: the two differ, and so do the clips
@@ -34,7 +33,7 @@ def clips(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def bundle_dir(tmp_path_factory, clips):
-    """The reference-following bundle, written for clip a (its o_ref (T,): a one-clip bundle)."""
+    """The reference-following bundle, written for clip a."""
     from pmx.eval.reference_bundle import reference_following_bundle
     directory = tmp_path_factory.mktemp("bundle") / "policy"
     reference_following_bundle(directory, motion=clips.motions[0])
@@ -51,91 +50,6 @@ def one_job(bundle, clips):
     from pmx.eval.library_eval import evaluate_library
     lines = []
     return evaluate_library(bundle, clips, SETTINGS, jobs=1, report=lines.append), lines
-
-
-def _library_bundle(directory, rows, record):
-    """``bundle`` rewritten as a library bundle: o_ref / o_ref_human (C, T_max) and policy.json's
-    library record, the arrays ``save_bundle`` stores."""
-    src = Path(directory)
-    arrays = dict(np.load(src / "policy.npz"))
-    arrays["o_ref"] = arrays["o_ref_human"] = np.asarray(rows, np.float32)
-    np.savez(src / "policy.npz", **arrays)
-    meta = json.loads((src / "policy.json").read_text())
-    meta["library"] = record
-    (src / "policy.json").write_text(json.dumps(meta))
-    return load_bundle(src)
-
-
-def test_clip_o_ref_of_a_bundle_written_before_libraries(real_data):
-    old = load_bundle(RESULTS / "psp")
-    assert old.o_ref.ndim == 1 and "library" not in old.meta and "motion_sha256" not in old.meta
-    csv = real_data("B_HandsUp.csv")
-    clip = load_motion(csv, fps=60.0, target_fps=50.0)
-    o_ref, how = clip_o_ref(old, clip)
-    assert how == "frame count" and np.array_equal(o_ref, old.o_ref)
-    assert not np.allclose(o_ref, clip.pressure_offset)   # the curriculum moved it: not the clip's own
-    other = default_motion(duration=0.3)
-    o_ref, how = clip_o_ref(old, other)
-    assert how.startswith(NOT_IN_LIBRARY) and f"{old.o_ref.shape[0]} frames" in how
-    np.testing.assert_array_equal(o_ref, other.pressure_offset)
-    # with the training file's SHA-256 recorded: the file decides, not the frame count
-    recorded = dataclasses.replace(old, meta=dict(old.meta, motion_sha256=file_sha256(csv)))
-    assert clip_o_ref(recorded, clip, source=csv)[1] == "file hash"
-    assert clip_o_ref(recorded, clip, source=real_data("B_HandsUp_training.npz"))[1].startswith(NOT_IN_LIBRARY)
-
-
-def test_clip_o_ref_of_a_one_clip_bundle_with_its_recorded_reference(bundle, clips):
-    from pmx.rl.bundle import tracked_reference
-    a, b = clips.motions
-    rec = dataclasses.replace(bundle, reference=tracked_reference(a))
-    o_ref, how = clip_o_ref(rec, a)
-    assert how == "recorded reference" and np.array_equal(o_ref, bundle.o_ref)
-    # the same length, other content: the frame count alone would have matched
-    moved = a.replace(body_pos_w=a.body_pos_w + np.float32(0.01))
-    o_ref, how = clip_o_ref(rec, moved)
-    assert how == f"{NOT_IN_LIBRARY} (not the reference recorded in the bundle)" and clip_o_ref(bundle, moved)[1] == "frame count"
-    assert clip_o_ref(rec, b)[1].startswith(NOT_IN_LIBRARY)
-
-
-def test_clip_o_ref_of_a_library_bundle(tmp_path, bundle_dir, clips):
-    import shutil
-    a, b = clips.motions
-    t_max = b.num_frames
-    row_a = np.linspace(0.1, 0.2, a.num_frames)
-    row_b = np.linspace(-0.3, 0.3, t_max)
-    rows = [np.concatenate([row_a, np.full(t_max - a.num_frames, row_a[-1])]), row_b]   # padded by the last value
-    rec = clips.record()
-    rec["clips"][1]["sha256"] = "0" * 64   # clip b only findable by its name
-    directory = tmp_path / "policy"
-    shutil.copytree(bundle_dir, directory)
-    lib = _library_bundle(directory, rows, rec)
-    o_ref, how = clip_o_ref(lib, a, name="not_its_name")
-    assert how == "hash" and o_ref.shape == (a.num_frames,)
-    np.testing.assert_allclose(o_ref, row_a, rtol=0, atol=1e-7)
-    o_ref, how = clip_o_ref(lib, b, name="b_long")
-    assert how == "name"
-    np.testing.assert_allclose(o_ref, row_b, rtol=0, atol=1e-7)
-    assert clip_o_ref(lib, b)[1] == NOT_IN_LIBRARY   # neither hash nor name
-    c = default_motion(duration=0.4)
-    o_ref, how = clip_o_ref(lib, c, name="b_long")   # b's name, another length: no row fits
-    assert how.startswith(NOT_IN_LIBRARY) and f"{t_max} frames" in how
-    np.testing.assert_array_equal(o_ref, c.pressure_offset)
-    # a one-clip library whose o_ref is stored flat (T,) is that clip's row
-    one = {"clips": rec["clips"][:1]}
-    flat = dataclasses.replace(lib, o_ref=row_a.astype(np.float32), meta=dict(lib.meta, library=one))
-    assert clip_o_ref(flat, a)[1] == "hash" and clip_o_ref(flat, b)[1] == NOT_IN_LIBRARY
-    with pytest.raises(ValueError, match="2 rows, the library record 1 clips"):
-        clip_o_ref(dataclasses.replace(lib, meta=dict(lib.meta, library=one)), a)
-    # a per-clip o_ref without the library record is a named error
-    meta = dict(lib.meta)
-    del meta["library"]
-    with pytest.raises(ValueError, match="no library record"):
-        clip_o_ref(dataclasses.replace(lib, meta=meta), a)
-    # the evaluator uses the row
-    from pmx.eval.rollout import CpuEvaluator
-    ev = CpuEvaluator(lib, a, SETTINGS)
-    assert ev.o_ref_match == "hash"
-    np.testing.assert_allclose(ev.o_ref, row_a, rtol=0, atol=1e-7)
 
 
 def test_duration_weighted_by_hand():
@@ -156,8 +70,7 @@ def test_library_aggregate_is_the_duration_weighted_mean_of_its_clips(one_job, c
     out, lines = one_job
     per = list(out["motions"].values())
     assert [r["name"] for r in per] == ["a_short", "b_long"] and list(out["motions"]) == list(clips.sources)
-    assert [r["o_ref"] for r in per] == ["frame count", f"{NOT_IN_LIBRARY} (the bundle's clip has "
-                                         f"{clips.motions[0].num_frames} frames, this one {clips.motions[1].num_frames})"]
+    assert out["env_config_source"] == "the bundle's env_config" and all("o_ref" not in r for r in per)
     d = np.array([(r["frames"] - 1) / r["fps"] for r in per])   # Motion.duration: the time of the last frame
     assert d[0] != d[1] and np.allclose(d, [r["duration_s"] for r in per])
     agg = out["aggregate"]["summary"]

@@ -12,8 +12,10 @@
         [--no-init-noise] [--fca-labels human|any] [--reference-label NAME] [--json out.json]
 
 ``policy`` runs a policy bundle in CPU MuJoCo (the C engine, not MJX) on motions (files, folders,
-globs: a motion library, ``pmx.motion.library.load_library``), each from its frame 0 with the o_ref
-the bundle holds for it, and reports the paper's imitation metrics (SR, MC, FCA, RPE, RVE, WMPJPE,
+globs: a motion library, ``pmx.motion.library.load_library``), each from its frame 0 under the
+environment settings the bundle records of its run (``policy.json["env_config"]``: scene, noise,
+pushes, terminations; an older bundle without them warns, naming its file, and gets pmx's defaults),
+and reports the paper's imitation metrics (SR, MC, FCA, RPE, RVE, WMPJPE,
 MJAE, PMPJPE; errors divided by MC, the raw values beside them in the JSON) per clip and, over the
 clips, weighted by clip duration (``pmx.eval.library_eval``); ``--jobs`` spreads the clips over
 processes. Its JSON goes to ``--json`` or, for a run folder, to
@@ -124,6 +126,7 @@ def cmd_policy(args) -> int:
         write_video(frames, args.video, fps=CONTROL_FPS / args.video_stride)
         print(f"[pmx.eval] video of trial 0 of {first['name']} ({'fell' if roll['fell'] else 'completed'}, "
               f"{frames.shape[0]} frames) -> {args.video}", flush=True)
+    print(f"[pmx.eval] environment settings: {out['env_config_source']}", flush=True)
     cols = COLUMNS + (GT_COLUMNS if ground_truth is not None else ())
     print("\n" + f"{'clip':40s} " + " ".join(f"{c:>9s}" for c in cols))
     for r in results["motions"].values():

@@ -1,8 +1,8 @@
 """CPU-MuJoCo evaluation of one policy bundle over the clips of a motion library, in worker processes.
 
-Every clip is evaluated from its frame 0 by ``pmx.eval.rollout.CpuEvaluator`` with the o_ref the
-bundle's training ended with for that clip (``pmx.rl.bundle.clip_o_ref``: by content hash, then by
-name; a clip the policy never saw uses its own o_ref and says so). Trial ``i`` of every clip is
+Every clip is evaluated from its frame 0 by ``pmx.eval.rollout.CpuEvaluator`` under the run's
+``EnvConfig`` (``pmx.eval.rollout.bundle_env_config``, resolved once: an older bundle warns once and
+gets the defaults). Trial ``i`` of every clip is
 seeded by ``(settings.seed, i)`` alone, so a clip's result depends on nothing but the clip, the bundle
 and the settings: ``jobs`` worker processes (spawned, each with its own copy of the bundle; clips
 handed out longest first) give exactly what one process gives. The library's aggregate is
@@ -23,23 +23,22 @@ from typing import Callable
 import numpy as np
 
 from pmx.eval import metrics as M
-from pmx.eval.rollout import CpuEvaluator, EvalSettings
-from pmx.rl.bundle import PolicyBundle, clip_o_ref
+from pmx.eval.rollout import CpuEvaluator, EvalSettings, bundle_env_config
+from pmx.rl.bundle import PolicyBundle
+from pmx.sim import config as env_config
 
 AGGREGATE_LABEL = "all clips, duration-weighted"
 
 
 @dataclasses.dataclass(frozen=True)
 class ClipTask:
-    """One clip of the library and the o_ref it is evaluated with."""
+    """One clip of the library."""
     index: int
     name: str
     source: str
     sha256: str
     duration_s: float
     motion: object                 # pmx.motion.Motion at the control rate
-    o_ref: np.ndarray              # (T,) float32
-    o_ref_match: str               # how clip_o_ref found it
     keep_trial: int | None = None  # also return this trial's rollout (videos)
     ground_truth: object = None    # a second motion of the clip to judge against (WMPJPE_gt, FCA_gt)
 
@@ -55,29 +54,29 @@ def ground_truth_motions(library, ground_truth) -> list:
     return [by_name[str(n)] for n in library.names]
 
 
-def clip_tasks(bundle: PolicyBundle, library, keep_first_trial: bool = False, ground_truth=None) -> list[ClipTask]:
-    """The library's clips in library order, each with its bundle o_ref (``clip_o_ref``) and, with a
-    ``ground_truth`` library, its ground-truth clip (``ground_truth_motions``)."""
+def clip_tasks(library, keep_first_trial: bool = False, ground_truth=None) -> list[ClipTask]:
+    """The library's clips in library order, each, with a ``ground_truth`` library, with its
+    ground-truth clip (``ground_truth_motions``)."""
     gts = ground_truth_motions(library, ground_truth) if ground_truth is not None else [None] * library.num_clips
     tasks = []
     for i, (name, motion, source, sha, dur) in enumerate(zip(library.names, library.motions, library.sources,
                                                              library.hashes, np.asarray(library.durations))):
-        o_ref, how = clip_o_ref(bundle, motion, name=name, source=source)
-        tasks.append(ClipTask(i, str(name), str(source), str(sha), float(dur), motion, o_ref, how,
+        tasks.append(ClipTask(i, str(name), str(source), str(sha), float(dur), motion,
                               0 if (keep_first_trial and i == 0) else None, gts[i]))
     return tasks
 
 
-def evaluate_clip(bundle: PolicyBundle, task: ClipTask, settings: EvalSettings, progress: bool = False) -> dict:
-    """``CpuEvaluator.evaluate`` of one clip plus what identifies it (name, source, frames, fps,
-    duration, content hash, how its o_ref was found)."""
-    ev = CpuEvaluator(bundle, task.motion, settings, o_ref=task.o_ref)
+def evaluate_clip(bundle: PolicyBundle, task: ClipTask, settings: EvalSettings, cfg: env_config.EnvConfig,
+                  progress: bool = False) -> dict:
+    """``CpuEvaluator.evaluate`` of one clip under the run's ``cfg`` plus what identifies it (name,
+    source, frames, fps, duration, content hash)."""
+    ev = CpuEvaluator(bundle, task.motion, settings, cfg)
     try:
         out = ev.evaluate(progress=progress, keep_trial=task.keep_trial, ground_truth=task.ground_truth)
     except ValueError as e:
         raise ValueError(f"clip {task.name}: {e}") from None
     out.update(name=task.name, source=task.source, frames=int(task.motion.num_frames),
-               fps=float(task.motion.fps), duration_s=task.duration_s, sha256=task.sha256, o_ref=task.o_ref_match)
+               fps=float(task.motion.fps), duration_s=task.duration_s, sha256=task.sha256)
     return out
 
 
@@ -89,8 +88,8 @@ def _init_worker(bundle: PolicyBundle) -> None:
     _WORKER_BUNDLE = bundle
 
 
-def _worker(task: ClipTask, settings: EvalSettings) -> tuple[int, dict]:
-    return task.index, evaluate_clip(_WORKER_BUNDLE, task, settings, progress=False)
+def _worker(task: ClipTask, settings: EvalSettings, cfg: env_config.EnvConfig) -> tuple[int, dict]:
+    return task.index, evaluate_clip(_WORKER_BUNDLE, task, settings, cfg, progress=False)
 
 
 def evaluate_library(bundle: PolicyBundle, library, settings: EvalSettings, jobs: int = 1,
@@ -101,14 +100,17 @@ def evaluate_library(bundle: PolicyBundle, library, settings: EvalSettings, jobs
     aggregate (``summary``: ``metrics.duration_weighted``). ``jobs`` > 1 spreads the clips over that
     many spawned processes; ``report`` gets one line per finished clip (None: silent);
     ``trial_progress`` prints every trial (one process only); ``ground_truth`` (a library with the
-    same clip names) adds WMPJPE_gt and FCA_gt, the robot judged against those clips."""
+    same clip names) adds WMPJPE_gt and FCA_gt, the robot judged against those clips. The run's
+    ``EnvConfig`` is ``bundle_env_config(bundle)`` (an older bundle: one ``BundleConfigWarning``);
+    the result records it (``env_config``) and where it came from (``env_config_source``)."""
     if int(jobs) < 1:
         raise ValueError(f"jobs must be at least 1, got {jobs}")
-    tasks = clip_tasks(bundle, library, keep_first_trial, ground_truth)
+    tasks = clip_tasks(library, keep_first_trial, ground_truth)
     if not tasks:
         raise ValueError("the motion library has no clips")
     if len({t.source for t in tasks}) != len(tasks):
         raise ValueError(f"the motion library names a source file twice: {[t.source for t in tasks]}")
+    cfg, cfg_source = bundle_env_config(bundle)
     results: dict[int, dict] = {}
     t0 = time.perf_counter()
 
@@ -117,23 +119,24 @@ def evaluate_library(bundle: PolicyBundle, library, settings: EvalSettings, jobs
         if report is not None:
             s = out["summary"]
             report(f"[pmx.eval] clip {len(results)}/{len(tasks)} {out['name']}: SR {s['SR']:.3f} MC {s['MC']:.3f} "
-                   f"({out['frames']} frames, o_ref {out['o_ref']}; {time.perf_counter() - t0:.1f} s)")
+                   f"({out['frames']} frames; {time.perf_counter() - t0:.1f} s)")
 
     jobs = min(int(jobs), len(tasks))
     if jobs == 1:
         for task in tasks:
-            done(task.index, evaluate_clip(bundle, task, settings, progress=trial_progress))
+            done(task.index, evaluate_clip(bundle, task, settings, cfg, progress=trial_progress))
     else:
         order = sorted(tasks, key=lambda t: -t.motion.num_frames)   # longest first: the pool ends together
         ctx = multiprocessing.get_context("spawn")                   # no fork of a process running XLA threads
         with concurrent.futures.ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker,
                                                     initargs=(bundle,)) as pool:
-            futures = [pool.submit(_worker, task, settings) for task in order]
+            futures = [pool.submit(_worker, task, settings, cfg) for task in order]
             for fut in concurrent.futures.as_completed(futures):
                 done(*fut.result())
     per_clip = [results[t.index] for t in tasks]
     summary = M.duration_weighted([r["summary"] for r in per_clip], [t.duration_s for t in tasks])
     summary["seconds"] = time.perf_counter() - t0
-    return {"motions": {r["source"]: r for r in per_clip},
+    return {"env_config_source": cfg_source, "env_config": env_config.to_record(cfg),
+            "motions": {r["source"]: r for r in per_clip},
             "aggregate": {"label": AGGREGATE_LABEL, "weights": "clip duration (s)", "jobs": jobs,
                           "clips": [r["name"] for r in per_clip], "summary": summary}}

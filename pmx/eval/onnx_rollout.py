@@ -15,7 +15,9 @@ and keeps its reference outputs for the next step.
 Everything else is ``pmx.eval policy``'s (``CpuEvaluator``, which this class extends through its two
 policy seams, the observation function and ``bundle.act``): the scene, the reference-state start of
 each seeded trial, the observation noise draws (the same keys and widths, so seeded trials see the
-same noise), optional pushes, the falls, the metrics (``pmx.eval.metrics``). With ``align="controller"``
+same noise), optional pushes, the falls, the metrics (``pmx.eval.metrics``). The environment settings
+are pmx's defaults (``pmx.sim.config.default()``: an ONNX file records no ``EnvConfig``; scene, noise,
+pushes as a default run's), not a bundle's. With ``align="controller"``
 (default) falls and metrics are judged against the aligned clip (the robot's record is mapped into
 the clip's frame by the inverse alignment); ``align="none"`` keeps the clip in its own world frame,
 as training and ``pmx.eval policy`` do.
@@ -229,12 +231,12 @@ class OnnxObservation:
 
 
 class _OnnxDriver:
-    """What ``CpuEvaluator`` reads of a bundle (``meta``, ``o_ref``, ``act``), served by the ONNX file."""
+    """What ``CpuEvaluator`` reads of a bundle (``meta``, ``act``), served by the ONNX file."""
 
-    def __init__(self, policy: OnnxMotionPolicy, pmx_terms, o_ref):
+    def __init__(self, policy: OnnxMotionPolicy, pmx_terms):
         m = policy.meta
         self.policy = policy
-        self.o_ref = np.asarray(o_ref, np.float32)
+        self.source = Path(policy.path)
         self.meta = {"joint_names": list(m["joint_names"]), "default_joint_pos": list(m["default_joint_pos"]),
                      "action_scale": list(m["action_scale"]), "ctrl_dt": float(m.get("pmx_ctrl_dt", env_config.EnvConfig.ctrl_dt)),
                      "observation_terms": list(pmx_terms), "state_estimation": "motion_anchor_pos_b" in pmx_terms,
@@ -264,7 +266,7 @@ class OnnxEvaluator(CpuEvaluator):
         self.policy = policy
         self.align_mode = align
         self.alignment = Alignment.identity()
-        super().__init__(_OnnxDriver(policy, pmx_terms, motion.pressure_offset), motion, settings)
+        super().__init__(_OnnxDriver(policy, pmx_terms), motion, settings, env_config.default())
         # obs_pmx = obs_bm[index]: the noise pmx draws in its layout, put where BeyondMimic's layout has it
         self._noise_index = beyondmimic_to_pmx_index(self.policy_terms)
         if self._noise_index.shape[0] != policy.obs_dim:
@@ -302,7 +304,7 @@ class OnnxEvaluator(CpuEvaluator):
         """The falls judged in the clip's frame (the reference is the clip's)."""
         return super()._falls(self._in_clip_frame(view), t)
 
-    def _obs(self, view, t, last, o_ref, o_robot, noise):
+    def _obs(self, view, t, last, noise):
         """The controller's observation; ``noise`` is pmx's noise row of the step (the same draws as
         ``pmx.eval policy``'s trial of the same seed)."""
         if t == 0:   # the controller's reset: a run at time_step 0, then the alignment

@@ -11,11 +11,14 @@ from pmx.control_rate import CTRL_DT
 from pmx.motion import default_motion
 from pmx.rl.bundle import load_bundle, save_bundle
 from pmx.g1 import constants as g1
-from pmx.sim import observations
+from pmx.sim import config as env_config, observations
 
 
-def reference_following_bundle(directory, joint_names=g1.JOINT_NAMES, motion=None):
-    """Write the bundle into ``directory`` and return (bundle, motion)."""
+def reference_following_bundle(directory, joint_names=g1.JOINT_NAMES, motion=None,
+                               cfg: env_config.EnvConfig | None = None):
+    """Write the bundle into ``directory`` and return (bundle, motion); its policy.json records
+    ``cfg`` (default ``pmx.sim.config.default()``) as its run's ``env_config``."""
+    cfg = env_config.default() if cfg is None else cfg
     default = np.array([g1.DEFAULT_JOINT_POS[j] for j in g1.JOINT_NAMES], np.float32)
     scale = np.array([g1.action_scale(j) for j in g1.JOINT_NAMES], np.float32)
     n_obs = sum(observations.TERM_SIZES[t] for t in observations.POLICY_TERMS)
@@ -33,7 +36,8 @@ def reference_following_bundle(directory, joint_names=g1.JOINT_NAMES, motion=Non
 
     meta = {"robot": "unitree_g1_29dof", "policy": "reference-following", "joint_names": list(joint_names),
             "default_joint_pos": default.tolist(), "action_scale": scale.tolist(), "ctrl_dt": CTRL_DT,
-            "observation_terms": list(observations.POLICY_TERMS), "state_estimation": True, "activation": "elu"}
+            "observation_terms": list(observations.POLICY_TERMS), "state_estimation": True, "activation": "elu",
+            "env_config": env_config.to_record(cfg)}
     motion = default_motion(duration=3.0) if motion is None else motion
     save_bundle(directory, params, Norm(), meta, motion.pressure_offset, motion.pressure_offset)
     return load_bundle(directory), motion

@@ -1,8 +1,12 @@
 """Sim-to-sim evaluation: a policy bundle driving the G1 in CPU MuJoCo (the C engine, not MJX).
 
-Same scene (``g1_scene`` train variant), actuation (position actuators, the bundle's default pose
-and action scale), control rate (``EnvConfig.ctrl_dt``, its physics substeps) and observation
-pipeline as training, by the same functions: the robot's view of the simulator state
+Under the run's own environment settings: the ``EnvConfig`` the bundle records
+(``policy.json["env_config"]``, ``bundle_env_config``; a bundle written before bundles recorded it
+gets pmx's defaults, with the scene and pressure settings it does record, and a
+``BundleConfigWarning`` naming its file). The same scene (``g1_scene`` train variant of the run's
+``SceneConfig``), actuation (position actuators, the bundle's default pose and action scale),
+control rate (``EnvConfig.ctrl_dt``, its physics substeps) and observation pipeline as training, by
+the same functions: the robot's view of the simulator state
 (``pmx.sim.quantities.robot_view`` of a ``SimState`` read from ``mujoco.MjData``: base velocities from
 the pelvis IMU's velocimeter and gyro, as the env reads them), the observation terms named in the
 bundle (``pmx.sim.observations``, jitted once per evaluator) and the reference-state start
@@ -11,9 +15,16 @@ bundle (``pmx.sim.observations``, jitted once per evaluator) and the reference-s
 a diverged physics state, exactly as the training terminations.
 
 Trials differ by seed: reference-state initialisation noise (training's reset noise at the first
-frame), observation noise (training's) and, optionally, pushes (linear root-velocity kicks of
-training's magnitude and interval, ``RandomizationConfig``). The first frame of each trial is the
-first frame of the motion.
+frame), observation noise (training's) and, optionally, pushes: training's push process
+(``pmx.sim.randomize.push_schedule``: linear and angular root-velocity kicks at the run's
+``RandomizationConfig`` ranges and intervals, drawn from a key of their own, so that a trial with
+pushes starts exactly as the same trial without). The run's other randomisation (floor friction,
+torso centre of mass, default-pose offsets) is not drawn: the robot is the nominal one. The first
+frame of each trial is the first frame of the motion.
+
+The policy observation holds no pressure reference (``pressure_reference`` is a critic term), so
+the evaluation reads no o_ref; the robot's foot contacts (FCA) come from its touch sensors
+(``robot_pressure``).
 """
 
 from __future__ import annotations
@@ -21,18 +32,20 @@ from __future__ import annotations
 import dataclasses
 import functools
 import time
+import warnings
 
 import jax
 import mujoco
 import numpy as np
 
 from pmx.eval import metrics as M
-from pmx.rl.bundle import PolicyBundle, clip_o_ref
+from pmx.rl.bundle import PolicyBundle
 from pmx.sim import config as env_config
 from pmx.g1 import constants as g1
 from pmx.g1 import scene as g1_scene
 from pmx.sim import observations, terminations
 from pmx.sim.commands import frame_at, motion_ref_from_motion
+from pmx.sim.randomize import push_schedule
 from pmx.sim.quantities import (RobotView, SceneIndex, relative_reference, robot_pressure, robot_view,
                                 sim_state_from_mujoco)
 from pmx.sim.reference_state import check_motion, reference_state, soft_joint_range
@@ -44,7 +57,7 @@ class EvalSettings:
     seed: int = 0
     init_noise: bool = True
     obs_noise: bool = True
-    pushes: bool = False         # linear root-velocity kicks, training's (EnvConfig.randomization)
+    pushes: bool = False         # training's pushes (pmx.sim.randomize, the run's EnvConfig.randomization)
     stop_on_fall: bool = True   # False (benchmarks) runs every trial to the end of the motion
     # FCA compares the robot's foot contacts with the reference labels "derived from pressure
     # measurements recorded during human demonstration" (the paper). "human" computes it only for
@@ -65,6 +78,51 @@ def contact_label_source(motion) -> tuple[str, bool]:
     return src, src.startswith("human") or src in ("mat", "file")
 
 
+class BundleConfigWarning(UserWarning):
+    """A policy bundle that does not record its run's ``EnvConfig`` (written before bundles did):
+    it is evaluated under pmx's defaults, with the scene and pressure settings it records."""
+
+
+LEGACY_SECTIONS = ("scene", "pressure")   # what policy.json recorded of the EnvConfig before env_config
+FROM_BUNDLE = "the bundle's env_config"
+
+
+def bundle_source(bundle) -> str:
+    """The name of a bundle in messages: its policy.json when loaded from one."""
+    src = getattr(bundle, "source", None)
+    return str(src) if src is not None else f"policy bundle of {bundle.meta.get('motion', '?')}"
+
+
+def bundle_env_config(bundle) -> tuple[env_config.EnvConfig, str]:
+    """The ``EnvConfig`` of the bundle's run and where it came from: ``policy.json["env_config"]``
+    (``pmx.sim.config.to_record``; ``FROM_BUNDLE``); for an older bundle without it, pmx's defaults
+    with the bundle's recorded ``scene`` and ``pressure`` sections, a ``BundleConfigWarning`` naming
+    the bundle's file and a description saying so. ``state_estimation`` is the bundle's."""
+    meta, where = bundle.meta, bundle_source(bundle)
+    if "env_config" in meta:
+        try:
+            cfg = env_config.from_record(meta["env_config"])
+        except (ValueError, TypeError) as e:
+            raise ValueError(f"{where}: env_config: {e}") from None
+        how = FROM_BUNDLE
+    else:
+        cfg = env_config.default()
+        kept = [name for name in LEGACY_SECTIONS if name in meta]
+        for name in kept:
+            try:
+                section = env_config.from_record(meta[name], type(getattr(cfg, name)))
+            except (ValueError, TypeError) as e:
+                raise ValueError(f"{where}: {name}: {e}") from None
+            cfg = dataclasses.replace(cfg, **{name: section})
+        how = ("pmx's defaults" + (f" with the bundle's {' and '.join(kept)} settings" if kept else "")
+               + " (the bundle records no env_config)")
+        warnings.warn(f"{where}: the bundle records no env_config (written before bundles recorded their run's "
+                      f"environment settings): evaluating under {how.split(' (')[0]}, i.e. default noise, "
+                      f"reset, randomisation, push and termination settings, which may not be the run's",
+                      BundleConfigWarning, stacklevel=2)
+    return dataclasses.replace(cfg, state_estimation=bool(meta.get("state_estimation", cfg.state_estimation))), how
+
+
 def check_bundle(bundle: PolicyBundle, source: str, ctrl_dt: float = env_config.EnvConfig.ctrl_dt) -> None:
     meta = bundle.meta
     if tuple(meta.get("joint_names", ())) != g1.JOINT_NAMES:
@@ -77,13 +135,18 @@ def check_bundle(bundle: PolicyBundle, source: str, ctrl_dt: float = env_config.
 class CpuEvaluator:
     """Runs trials of one bundle on one motion (a ``pmx.motion.Motion`` at the control rate).
 
-    ``o_ref``: the clip's (T,) pressure reference of the policy observation; by default the one the
-    bundle's training ended with for this clip (``pmx.rl.bundle.clip_o_ref``; ``self.o_ref_match``
-    says how it was found)."""
+    ``cfg``: the run's ``EnvConfig``; by default ``bundle_env_config(bundle)`` (``self.cfg_source``
+    says where it came from). The settings' switches turn its noise off (``obs_noise``,
+    ``init_noise``) and its pushes on (``pushes``)."""
 
-    def __init__(self, bundle: PolicyBundle, motion, settings: EvalSettings = EvalSettings(), o_ref=None):
-        cfg = env_config.default()
-        check_bundle(bundle, bundle.meta.get("motion", "bundle"), cfg.ctrl_dt)
+    def __init__(self, bundle: PolicyBundle, motion, settings: EvalSettings = EvalSettings(),
+                 cfg: env_config.EnvConfig | None = None):
+        if cfg is None:
+            cfg, self.cfg_source = bundle_env_config(bundle)
+        else:
+            self.cfg_source = "given"
+        self.run_cfg = cfg
+        check_bundle(bundle, bundle_source(bundle), cfg.ctrl_dt)
         if settings.fca_labels not in ("human", "any"):
             raise ValueError(f"fca_labels must be 'human' or 'any', got {settings.fca_labels!r}")
         check_motion(motion, cfg.ctrl_dt)
@@ -94,11 +157,12 @@ class CpuEvaluator:
         if not settings.obs_noise:
             cfg = dataclasses.replace(cfg, noise=dataclasses.replace(cfg.noise, enabled=False))
         if not settings.init_noise:
-            cfg = env_config.deterministic(cfg)
-        self.cfg = cfg = dataclasses.replace(cfg, state_estimation=bool(bundle.meta.get("state_estimation", True)))
+            cfg = env_config.without_reset_noise(cfg)
+        self.cfg = cfg = dataclasses.replace(cfg, state_estimation=bool(bundle.meta.get("state_estimation",
+                                                                                        cfg.state_estimation)))
         self.policy_terms = observations.policy_terms(cfg.state_estimation)
         if list(self.policy_terms) != list(bundle.meta.get("observation_terms", self.policy_terms)):
-            raise ValueError(f"bundle observation terms {bundle.meta.get('observation_terms')} differ from "
+            raise ValueError(f"{bundle_source(bundle)}: bundle observation terms {bundle.meta.get('observation_terms')} differ from "
                              f"the environment's {list(self.policy_terms)}")
         self.model = g1_scene.load_model("train", cfg.scene)
         self.data = mujoco.MjData(self.model)
@@ -109,13 +173,6 @@ class CpuEvaluator:
         self.n_substeps = cfg.n_substeps
         self.default = np.asarray(bundle.meta["default_joint_pos"], np.float32)
         self.scale = np.asarray(bundle.meta["action_scale"], np.float32)
-        if o_ref is None:
-            o_ref, self.o_ref_match = clip_o_ref(bundle, motion)
-        else:
-            self.o_ref_match = "given"
-        self.o_ref = np.asarray(o_ref, np.float32)
-        if self.o_ref.shape != (self.num_frames,):
-            raise ValueError(f"o_ref has shape {self.o_ref.shape}, the motion {self.num_frames} frames")
         soft = soft_joint_range(idx.jnt_range, cfg.rewards.soft_joint_limit_factor)
         self._ref_np = jax.tree_util.tree_map(np.asarray, ref)   # per-step lookups in numpy
         self._ee = tuple(int(i) for i in idx.end_effectors)
@@ -123,15 +180,17 @@ class CpuEvaluator:
         # the few compilations of an evaluator: the reference-state start and a trial's noise table
         self._init = jax.jit(lambda k: reference_state(frame_at(ref, 0), k, cfg.reset, soft))
         self._noise_table = jax.jit(functools.partial(noise_table, terms=terms, noise=noise, n=self.num_frames - 1))
+        self._push_table = jax.jit(functools.partial(push_schedule, cfg=cfg.randomization, ctrl_dt=cfg.ctrl_dt,
+                                                     n=self.num_frames - 1))
 
     def _frame(self, t: int):
         """Reference frame ``t`` (numpy; the fields of ``pmx.sim.commands.Frame``)."""
         return jax.tree_util.tree_map(lambda a: a[t], self._ref_np)
 
     # the policy seams (``OnnxEvaluator`` replaces them): plain numpy, the training env's functions
-    def _obs(self, view: RobotView, t: int, last, o_ref, o_rob, noise) -> np.ndarray:
+    def _obs(self, view: RobotView, t: int, last, noise) -> np.ndarray:
         """The policy observation of step ``t`` with its noise row (pmx's layout) added."""
-        ctx = observations.context(view, self._frame(t), self.idx, self.default, last, o_ref, o_rob)
+        ctx = observations.context(view, self._frame(t), self.idx, self.default, last)
         return (observations.build(ctx, self.policy_terms) + noise).astype(np.float32)
 
     def _falls(self, view: RobotView, t: int) -> bool:
@@ -144,21 +203,22 @@ class CpuEvaluator:
         return robot_view(sim_state_from_mujoco(self.model, self.data), self.idx,
                           self.cfg.rewards.undesired_contact_force)
 
-    def _push_interval(self, rng: np.random.Generator) -> int:
-        lo, hi = self.cfg.randomization.push_interval_s
-        return int(rng.integers(int(lo / self.cfg.ctrl_dt), int(hi / self.cfg.ctrl_dt) + 1))
+    def push_kicks(self, trial: int) -> np.ndarray:
+        """(T - 1, 6) the root-velocity kicks of trial ``trial``'s control steps (zero rows where
+        none; ``pmx.sim.randomize.push_schedule``), from the trial's own push key."""
+        if self.num_frames < 2:
+            return np.zeros((0, 6))
+        return np.asarray(self._push_table(jax.random.fold_in(trial_key(self.settings.seed, trial), PUSH_STREAM)),
+                          np.float64)
 
     def run_trial(self, trial: int) -> dict:
         s, cfg, m, d = self.settings, self.cfg, self.model, self.data
-        key = jax.random.fold_in(jax.random.PRNGKey(s.seed), trial)
-        k_init, key = jax.random.split(key)
+        k_init, key = jax.random.split(trial_key(s.seed, trial))
         qpos, qvel = self._init(k_init)
         mujoco.mj_resetData(m, d)
         d.qpos[:], d.qvel[:] = np.asarray(qpos), np.asarray(qvel)
         mujoco.mj_forward(m, d)
-        rng = np.random.default_rng([s.seed, trial])
-        next_push = self._push_interval(rng)
-        push_lin_vel = np.asarray(cfg.randomization.push_lin_vel)
+        kicks = self.push_kicks(trial) if s.pushes else None
         T = self.num_frames
         obs_dim = observations.layout(self.policy_terms)[-1][2]
         noise = (np.asarray(self._noise_table(key)) if cfg.noise.enabled and T > 1
@@ -173,7 +233,7 @@ class CpuEvaluator:
             quat.append(view.body_quat_w)
             jpos.append(view.joint_pos)
             rootv.append(d.qvel[:3].copy())
-            o_rob, c = robot_pressure(view.foot_force, cfg.pressure.contact_force, cfg.pressure.k)
+            _, c = robot_pressure(view.foot_force, cfg.pressure.contact_force, cfg.pressure.k)
             contact.append(c)
             if t > 0 and not fell and self._falls(view, t):
                 fell = True
@@ -181,13 +241,11 @@ class CpuEvaluator:
                     break
             if t == T - 1:
                 break
-            # at the first step the robot's offset is the reference's, as at the env's reset
-            obs = self._obs(view, t, last, self.o_ref[t], self.o_ref[0] if t == 0 else o_rob, noise[t])
+            obs = self._obs(view, t, last, noise[t])
             action = self.bundle.act(obs)
             d.ctrl[:] = self.default + self.scale * action
-            if s.pushes and t >= next_push:
-                d.qvel[:3] += rng.uniform(-push_lin_vel, push_lin_vel)
-                next_push = t + self._push_interval(rng)
+            if kicks is not None:
+                d.qvel[:6] += kicks[t]   # the env's push of this step (zero on most steps)
             for _ in range(self.n_substeps):
                 mujoco.mj_step(m, d)
             last = action.astype(np.float32)
@@ -267,6 +325,14 @@ class CpuEvaluator:
             out["rollout"] = kept
         return out
 
+
+
+PUSH_STREAM = 1   # a trial's push key: jax.random.fold_in(trial_key, PUSH_STREAM), apart from its other draws
+
+
+def trial_key(seed: int, trial: int) -> jax.Array:
+    """The key of trial ``trial`` (its reset noise, observation noise and pushes derive from it)."""
+    return jax.random.fold_in(jax.random.PRNGKey(seed), trial)
 
 
 def noise_table(key: jax.Array, terms, noise: env_config.NoiseConfig, n: int) -> jax.Array:

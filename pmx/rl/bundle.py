@@ -6,7 +6,12 @@
                       references (``o_ref_human``, ``o_ref``) of the run;
   * ``policy.json`` - robot and task metadata: joint names, default joint positions, action scale,
                       Kp / Kd, effort limits, control dt, observation terms and layout, activation,
-                      network sizes, motion source, pmx policy kind (psp / beyondmimic).
+                      network sizes, motion source, pmx policy kind (psp / beyondmimic) and
+                      ``env_config``, the run's ``EnvConfig`` (``pmx.sim.config.to_record``; bundles
+                      written before it hold only its ``scene`` and ``pressure``).
+
+The o_ref arrays are the run's record (plots, the curriculum's end state); nothing that runs the
+policy reads them: the pressure reference is a critic input only.
 
 The run's motion is recorded two ways (bundles written before this have neither): ``policy.json``'s
 ``motion_sha256`` is the SHA-256 of the motion file named by ``motion`` (when it names a file), and,
@@ -36,7 +41,6 @@ from pathlib import Path
 import numpy as np
 
 from pmx.g1 import constants as g1
-from pmx.motion.library import clip_sha256
 
 BUNDLE_VERSION = 1
 REFERENCE_FIELDS = ("joint_pos", "joint_vel", "body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w")
@@ -154,6 +158,7 @@ class PolicyBundle:
     o_ref: np.ndarray
     meta: dict
     reference: dict | None = None   # the recorded clip (tracked bodies), or None for older bundles
+    source: Path | None = None      # the policy.json it was loaded from (``load_bundle``), for messages
 
     def act(self, obs: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
         """Deterministic (mean) action, or a sample when ``rng`` is given. ``obs``: (..., obs_dim)."""
@@ -187,76 +192,6 @@ def load_bundle(path: Path) -> PolicyBundle:
             reference = {k: arrays[f"reference/{k}"] for k in REFERENCE_FIELDS}
         return PolicyBundle(layers=layers, action_std=arrays["action_std"], obs_mean=arrays["obs_mean"],
                             obs_std=arrays["obs_std"], o_ref_human=arrays["o_ref_human"], o_ref=arrays["o_ref"],
-                            meta=meta, reference=reference)
+                            meta=meta, reference=reference, source=meta_file)
     except (KeyError, ValueError, OSError) as e:
         raise ValueError(f"{directory}: corrupt or incomplete policy bundle ({e})") from e
-
-
-# --- the o_ref of one clip (the evaluator's lookup; bundles of a library and older one-clip bundles)
-
-NOT_IN_LIBRARY = "not in the training library: the clip's own o_ref"
-
-
-def clip_o_ref(bundle: PolicyBundle, motion, name: str | None = None, source=None) -> tuple[np.ndarray, str]:
-    """The (T,) o_ref the bundle's training ended with for ``motion`` (a ``Motion`` at the control
-    rate), and how it was found.
-
-    A library bundle (``o_ref`` (C, T_max), ``policy.json["library"]["clips"]``) finds the clip by
-    ``pmx.motion.library.clip_sha256(motion)`` ("hash"), else by its clip ``name`` ("name"); its row
-    is cut to the clip's frames. A bundle written before libraries (``o_ref`` (T,), no "library")
-    is a one-clip library whose clip is ``policy.json["motion"]``: it matches by the file's SHA-256
-    (``motion_sha256``, when recorded and ``source`` names the file: "file hash"), else by the clip it
-    recorded (``reference/*``, when present: "recorded reference"), else by frame count ("frame count"); a flat ``(T,)`` o_ref with a library record is that record's one clip. Anything else gets the clip's own ``pressure_offset`` and a reason starting with
-    ``NOT_IN_LIBRARY``. A library matched by hash or name whose frame count differs from the clip's
-    cannot give it a row: that is a not-in-library answer with the two counts."""
-    own = np.asarray(motion.pressure_offset, np.float32)
-    n = int(motion.num_frames)
-    o_ref = np.asarray(bundle.o_ref, np.float32)
-    meta = bundle.meta
-    where = f"policy bundle of {meta.get('motion', '?')}"
-    if o_ref.ndim == 1 and "library" in meta:
-        o_ref = o_ref[None]   # a one-clip library stored flat: its record must then hold one clip
-    if o_ref.ndim == 1:
-        sha = meta.get("motion_sha256")
-        if sha and source is not None and Path(source).is_file():
-            if file_sha256(source) != sha:
-                return own, f"{NOT_IN_LIBRARY} (the file's SHA-256 is not the bundle's motion_sha256)"
-            if o_ref.shape[0] != n:
-                return own, (f"{NOT_IN_LIBRARY} (the training file, but {n} frames where training had "
-                             f"{o_ref.shape[0]}: another --input-fps?)")
-            return o_ref.copy(), "file hash"
-        ref = getattr(bundle, "reference", None)
-        if ref is not None:   # the clip as training saw it: compare the content
-            same = ref["joint_pos"].shape[0] == n and all(
-                np.allclose(a, ref[k], rtol=0.0, atol=1e-5) for k, a in tracked_reference(motion).items()
-                if k in ("joint_pos", "body_pos_w", "body_quat_w"))
-            if not same:
-                return own, f"{NOT_IN_LIBRARY} (not the reference recorded in the bundle)"
-            if o_ref.shape[0] != n:
-                raise ValueError(f"{where}: o_ref has {o_ref.shape[0]} frames, its recorded reference {n}")
-            return o_ref.copy(), "recorded reference"
-        if o_ref.shape[0] == n:
-            return o_ref.copy(), "frame count"
-        return own, f"{NOT_IN_LIBRARY} (the bundle's clip has {o_ref.shape[0]} frames, this one {n})"
-    if o_ref.ndim != 2:
-        raise ValueError(f"{where}: o_ref has shape {o_ref.shape}, expected (T,) or (clips, T_max)")
-    library = meta.get("library")
-    clips = library.get("clips") if isinstance(library, dict) else None
-    if not isinstance(clips, list):
-        raise ValueError(f"{where}: o_ref is per clip {o_ref.shape} but policy.json has no library record "
-                         f"(library.clips)")
-    if len(clips) != o_ref.shape[0]:
-        raise ValueError(f"{where}: o_ref has {o_ref.shape[0]} rows, the library record {len(clips)} clips")
-    sha = clip_sha256(motion)
-    how, hit = "hash", [i for i, c in enumerate(clips) if c.get("sha256") == sha]
-    if not hit and name is not None:
-        how, hit = "name", [i for i, c in enumerate(clips) if c.get("name") == name]
-    if not hit:
-        return own, NOT_IN_LIBRARY
-    i = hit[0]
-    frames = int(clips[i]["frames"])
-    if frames != n:
-        return own, f"{NOT_IN_LIBRARY} (its clip {clips[i].get('name')!r} has {frames} frames, this one {n})"
-    if frames > o_ref.shape[1]:
-        raise ValueError(f"{where}: clip {clips[i].get('name')!r} has {frames} frames, o_ref rows {o_ref.shape[1]}")
-    return o_ref[i, :n].copy(), how
