@@ -114,10 +114,10 @@ def bundle_env_config(bundle) -> tuple[env_config.EnvConfig, str]:
             except (ValueError, TypeError) as e:
                 raise ValueError(f"{where}: {name}: {e}") from None
             cfg = dataclasses.replace(cfg, **{name: section})
-        how = ("pmx's defaults" + (f" with the bundle's {' and '.join(kept)} settings" if kept else "")
-               + " (the bundle records no env_config)")
+        used = "pmx's defaults" + (f" with the bundle's {' and '.join(kept)} settings" if kept else "")
+        how = f"{used} (the bundle records no env_config)"
         warnings.warn(f"{where}: the bundle records no env_config (written before bundles recorded their run's "
-                      f"environment settings): evaluating under {how.split(' (')[0]}, i.e. default noise, "
+                      f"environment settings): evaluating under {used}, i.e. default noise, "
                       f"reset, randomisation, push and termination settings, which may not be the run's",
                       BundleConfigWarning, stacklevel=2)
     return dataclasses.replace(cfg, state_estimation=bool(meta.get("state_estimation", cfg.state_estimation))), how
