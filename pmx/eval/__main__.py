@@ -295,9 +295,11 @@ def _add_trial_args(parser, fca_note: str = "") -> None:
     """The trial settings shared by ``policy`` and ``onnx`` (``EvalSettings``)."""
     parser.add_argument("--trials", type=int, default=20)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--pushes", action="store_true")
-    parser.add_argument("--no-obs-noise", action="store_true")
-    parser.add_argument("--no-init-noise", action="store_true")
+    parser.add_argument("--pushes", action="store_true",
+                        help="kick the robot as training does (pmx.sim.randomize: linear and angular root-velocity "
+                             "kicks at the run's ranges and intervals)")
+    parser.add_argument("--no-obs-noise", action="store_true", help="no observation noise")
+    parser.add_argument("--no-init-noise", action="store_true", help="start exactly at the reference's first frame")
     parser.add_argument("--fca-labels", choices=("human", "any"), default="human",
                         help="human: FCA only against labels from the human demonstration (the paper); "
                              "any: also against labels pmx derived from the reference's foot geometry" + fca_note)
