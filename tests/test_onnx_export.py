@@ -119,6 +119,38 @@ def test_actions_are_the_bundle_policy_on_beyondmimic_observation_layout(exporte
     np.testing.assert_allclose(bm6[idx[a:b] - a], R.mat_to_6d(m), atol=1e-12)
 
 
+def test_a_joint_order_export_is_the_same_policy_in_that_order(tmp_path, clip_path, exported, capsys):
+    """``joint_order``: the per-joint metadata, the observation's per-joint entries, ``actions`` and the
+    ``joint_pos`` / ``joint_vel`` tables in the given order, and the network unchanged: the actions of
+    an observation in that order are the default file's actions of the same observation in MuJoCo
+    order, permuted the same way, bit for bit (the graph's Gather and last-layer columns absorb it)."""
+    order = list(np.random.default_rng(4).permutation(g1.JOINT_NAMES))
+    path = ox.export_onnx(RESULTS / "psp", tmp_path / "perm.onnx", fmt="beyondmimic", motion=clip_path,
+                          input_fps=60.0, joint_order=order)
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    _, base = exported
+    meta, base_meta = sess.get_modelmeta().custom_metadata_map, base.get_modelmeta().custom_metadata_map
+    perm = [g1.JOINT_NAMES.index(n) for n in order]   # file joint i is MuJoCo joint perm[i]
+    assert meta["joint_names"].split(",") == order
+    for key in ("joint_stiffness", "joint_damping", "default_joint_pos", "action_scale"):
+        assert meta[key].split(",") == [base_meta[key].split(",")[j] for j in perm], key
+    # an observation in MuJoCo order and the same one in the file's order (per-joint terms permuted)
+    obs = np.random.default_rng(5).normal(size=(1, 160)).astype(np.float32)
+    idx = np.arange(160)
+    for start in (0, 29, 73, 102, 131):   # command pos, command vel, joint_pos, joint_vel, actions
+        idx[start:start + 29] = start + np.array(perm)
+    a, b = _run(sess, obs[:, idx], 77), _run(base, obs, 77)
+    np.testing.assert_array_equal(a["actions"], b["actions"][:, perm])
+    np.testing.assert_array_equal(a["joint_pos"], b["joint_pos"][:, perm])
+    np.testing.assert_array_equal(a["joint_vel"], b["joint_vel"][:, perm])
+    np.testing.assert_array_equal(a["body_pos_w"], b["body_pos_w"])
+    with pytest.raises(ValueError, match=r"unknown \['not_a_joint'\], missing \['left_hip_pitch_joint'\]"):
+        ox.export_onnx(RESULTS / "psp", tmp_path / "x.onnx", fmt="beyondmimic", motion=clip_path, input_fps=60.0,
+                       joint_order=["not_a_joint"] + list(g1.JOINT_NAMES[1:]))
+    assert ox.main([str(RESULTS / "psp"), "--joint-order", ",".join(order)]) == 2
+    assert "belong to --format beyondmimic" in capsys.readouterr().err
+
+
 def _params_of(bundle):
     (k0, b0), (k1, b1) = bundle.layers
     return {"params": {"MLP_0": {"hidden_0": {"kernel": k0, "bias": b0}}, "Dense_0": {"kernel": k1, "bias": b1},

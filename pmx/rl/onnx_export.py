@@ -1,5 +1,5 @@
-"""``python -m pmx.rl.onnx_export RUN_DIR [--format pmx|beyondmimic] [--out FILE]``: the policy
-bundle as an ONNX model for deployment.
+"""``python -m pmx.rl.onnx_export RUN_DIR [--format pmx|beyondmimic] [--out FILE] [--joint-order NAMES]``:
+the policy bundle as an ONNX model for deployment.
 
 ``--format pmx`` (default, ``RUN/policy/policy.onnx``): ``obs`` (batch, obs_dim) float32 (the raw
 policy observation, laid out as ``policy.json``'s ``observation_layout``) -> ``actions`` (batch, 29):
@@ -27,6 +27,8 @@ targets are ``default_joint_pos + action_scale * actions``. Metadata, comma-sepa
 The one layout difference between pmx's observation and BeyondMimic's, the order of the six numbers
 of ``motion_anchor_ori_b``, is undone inside the graph (a Gather on ``obs``), so the controller feeds
 BeyondMimic's layout; what the graph cannot absorb is written to ``pmx_observation_notes``.
+``--joint-order NAMES`` writes the joints in another order (BeyondMimic's Isaac Lab policies use
+another order than MuJoCo's); the same Gather and the last layer's columns absorb it.
 
 The clip comes from the bundle: bundles written by ``pmx.train_policy`` record it (``policy.npz``'s
 ``reference/*``, see ``pmx.rl.bundle``). Older bundles need ``--motion FILE`` (``--input-fps`` for a
@@ -68,7 +70,7 @@ PMX_TERM_NAMES = {v: k for k, v in BEYONDMIMIC_TERM_NAMES.items()}
 OBSERVATION_NOTES = (
     "observation = BeyondMimic's policy observation (names, order, frames, no history, no clipping); "
     "motion_anchor_ori_b in BeyondMimic's order [r00,r01,r10,r11,r20,r21] (the graph reorders it for the "
-    "network); joints in joint_names order (MuJoCo / Unitree SDK order): map by name; "
+    "network); joints in joint_names order (by default MuJoCo's, the Unitree SDK order): map by name; "
     "joint_pos is relative to default_joint_pos, joint_vel absolute; actions = the previous actions output; "
     "base_lin_vel / base_ang_vel in the pelvis frame (trained on the pelvis IMU site imu_in_pelvis, "
     "0.096 m from the pelvis origin: feed the pelvis IMU velocity or the estimator's pelvis velocity); "
@@ -108,20 +110,23 @@ def beyondmimic_observation_names(pmx_terms) -> list[str]:
 
 
 def beyondmimic_metadata(bundle: PolicyBundle, run_path: str, num_frames: int, motion: str,
-                         motion_sha256: str) -> dict[str, str]:
-    """The metadata_props of the BeyondMimic-layout file, BeyondMimic's keys first, in its order."""
+                         motion_sha256: str, joint_order=None) -> dict[str, str]:
+    """The metadata_props of the BeyondMimic-layout file, BeyondMimic's keys first, in its order;
+    the per-joint lists in ``joint_order`` (default: the bundle's joint order)."""
     m = bundle.meta
     terms = list(m["observation_terms"])
+    perm = joint_permutation(m["joint_names"], joint_order)
+    per_joint = lambda key: [float(m[key][j]) for j in perm]  # noqa: E731
     values = {
         "run_path": run_path,
-        "joint_names": list(m["joint_names"]),
-        "joint_stiffness": [float(x) for x in m["kp"]],
-        "joint_damping": [float(x) for x in m["kd"]],
-        "default_joint_pos": [float(x) for x in m["default_joint_pos"]],
+        "joint_names": [m["joint_names"][j] for j in perm],
+        "joint_stiffness": per_joint("kp"),
+        "joint_damping": per_joint("kd"),
+        "default_joint_pos": per_joint("default_joint_pos"),
         "command_names": ["motion"],
         "observation_names": beyondmimic_observation_names(terms),
         "observation_history_lengths": [1] * len(terms),   # no history: BeyondMimic writes 1 per term
-        "action_scale": [float(x) for x in m["action_scale"]],
+        "action_scale": per_joint("action_scale"),
         "anchor_body_name": g1.ANCHOR_BODY,
         "body_names": list(g1.TRACKED_BODIES),
     }
@@ -148,23 +153,56 @@ def sixd_permutation() -> np.ndarray:
     return perm
 
 
-def beyondmimic_to_pmx_index(pmx_terms) -> np.ndarray:
-    """Index vector ``idx`` with ``obs_pmx = obs_beyondmimic[idx]`` for the policy terms ``pmx_terms``."""
+def joint_permutation(bundle_joints, joint_order=None) -> np.ndarray:
+    """``perm`` with ``joint_order[i] == bundle_joints[perm[i]]``: where each joint of the file's order
+    sits in the bundle's. ``joint_order`` must name each of the bundle's joints once (None: the
+    bundle's own order)."""
+    bundle_joints = list(bundle_joints)
+    if joint_order is None:
+        return np.arange(len(bundle_joints))
+    order = list(joint_order)
+    unknown = [n for n in order if n not in bundle_joints]
+    missing = [n for n in bundle_joints if n not in order]
+    if unknown or missing or len(order) != len(bundle_joints):
+        raise ValueError(f"joint order must name each of the bundle's {len(bundle_joints)} joints once: unknown "
+                         f"{unknown}, missing {missing}, {len(order)} names given")
+    return np.array([bundle_joints.index(n) for n in order])
+
+
+# the policy terms whose entries are one per joint (the command: positions, then velocities)
+_PER_JOINT_TERMS = {"command": 2, "joint_pos_rel": 1, "joint_vel_rel": 1, "actions": 1}
+
+
+def beyondmimic_to_pmx_index(pmx_terms, joint_perm=None) -> np.ndarray:
+    """Index vector ``idx`` with ``obs_pmx = obs_beyondmimic[idx]`` for the policy terms ``pmx_terms``:
+    the six numbers of ``motion_anchor_ori_b`` reordered and, with ``joint_perm``
+    (``joint_permutation``: the file's joint ``i`` is the bundle's ``joint_perm[i]``), every per-joint
+    entry taken from where the file's joint order puts it."""
     layout = observations.layout(pmx_terms)
     idx = np.arange(layout[-1][2])
     for name, start, stop in layout:
         if name == "motion_anchor_ori_b":
             idx[start:stop] = start + sixd_permutation()
+        elif joint_perm is not None and name in _PER_JOINT_TERMS:
+            n = len(joint_perm)
+            file_pos = np.argsort(joint_perm)   # bundle joint j sits at file position file_pos[j]
+            for block in range(_PER_JOINT_TERMS[name]):
+                idx[start + block * n:start + (block + 1) * n] = start + block * n + file_pos
     return idx
 
 
 # --------------------------------------------------------------------------------------- graphs
-def _mlp_nodes(bundle: PolicyBundle, x: str, helper, numpy_helper):
+def _mlp_nodes(bundle: PolicyBundle, x: str, helper, numpy_helper, out_perm=None):
+    """The MLP's nodes; ``out_perm`` reorders the outputs (``actions[i] = mean[out_perm[i]]``) by
+    permuting the last layer's columns."""
     nodes, inits = [], []
     for i, (k, b) in enumerate(bundle.layers):
-        inits += [numpy_helper.from_array(np.asarray(k, np.float32), f"layer{i}/kernel"),
-                  numpy_helper.from_array(np.asarray(b, np.float32), f"layer{i}/bias")]
         last = i == len(bundle.layers) - 1
+        k, b = np.asarray(k, np.float32), np.asarray(b, np.float32)
+        if last and out_perm is not None:
+            k, b = k[:, out_perm], b[out_perm]
+        inits += [numpy_helper.from_array(np.ascontiguousarray(k), f"layer{i}/kernel"),
+                  numpy_helper.from_array(np.ascontiguousarray(b), f"layer{i}/bias")]
         lin = "actions" if last else f"layer{i}/linear"
         nodes.append(helper.make_node("Gemm", [x, f"layer{i}/kernel", f"layer{i}/bias"], [lin], name=f"layer{i}"))
         if not last:
@@ -198,10 +236,14 @@ def build_model(bundle: PolicyBundle):
 
 
 def build_beyondmimic_model(bundle: PolicyBundle, reference: dict[str, np.ndarray], run_path: str = "",
-                            motion: str = "", motion_sha256: str = ""):
+                            motion: str = "", motion_sha256: str = "", joint_order=None):
     """The BeyondMimic-layout ModelProto: ``(obs, time_step) -> (actions, reference at time_step)``.
 
-    ``reference``: ``pmx.rl.bundle.tracked_reference`` arrays of the clip (T frames, tracked bodies)."""
+    ``reference``: ``pmx.rl.bundle.tracked_reference`` arrays of the clip (T frames, tracked bodies).
+    ``joint_order``: the joints' order in the file (``joint_names``, the per-joint metadata, the
+    observation's per-joint terms, ``actions``, ``joint_pos`` / ``joint_vel``), any permutation of the
+    bundle's; default the bundle's (MuJoCo's). The graph's first Gather and the last layer's columns
+    absorb it, so the network computes exactly what it computes in the bundle's order."""
     import onnx
     from onnx import TensorProto, helper, numpy_helper
 
@@ -211,7 +253,10 @@ def build_beyondmimic_model(bundle: PolicyBundle, reference: dict[str, np.ndarra
         raise ValueError(f"bundle observation terms {terms} do not add up to its {obs_dim} inputs")
     act_dim = int(bundle.layers[-1][1].shape[0])
     t_total = int(reference["joint_pos"].shape[0])
-    inits = [numpy_helper.from_array(beyondmimic_to_pmx_index(terms).astype(np.int64), "obs_layout/index"),
+    perm = joint_permutation(bundle.meta["joint_names"], joint_order)
+    if act_dim != len(perm):
+        raise ValueError(f"the bundle has {act_dim} actions and {len(perm)} joint names")
+    inits = [numpy_helper.from_array(beyondmimic_to_pmx_index(terms, perm).astype(np.int64), "obs_layout/index"),
              numpy_helper.from_array(np.asarray(bundle.obs_mean, np.float32), "obs_mean"),
              numpy_helper.from_array(np.asarray(bundle.obs_std, np.float32), "obs_std"),
              numpy_helper.from_array(np.array([t_total - 1], np.float32), "time_step/last"),
@@ -224,12 +269,15 @@ def build_beyondmimic_model(bundle: PolicyBundle, reference: dict[str, np.ndarra
              helper.make_node("Min", ["time_step", "time_step/last"], ["time_step/clamped"]),
              helper.make_node("Cast", ["time_step/clamped"], ["time_step/int"], to=TensorProto.INT64),
              helper.make_node("Reshape", ["time_step/int", "time_step/shape"], ["time_step/index"])]
-    mlp_nodes, mlp_inits = _mlp_nodes(bundle, "x0", helper, numpy_helper)
+    mlp_nodes, mlp_inits = _mlp_nodes(bundle, "x0", helper, numpy_helper, out_perm=perm)
     nodes += mlp_nodes
     inits += mlp_inits
     outputs = [helper.make_tensor_value_info("actions", TensorProto.FLOAT, [1, act_dim])]
     for name in BEYONDMIMIC_OUTPUTS[1:]:
-        table = np.ascontiguousarray(reference[name], np.float32)
+        table = np.asarray(reference[name], np.float32)
+        if name in ("joint_pos", "joint_vel"):
+            table = table[:, perm]
+        table = np.ascontiguousarray(table)
         inits.append(numpy_helper.from_array(table, f"motion/{name}"))
         nodes.append(helper.make_node("Gather", [f"motion/{name}", "time_step/index"], [name], axis=0, name=f"motion_{name}"))
         outputs.append(helper.make_tensor_value_info(name, TensorProto.FLOAT, [1, *table.shape[1:]]))
@@ -240,7 +288,7 @@ def build_beyondmimic_model(bundle: PolicyBundle, reference: dict[str, np.ndarra
         outputs, initializer=inits)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", BEYONDMIMIC_OPSET)], producer_name="pmx")
     model.ir_version = BEYONDMIMIC_IR_VERSION
-    helper.set_model_props(model, beyondmimic_metadata(bundle, run_path, t_total, motion, motion_sha256))
+    helper.set_model_props(model, beyondmimic_metadata(bundle, run_path, t_total, motion, motion_sha256, joint_order))
     onnx.checker.check_model(model)
     return model
 
@@ -320,13 +368,16 @@ def _bundle_dir(p: Path) -> Path:
 
 
 def export_onnx(run_or_bundle, out: Path | None = None, fmt: str = "pmx", motion=None,
-                input_fps: float | None = None, clip: str | None = None) -> Path:
-    """Write ``policy.onnx`` (``fmt="pmx"``) or ``policy_beyondmimic.onnx`` (``fmt="beyondmimic"``),
-    by default beside the bundle's files, and return its path."""
+                input_fps: float | None = None, clip: str | None = None, joint_order=None) -> Path:
+    """Write ``policy.onnx`` (``fmt="pmx"``) or ``policy_beyondmimic.onnx`` (``fmt="beyondmimic"``,
+    joints in ``joint_order``, default the bundle's), by default beside the bundle's files, and
+    return its path."""
     import onnx
 
     if fmt not in ("pmx", "beyondmimic"):
         raise ValueError(f"unknown ONNX format {fmt!r} (pmx or beyondmimic)")
+    if fmt == "pmx" and joint_order is not None:
+        raise ValueError("a joint order belongs to the beyondmimic format")
     in_memory = isinstance(run_or_bundle, PolicyBundle)
     bundle = run_or_bundle if in_memory else load_bundle(Path(run_or_bundle))
     if out is None:
@@ -340,7 +391,7 @@ def export_onnx(run_or_bundle, out: Path | None = None, fmt: str = "pmx", motion
         source = "bundle" if in_memory else str(_bundle_dir(Path(run_or_bundle)))
         ref, motion_path, sha = run_reference(bundle, source, motion, input_fps, clip)
         run_path = "" if in_memory else str(Path(run_or_bundle).resolve())
-        model = build_beyondmimic_model(bundle, ref, run_path, motion_path, sha)
+        model = build_beyondmimic_model(bundle, ref, run_path, motion_path, sha, joint_order)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".onnx.tmp")
     onnx.save(model, str(tmp))
@@ -360,17 +411,20 @@ def main(argv=None) -> int:
     p.add_argument("--input-fps", type=float, help="frame rate of a .csv --motion")
     p.add_argument("--clip", help="beyondmimic: the clip of a motion-library run to bake in (default: the "
                                   "library's first clip; its name as policy.json's library lists it)")
+    p.add_argument("--joint-order", help="beyondmimic: the file's joint order, comma-separated joint names "
+                                         "(each of the bundle's joints once; default the bundle's, MuJoCo's)")
     args = p.parse_args(argv)
     try:
         import onnx  # noqa: F401
     except ImportError:
         print("error: the onnx package is not installed (pip install onnx)", file=sys.stderr)
         return 2
-    if args.format == "pmx" and (args.motion or args.clip):
-        print("error: --motion and --clip belong to --format beyondmimic", file=sys.stderr)
+    if args.format == "pmx" and (args.motion or args.clip or args.joint_order):
+        print("error: --motion, --clip and --joint-order belong to --format beyondmimic", file=sys.stderr)
         return 2
+    order = [n.strip() for n in args.joint_order.split(",")] if args.joint_order else None
     try:
-        path = export_onnx(args.run, args.out, args.format, args.motion, args.input_fps, args.clip)
+        path = export_onnx(args.run, args.out, args.format, args.motion, args.input_fps, args.clip, order)
     except (FileNotFoundError, ValueError, MotionFileError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
