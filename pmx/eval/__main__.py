@@ -8,8 +8,9 @@
         [--aggregate | --per-clip] [--format text|markdown|latex] [--group reference|policy|none]
     python -m pmx.eval worst RESULT.json [--out worst.png] [--n 10] [--by SR|MC]
     python -m pmx.eval onnx --onnx runs/clip_psp/policy/policy_beyondmimic.onnx --trials 20 [--seed 0] \\
-        [--motion clip.csv --input-fps 60] [--align controller|none] [--pushes] [--no-obs-noise] \\
-        [--no-init-noise] [--fca-labels human|any] [--reference-label NAME] [--json out.json]
+        [--motion clip.csv --input-fps 60] [--align controller|none] [--base-velocity pelvis|imu] \\
+        [--bundle RUN] [--pushes] [--no-obs-noise] [--no-init-noise] [--fca-labels human|any] \\
+        [--reference-label NAME] [--json out.json]
 
 ``policy`` runs a policy bundle in CPU MuJoCo (the C engine, not MJX) on motions (files, folders,
 globs: a motion library, ``pmx.motion.library.load_library``), each from its frame 0 with the o_ref
@@ -19,9 +20,14 @@ clips, weighted by clip duration (``pmx.eval.library_eval``); ``--jobs`` spreads
 processes. Its JSON goes to ``--json`` or, for a run folder, to
 ``RUN/eval/<reference-label>.json``, where ``table`` finds it.
 
-``onnx`` drives the robot through a BeyondMimic-layout ONNX file alone (``python -m pmx.rl.onnx_export
-RUN --format beyondmimic``), in onnxruntime, as motion_tracking_controller does (``pmx.eval.onnx_rollout``),
-and reports the same metrics; the clip is the file's own reference unless ``--motion`` is given.
+``onnx`` drives the robot through a BeyondMimic-layout ONNX file alone (pmx's ``python -m
+pmx.rl.onnx_export RUN --format beyondmimic``, BeyondMimic's or mjlab's), in onnxruntime, as
+motion_tracking_controller does (``pmx.eval.onnx_rollout``: its own observation, joints mapped by
+name, the base velocity at the pelvis or with ``--base-velocity imu`` at the IMU site), and reports
+the same metrics; the clip is the file's own reference unless ``--motion`` is given. ``--bundle RUN``
+first compares the file's actions with the run's policy bundle on the states of a noiseless bundle
+rollout (``action_agreement``); the command exits with status 1 when they differ by more than
+``AGREEMENT_TOL``.
 """
 
 from __future__ import annotations
@@ -39,7 +45,7 @@ from pmx.control_rate import CONTROL_FPS, CTRL_DT  # noqa: E402
 from pmx.motion import MotionFileError, load_motion  # noqa: E402
 from pmx.eval import table  # noqa: E402
 from pmx.eval.library_eval import AGGREGATE_LABEL, evaluate_library  # noqa: E402
-from pmx.eval.onnx_rollout import OnnxEvaluator  # noqa: E402
+from pmx.eval.onnx_rollout import AGREEMENT_TOL, OnnxEvaluator, action_agreement  # noqa: E402
 from pmx.eval.rollout import EvalSettings, contact_label_source  # noqa: E402
 from pmx.eval.table import load_result  # noqa: E402
 from pmx.eval.video import check_video_path, render_frames, write_video  # noqa: E402
@@ -174,7 +180,11 @@ def cmd_onnx(args) -> int:
                             obs_noise=not args.no_obs_noise, pushes=args.pushes, fca_labels=args.fca_labels)
     try:
         motion = load_motion(args.motion, fps=args.input_fps, target_fps=CONTROL_FPS) if args.motion else None
-        ev = OnnxEvaluator(args.onnx, motion, settings, align=args.align)
+        ev = OnnxEvaluator(args.onnx, motion, settings, align=args.align, base_velocity=args.base_velocity)
+        agreement = None
+        if args.bundle:
+            agreement = action_agreement(args.onnx, load_bundle(Path(args.bundle)), ev.motion)
+            agreement = {k: v for k, v in agreement.items() if k != "per_step"}
     except (MotionFileError, ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -183,25 +193,35 @@ def cmd_onnx(args) -> int:
         return 2
     clip = args.motion or f"the file's own reference ({ev.policy.num_frames} frames)"
     print(f"[pmx.eval] {args.onnx}: policy {ev.policy.meta.get('pmx_policy', '?')} through onnxruntime only, "
-          f"clip {clip}, alignment {args.align}, {settings.trials} trials, seed {settings.seed}, init noise "
+          f"clip {clip}, alignment {args.align}, base velocity at the {args.base_velocity}, {settings.trials} trials, "
+          f"seed {settings.seed}, init noise "
           f"{settings.init_noise}, obs noise {settings.obs_noise}, pushes {settings.pushes}, FCA labels "
           f"{settings.fca_labels} ({ev.label_source})", flush=True)
+    if agreement is not None:
+        print(f"[pmx.eval] actions against the bundle {args.bundle} on {agreement['steps']} states of its noiseless "
+              f"rollout (base velocity at the IMU site, as trained): max |difference| {agreement['max_abs']:.3g}, "
+              f"rms {agreement['rms']:.3g}" + ("" if agreement["max_abs"] <= AGREEMENT_TOL else
+                                               f": FAILED (more than {AGREEMENT_TOL:g}; the file's observation layout "
+                                               f"or metadata is not the bundle's)"), flush=True)
     out = ev.evaluate(progress=not args.quiet)
     s = out["summary"]
     print("\n" + f"{'file':40s} " + " ".join(f"{c:>7s}" for c in COLUMNS))
     print(f"{os.path.basename(args.onnx)[:40]:40s} " + " ".join(f"{_fmt(s.get(c)):>7s}" for c in COLUMNS))
     print("(errors divided by MC as in the paper; raw values in the JSON as <name>_raw)")
+    print(f"base_lin_vel at the pelvis vs at the IMU site along the trials' states: max |difference| "
+          f"{s['base_lin_vel_gap_max']:.3f} m/s, rms {s['base_lin_vel_gap_rms']:.3f} m/s (means over the trials)")
     if args.json:
         dest = Path(args.json)
         dest.parent.mkdir(parents=True, exist_ok=True)
         results = {"onnx": str(args.onnx), "policy": ev.policy.meta.get("pmx_policy"), "align": args.align,
+                   "base_velocity": args.base_velocity, "action_agreement": agreement,
                    "reference": args.reference_label,
                    "settings": {k: v for k, v in vars(args).items() if k != "func"},
                    "motions": {str(args.motion or args.onnx): out}}
         with open(dest, "w") as f:
             json.dump(results, f, indent=1, default=lambda o: o.item() if hasattr(o, "item") else str(o))
         print(f"[pmx.eval] results -> {dest}")
-    return 0
+    return 1 if agreement is not None and agreement["max_abs"] > AGREEMENT_TOL else 0
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -257,6 +277,12 @@ def make_parser() -> argparse.ArgumentParser:
     po.add_argument("--align", choices=("controller", "none"), default="controller",
                     help="controller: align the clip to the robot by the anchor's position and yaw at reset, "
                          "as motion_tracking_controller does; none: the clip in its own frame (as pmx.eval policy)")
+    po.add_argument("--base-velocity", choices=("pelvis", "imu"), default="pelvis",
+                    help="where base_lin_vel/base_ang_vel are read: pelvis (the controller's state estimate, "
+                         "BeyondMimic's training) or imu (the pelvis IMU site, pmx's training)")
+    po.add_argument("--bundle", help="the run (or policy folder) the file was exported from: first compare the "
+                                     "file's actions with the bundle's on the same states (exit status 1 "
+                                     "when they disagree)")
     _add_trial_args(po, fca_note=" (for a file's own clip: labels from its foot geometry)")
     po.add_argument("--reference-label", default="ONNX file",
                     help="name of this evaluation in `pmx.eval table` (its reference column)")

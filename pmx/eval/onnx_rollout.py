@@ -1,58 +1,105 @@
 """Sim-to-sim check of a BeyondMimic-layout ONNX policy: the G1 in CPU MuJoCo driven by the ONNX
 file alone, in onnxruntime, the way ``motion_tracking_controller`` drives the robot.
 
-What comes from the file, as on the robot: the policy (``actions``), the reference of every step
-(``joint_pos``, ``joint_vel``, ``body_pos_w``, ``body_quat_w`` of ``body_names``, read by name), and
-the metadata (``joint_names``, ``default_joint_pos``, ``action_scale``, ``joint_stiffness`` /
-``joint_damping`` -- written into the scene's position actuators --, ``observation_names``,
-``anchor_body_name``). The loop follows ``MotionOnnxPolicy``: on reset the file runs once on a zero
-observation at ``time_step`` 0 (its reference outputs are frame 0) and the clip is aligned to the
-robot by the anchor body's position and yaw (``worldToInit``); each control step builds the
-observation from the MuJoCo state and the stored reference (``OnnxObservation``, BeyondMimic's
-conventions, computed by the training env's term functions), runs the file at the next ``time_step``
-and keeps its reference outputs for the next step.
+The file may come from pmx (``python -m pmx.rl.onnx_export RUN --format beyondmimic``), from
+BeyondMimic's ``whole_body_tracking`` or from mjlab: everything the loop needs is read from the file.
+Its metadata: ``joint_names`` (any order; mapped to the MuJoCo model's joints by name),
+``default_joint_pos``, ``action_scale``, ``joint_stiffness`` / ``joint_damping`` (written into the
+scene's position actuators), ``observation_names`` (and ``observation_history_lengths`` when
+present), ``anchor_body_name``, ``body_names``. Its outputs: ``actions`` and the reference of every
+step (``joint_pos``, ``joint_vel``, ``body_pos_w``, ``body_quat_w`` of ``body_names``, read by name).
 
-Everything else is ``pmx.eval policy``'s (``CpuEvaluator``, which this class extends through its two
-policy seams, the observation function and ``bundle.act``): the scene, the reference-state start of
-each seeded trial, the observation noise draws (the same keys and widths, so seeded trials see the
-same noise), optional pushes, the falls, the metrics (``pmx.eval.metrics``). With ``align="controller"``
-(default) falls and metrics are judged against the aligned clip (the robot's record is mapped into
-the clip's frame by the inverse alignment); ``align="none"`` keeps the clip in its own world frame,
-as training and ``pmx.eval policy`` do.
+The observation is built here, term by term in ``observation_names`` order, by this module's own
+implementation of BeyondMimic's policy terms (``BeyondMimicObservation``) from the MuJoCo state
+(joint addresses, bodies and sites looked up by name): not by training's
+``pmx.sim.observations``, so a file whose observation layout differs from what its metadata
+claims fails here (``tests/test_onnx_rollout.py``). The base velocity is read where the
+controller reads it (``base_velocity="pelvis"``, default): ``legged_control2``'s
+``BaseLinVelObservationTerm`` / ``BaseAngVelObservationTerm`` return the first six entries of the
+state estimator's generalized velocity, i.e. the pelvis frame origin's linear and angular velocity
+in the pelvis frame (the estimator's base is ``pelvis``), as Isaac Lab's ``root_lin_vel_b`` that
+BeyondMimic trains on. ``base_velocity="imu"`` reads them at the pelvis IMU site instead (what pmx
+trains on, ``imu_in_pelvis``, 0.096 m from the pelvis origin); both from the current state
+(``mj_objectVelocity``), without noise: an ideal estimator and IMU.
+
+The loop follows ``MotionOnnxPolicy``: on reset the file runs once on a zero observation at
+``time_step`` 0 (its reference outputs are frame 0, its ``actions`` output is the first step's last
+action, ``getLastAction``) and the clip is aligned to the robot by the anchor body's position and
+yaw (``worldToInit``); each control step builds the observation from the MuJoCo state and the stored
+reference, runs the file at the next ``time_step`` and keeps its outputs for the next step.
+
+Everything else is ``pmx.eval policy``'s (``CpuEvaluator``, which this class extends through its
+policy seams: the observation, its noise table and ``bundle.act``): the scene, the reference-state
+start of each seeded trial, optional pushes, the falls, the metrics (``pmx.eval.metrics``). The
+observation noise is BeyondMimic's (uniform, per-term widths ``TERMS``), added to each term in the
+robot's joint order before the file's order is applied, and drawn with the trial's key the way
+``pmx.eval policy`` draws its own (one key per step, one per term), so a file in any joint order
+sees the same noise, and a term of the same width gets the same numbers as ``pmx.eval policy``'s
+trial of the same seed (the six of ``motion_anchor_ori_b`` land in BeyondMimic's element order).
+With ``align="controller"`` (default) falls and metrics are judged against the aligned clip (the
+robot's record is mapped into the clip's frame by the inverse alignment); ``align="none"`` keeps
+the clip in its own world frame, as training and ``pmx.eval policy`` do.
 
 The clip the metrics compare with is rebuilt from the file's own outputs (pelvis pose and joint
 angles of every step through the model's kinematics, ``pmx.motion.build``), or is a motion file the
 caller gives, which must agree with the file's reference.
+
+``action_agreement`` is the second check, for a file with its policy bundle at hand: the file's
+actions against the bundle's on the states of a noiseless bundle rollout.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
+import mujoco
 import numpy as np
-from flax import struct
 
 from pmx import rotations as R
-from pmx.control_rate import CONTROL_FPS
+from pmx.control_rate import CONTROL_FPS, CTRL_DT
 from pmx.eval.rollout import CpuEvaluator, EvalSettings
 from pmx.g1 import constants as g1
+from pmx.g1 import scene as g1_scene
 from pmx.motion.build import motion_from_trajectory
-from pmx.rl.onnx_export import (BEYONDMIMIC_INPUTS, BEYONDMIMIC_OUTPUTS, PMX_TERM_NAMES,
-    beyondmimic_to_pmx_index, sixd_permutation)
-from pmx.sim import config as env_config, observations
-from pmx.sim.quantities import RobotView
+from pmx.sim import config as env_config
 
-LIST_KEYS = ("joint_names", "joint_stiffness", "joint_damping", "default_joint_pos", "command_names",
-             "observation_names", "action_scale", "body_names")
-NUMERIC_KEYS = ("joint_stiffness", "joint_damping", "default_joint_pos", "action_scale")
+INPUTS = ("obs", "time_step")
+# the outputs the controller reads (BeyondMimic's exporter also writes body_lin_vel_w, body_ang_vel_w)
+READ_OUTPUTS = ("actions", "joint_pos", "joint_vel", "body_pos_w", "body_quat_w")
+LIST_KEYS = ("joint_names", "joint_stiffness", "joint_damping", "default_joint_pos", "observation_names",
+             "action_scale", "body_names")
+PER_JOINT_KEYS = ("joint_stiffness", "joint_damping", "default_joint_pos", "action_scale")
 REQUIRED_KEYS = LIST_KEYS + ("anchor_body_name",)
 ALIGN_MODES = ("controller", "none")
+BASE_VELOCITY_POINTS = ("pelvis", "imu")
+# action_agreement of a right file: float32 arithmetic (measured 3.3e-6 to 3.8e-6 on the committed
+# B_HandsUp policies); a layout error gives 0.2 and more
+AGREEMENT_TOL = 1e-3
+
+# BeyondMimic's policy terms (whole_body_tracking ObservationsCfg.PolicyCfg; mjlab's tracking task):
+# name -> (entries per joint, fixed entries, uniform noise half-width)
+TERMS = {
+    "command": (2, 0, 0.0),               # reference joint positions, then joint velocities
+    "motion_anchor_pos_b": (0, 3, 0.25),
+    "motion_anchor_ori_b": (0, 6, 0.05),  # first two columns of the rotation, row by row
+    "base_lin_vel": (0, 3, 0.5),
+    "base_ang_vel": (0, 3, 0.2),
+    "joint_pos": (1, 0, 0.01),            # relative to default_joint_pos
+    "joint_vel": (1, 0, 0.5),
+    "actions": (1, 0, 0.0),               # the last actions output
+}
+# other names motion_tracking_controller's observation parser accepts for the same terms
+TERM_ALIASES = {"motion_ref_pos_b": "motion_anchor_pos_b", "motion_ref_ori_b": "motion_anchor_ori_b"}
 
 
 def read_metadata(path) -> dict:
     """The metadata of a BeyondMimic-layout ONNX file, parsed: the comma-joined lists as lists (of
-    floats for the numeric keys), other keys as strings. Missing keys are an error naming the file."""
+    floats for the per-joint numbers and ``observation_history_lengths``), other keys as strings.
+    Missing keys are an error naming the file."""
     import onnx
     model = onnx.load(str(path), load_external_data=False)
     raw = {p.key: p.value for p in model.metadata_props}
@@ -60,14 +107,21 @@ def read_metadata(path) -> dict:
     if missing:
         raise ValueError(f"{path}: not a BeyondMimic-layout policy: metadata lacks {missing}")
     out: dict = dict(raw)
-    for k in LIST_KEYS:
-        items = raw[k].split(",") if raw[k] else []
-        if k in NUMERIC_KEYS:
+    numeric = PER_JOINT_KEYS + ("observation_history_lengths",)
+    for k in LIST_KEYS + ("observation_history_lengths",):
+        if k not in raw:
+            continue
+        items = [x.strip() for x in raw[k].split(",")] if raw[k] else []
+        if k in numeric:
             try:
                 items = [float(x) for x in items]
             except ValueError:
                 raise ValueError(f"{path}: metadata {k} is not a list of numbers: {raw[k][:80]!r}") from None
         out[k] = items
+    n = len(out["joint_names"])
+    wrong = {k: len(out[k]) for k in PER_JOINT_KEYS if len(out[k]) != n}
+    if wrong:
+        raise ValueError(f"{path}: metadata has {n} joint_names but {wrong} entries")
     return out
 
 
@@ -86,7 +140,9 @@ def _num_frames(path, model_meta: dict) -> int:
 
 class OnnxMotionPolicy:
     """The ONNX file as ``MotionOnnxPolicy`` uses it: a ``time_step`` counter from ``start_step``,
-    one run per control step, the reference outputs of the last run kept by name."""
+    one run per control step, the outputs of the last run kept by name (``ref``: the reference;
+    ``last_action``: the ``actions`` output, the controller's ``getLastAction``), all in the file's
+    joint order."""
 
     def __init__(self, path):
         import onnxruntime as ort
@@ -97,13 +153,14 @@ class OnnxMotionPolicy:
         self.session = ort.InferenceSession(str(self.path), providers=["CPUExecutionProvider"])
         inputs = [i.name for i in self.session.get_inputs()]
         outputs = [o.name for o in self.session.get_outputs()]
-        if sorted(inputs) != sorted(BEYONDMIMIC_INPUTS) or not set(BEYONDMIMIC_OUTPUTS[:5]) <= set(outputs):
+        if sorted(inputs) != sorted(INPUTS) or not set(READ_OUTPUTS) <= set(outputs):
             raise ValueError(f"{self.path}: inputs {inputs} / outputs {outputs} are not BeyondMimic's "
-                             f"({list(BEYONDMIMIC_INPUTS)} -> {list(BEYONDMIMIC_OUTPUTS)})")
+                             f"({list(INPUTS)} -> {list(READ_OUTPUTS)}, ...)")
         self.output_names = outputs
         self.obs_dim = int(self.session.get_inputs()[inputs.index("obs")].shape[1])
         self.num_frames = _num_frames(self.path, self.meta)
         self.fps = float(self.meta.get("pmx_fps", CONTROL_FPS))
+        self.joint_names = list(self.meta["joint_names"])
         self.body_names = list(self.meta["body_names"])
         self.anchor_body = self.meta["anchor_body_name"]
         if self.anchor_body not in self.body_names:
@@ -111,6 +168,7 @@ class OnnxMotionPolicy:
         self.time_step = 0
         self.start_step = 0
         self.ref: dict[str, np.ndarray] = {}
+        self.last_action = np.zeros(len(self.joint_names), np.float32)
 
     def run(self, obs: np.ndarray, time_step: float) -> dict[str, np.ndarray]:
         """One run of the graph: every output by name, batch row 0."""
@@ -122,6 +180,7 @@ class OnnxMotionPolicy:
         out = self.run(obs, float(self.time_step))
         self.time_step += 1
         self.ref = {k: v for k, v in out.items() if k != "actions"}
+        self.last_action = out["actions"]
         return out["actions"]
 
     def reset(self, start_step: int = 0) -> None:
@@ -133,17 +192,216 @@ class OnnxMotionPolicy:
         rows = [self.run(np.zeros(self.obs_dim, np.float32), float(t)) for t in range(self.num_frames)]
         return {k: np.stack([r[k] for r in rows]) for k in rows[0] if k != "actions"}
 
-    def reference_motion(self):
-        """The clip as a ``pmx.motion.Motion``: the pelvis pose and joint angles of every step
-        through the model's forward kinematics (velocities and foot contacts derived as for a
-        Unitree CSV)."""
+    def reference_motion(self, joints: "JointMap"):
+        """The clip as a ``pmx.motion.Motion``: the pelvis pose and joint angles (mapped to the model's
+        joint order) of every step through the model's forward kinematics (velocities and foot
+        contacts derived as for a Unitree CSV)."""
         if g1.ROOT_BODY not in self.body_names:
             raise ValueError(f"{self.path}: body_names lack {g1.ROOT_BODY!r}: pass the motion file to compare with")
         table = self.reference_table()
         b = self.body_names.index(g1.ROOT_BODY)
-        return motion_from_trajectory(table["body_pos_w"][:, b], table["body_quat_w"][:, b], table["joint_pos"],
+        return motion_from_trajectory(table["body_pos_w"][:, b], table["body_quat_w"][:, b],
+                                      table["joint_pos"][:, joints.robot_to_file],
                                       fps=self.fps, target_fps=None,
                                       metadata={"source_file": str(self.path), "source_format": "beyondmimic_onnx"})
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class JointMap:
+    """The file's joints matched to the MuJoCo model's actuated joints by name.
+
+    Robot order is the model's actuator order. ``robot_vec = file_vec[robot_to_file]`` and
+    ``file_vec = robot_vec[file_to_robot]``; ``qpos_adr`` / ``dof_adr`` of each robot joint."""
+    robot_names: tuple
+    robot_to_file: np.ndarray
+    file_to_robot: np.ndarray
+    qpos_adr: np.ndarray
+    dof_adr: np.ndarray
+
+    @classmethod
+    def of(cls, model: mujoco.MjModel, file_names, source="the ONNX file") -> "JointMap":
+        file_names = list(file_names)
+        robot_joints = [int(model.actuator_trnid[a, 0]) for a in range(model.nu)]
+        robot_names = tuple(model.joint(j).name for j in robot_joints)
+        unknown = [n for n in file_names if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) < 0]
+        if unknown:
+            raise ValueError(f"{source}: joint_names {unknown} are not joints of the G1 model "
+                             f"(its {len(robot_names)} actuated joints: {', '.join(robot_names)})")
+        twice = sorted({n for n in file_names if file_names.count(n) > 1})
+        if twice:
+            raise ValueError(f"{source}: joint_names name {twice} more than once")
+        missing = [n for n in robot_names if n not in file_names]
+        unactuated = [n for n in file_names if n not in robot_names]
+        if missing or unactuated:
+            raise ValueError(f"{source}: joint_names must be the G1's {len(robot_names)} actuated joints in any "
+                             f"order: missing {missing}, not actuated {unactuated}")
+        robot_to_file = np.array([file_names.index(n) for n in robot_names])
+        return cls(robot_names=robot_names, robot_to_file=robot_to_file, file_to_robot=np.argsort(robot_to_file),
+                   qpos_adr=np.array([int(model.jnt_qposadr[j]) for j in robot_joints]),
+                   dof_adr=np.array([int(model.jnt_dofadr[j]) for j in robot_joints]))
+
+    def same_as(self, other: "JointMap") -> bool:
+        return self.robot_names == other.robot_names and all(
+            np.array_equal(getattr(self, k), getattr(other, k))
+            for k in ("robot_to_file", "file_to_robot", "qpos_adr", "dof_adr"))
+
+    def to_robot(self, file_vec) -> np.ndarray:
+        return np.asarray(file_vec)[..., self.robot_to_file]
+
+    def to_file(self, robot_vec) -> np.ndarray:
+        return np.asarray(robot_vec)[..., self.file_to_robot]
+
+
+def base_velocity(model: mujoco.MjModel, data: mujoco.MjData, objtype, objid: int) -> tuple[np.ndarray, np.ndarray]:
+    """(linear, angular) velocity of a body's frame origin (``mjOBJ_XBODY``) or a site, in its own
+    frame, from the current state (``mj_objectVelocity``; needs ``mj_comVel`` done)."""
+    res = np.zeros(6)
+    mujoco.mj_objectVelocity(model, data, objtype, objid, res, 1)
+    return res[3:], res[:3]
+
+
+def _mat(q) -> np.ndarray:
+    """The rotation matrix of a w x y z quaternion."""
+    m = np.zeros(9)
+    q = np.asarray(q, np.float64)
+    mujoco.mju_quat2Mat(m, q / np.linalg.norm(q))
+    return m.reshape(3, 3)
+
+
+class BeyondMimicObservation:
+    """BeyondMimic's policy observation, as motion_tracking_controller builds it, from a MuJoCo state
+    and the file's reference outputs: the terms of ``observation_names`` in that order, each built
+    here (``TERMS``):
+
+    - ``command``: the reference's joint positions, then its joint velocities (the file's outputs);
+    - ``motion_anchor_pos_b``: the reference anchor's position (the clip aligned to the robot) minus
+      the robot anchor's, in the robot anchor's frame;
+    - ``motion_anchor_ori_b``: the rotation from the robot anchor to the aligned reference anchor,
+      its matrix's first two columns row by row, ``[r00, r01, r10, r11, r20, r21]``;
+    - ``base_lin_vel`` / ``base_ang_vel``: the base's linear / angular velocity in its own frame at
+      ``base_velocity`` ("pelvis": the free body's frame origin, the controller's; "imu": the IMU site);
+    - ``joint_pos``: joint positions minus ``default_joint_pos``; ``joint_vel``: joint velocities;
+    - ``actions``: the last ``actions`` output of the file.
+
+    Per-joint terms are in the file's ``joint_names`` order. ``canonical`` gives the same numbers in
+    the robot's joint order, where the noise is added; ``__call__`` applies the file's order."""
+
+    def __init__(self, model: mujoco.MjModel, meta: dict, joints: JointMap, obs_dim: int | None = None,
+                 base_velocity: str = "pelvis", source: str = "the ONNX file"):
+        if base_velocity not in BASE_VELOCITY_POINTS:
+            raise ValueError(f"base_velocity must be one of {BASE_VELOCITY_POINTS}, got {base_velocity!r}")
+        names = list(meta["observation_names"])
+        unknown = [n for n in names if TERM_ALIASES.get(n, n) not in TERMS]
+        if unknown:
+            raise ValueError(f"{source}: observation terms {unknown} are not BeyondMimic's policy terms "
+                             f"({list(TERMS)}; aliases {TERM_ALIASES})")
+        self.names = [TERM_ALIASES.get(n, n) for n in names]
+        if len(set(self.names)) != len(self.names):
+            raise ValueError(f"{source}: observation_names {names} name a term twice")
+        hist = meta.get("observation_history_lengths")
+        if hist is not None and (len(hist) != len(names) or any(h != 1.0 for h in hist)):
+            raise ValueError(f"{source}: observation_history_lengths {hist}: this evaluator builds one step of "
+                             f"each of the {len(names)} terms (BeyondMimic's policies use no history)")
+        n_joints = len(joints.robot_names)
+        self.sizes = [TERMS[n][0] * n_joints + TERMS[n][1] for n in self.names]
+        self.widths = [TERMS[n][2] for n in self.names]
+        self.dim = int(sum(self.sizes))
+        if obs_dim is not None and obs_dim != self.dim:
+            raise ValueError(f"{source}: the obs input has {obs_dim} entries, the observation_names "
+                             f"{names} with {n_joints} joints add up to {self.dim}")
+        self.joints = joints
+        self.default = joints.to_robot(np.asarray(meta["default_joint_pos"], np.float64))
+        ref_bodies = list(meta["body_names"])
+        anchor = meta["anchor_body_name"]
+        self.ref_anchor = ref_bodies.index(anchor)
+        self.robot_anchor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, anchor)
+        if self.robot_anchor < 0:
+            raise ValueError(f"{source}: anchor_body_name {anchor!r} is not a body of the G1 model")
+        free = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
+        if len(free) != 1:
+            raise ValueError(f"the model has {len(free)} free joints; the base velocity needs one floating base")
+        self.base_body = int(model.jnt_bodyid[free[0]])
+        self.imu_site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, g1.IMU_SITE)
+        self.base_velocity_point = base_velocity
+        # file layout from the canonical one: per-joint blocks reordered to the file's joints
+        index, start = [], 0
+        for name, size in zip(self.names, self.sizes):
+            per_joint = TERMS[name][0]
+            if per_joint:
+                for b in range(per_joint):
+                    index.append(start + b * n_joints + joints.file_to_robot)
+            else:
+                index.append(start + np.arange(size))
+            start += size
+        self.file_index = np.concatenate(index)
+
+    def layout(self) -> list[tuple[str, int, int]]:
+        """(name, start, stop) of each term in the observation."""
+        ends = np.cumsum(self.sizes)
+        return [(n, int(e - s), int(e)) for n, s, e in zip(self.names, self.sizes, ends)]
+
+    def base_velocities(self, model, data, point: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(linear, angular) base velocity in the base frame at ``point`` (default: this observation's)."""
+        point = point or self.base_velocity_point
+        if point == "pelvis":
+            return base_velocity(model, data, mujoco.mjtObj.mjOBJ_XBODY, self.base_body)
+        return base_velocity(model, data, mujoco.mjtObj.mjOBJ_SITE, self.imu_site)
+
+    def terms(self, model, data, ref: dict, align: "Alignment", last_action) -> dict[str, np.ndarray]:
+        """Every term, per-joint ones in the robot's joint order (float64)."""
+        j = self.joints
+        a = self.robot_anchor
+        rot_a = np.asarray(data.xmat[a], np.float64).reshape(3, 3)
+        rot_init = _mat(align.quat)
+        out = {}
+        for name in self.names:
+            if name == "command":
+                v = np.concatenate([j.to_robot(ref["joint_pos"]), j.to_robot(ref["joint_vel"])])
+            elif name == "motion_anchor_pos_b":
+                p_ref = rot_init @ np.asarray(ref["body_pos_w"][self.ref_anchor], np.float64) + align.pos
+                v = rot_a.T @ (p_ref - data.xpos[a])
+            elif name == "motion_anchor_ori_b":
+                rel = rot_a.T @ rot_init @ _mat(ref["body_quat_w"][self.ref_anchor])
+                v = rel[:, :2].reshape(-1)
+            elif name == "base_lin_vel":
+                v = self.base_velocities(model, data)[0]
+            elif name == "base_ang_vel":
+                v = self.base_velocities(model, data)[1]
+            elif name == "joint_pos":
+                v = data.qpos[j.qpos_adr] - self.default
+            elif name == "joint_vel":
+                v = data.qvel[j.dof_adr].copy()
+            else:   # actions
+                v = j.to_robot(np.asarray(last_action, np.float64))
+            out[name] = np.asarray(v, np.float64)
+        return out
+
+    def canonical(self, model, data, ref, align, last_action) -> np.ndarray:
+        t = self.terms(model, data, ref, align, last_action)
+        return np.concatenate([t[n] for n in self.names])
+
+    def __call__(self, model, data, ref, align, last_action, noise=None) -> np.ndarray:
+        """The observation the file is fed (float32): ``canonical`` plus ``noise`` (the canonical
+        layout), in the file's joint order."""
+        obs = self.canonical(model, data, ref, align, last_action)
+        if noise is not None:
+            obs = obs + np.asarray(noise, np.float64)
+        return obs[self.file_index].astype(np.float32)
+
+
+def noise_table(key: jax.Array, sizes, widths, n: int) -> jax.Array:
+    """(n, dim) the observation noise of a trial's n steps: step t's from the t-th key of
+    ``key, k = jax.random.split(key)``, split into one key per term, each term uniform in
+    [-width, width] (zeros for a term without noise)."""
+    def row(k):
+        keys = jax.random.split(k, len(sizes))
+        return jnp.concatenate([jax.random.uniform(kk, (s,), minval=-w, maxval=w) if w else jnp.zeros(s, jnp.float32)
+                                for kk, s, w in zip(keys, sizes, widths)])
+
+    def step(k, _):
+        k, sub = jax.random.split(k)
+        return k, row(sub)
+    return jax.lax.scan(step, key, None, length=n)[1]
 
 
 @dataclasses.dataclass
@@ -180,148 +438,116 @@ class Alignment:
         return R.quat_rotate_inv(np.broadcast_to(self.quat, np.shape(v)[:-1] + (4,)), v)
 
 
-@struct.dataclass
-class FileReference:
-    """The reference of one step as the file outputs it (its ``body_names`` order), in the world."""
-    joint_pos: np.ndarray
-    joint_vel: np.ndarray
-    body_pos_w: np.ndarray
-    body_quat_w: np.ndarray
-
-
-class OnnxObservation:
-    """The policy observation a controller builds, term by term in ``observation_names`` order
-    (BeyondMimic's names and conventions), from the robot state and the file's reference outputs,
-    by the training env's term functions (``pmx.sim.observations``); only the anchor orientation's
-    6D is laid out BeyondMimic's way (the first two columns of the rotation matrix, row by row)."""
-
-    SIZES = {"command": 2 * g1.NUM_JOINTS, "motion_anchor_pos_b": 3, "motion_anchor_ori_b": 6,
-             "base_lin_vel": 3, "base_ang_vel": 3, "joint_pos": g1.NUM_JOINTS, "joint_vel": g1.NUM_JOINTS,
-             "actions": g1.NUM_JOINTS}
-
-    def __init__(self, names, body_names, anchor_body, default_joint_pos, source="the ONNX file"):
-        unknown = [n for n in names if n not in self.SIZES]
-        if unknown:
-            raise ValueError(f"{source}: observation terms {unknown} are not BeyondMimic's policy terms "
-                             f"({list(self.SIZES)})")
-        self.names = list(names)
-        self.ref_anchor = list(body_names).index(anchor_body)
-        self.robot_anchor = g1.BODY_NAMES.index(anchor_body)
-        self.default = np.asarray(default_joint_pos, np.float64)
-        self._bm_6d = np.argsort(sixd_permutation())   # beyondmimic_6d = pmx_6d[_bm_6d]
-
-    def terms(self, view: RobotView, ref: dict, align: Alignment, last_action) -> dict[str, np.ndarray]:
-        f64 = lambda k: np.asarray(ref[k], np.float64)  # noqa: E731
-        world = FileReference(joint_pos=f64("joint_pos"), joint_vel=f64("joint_vel"),
-                              body_pos_w=align.pos_to_world(f64("body_pos_w")),
-                              body_quat_w=align.quat_to_world(f64("body_quat_w")))
-        ctx = observations.ObsContext(robot=view, ref=world, anchor=self.robot_anchor, tracked=(),
-                                      default_joint_pos=self.default, last_action=np.asarray(last_action),
-                                      ref_anchor=self.ref_anchor)
-        out = {n: np.asarray(observations.OBS_FNS[PMX_TERM_NAMES.get(n, n)](ctx)) for n in self.names}
-        if "motion_anchor_ori_b" in out:
-            out["motion_anchor_ori_b"] = out["motion_anchor_ori_b"][self._bm_6d]
-        return out
-
-    def __call__(self, view, ref, align, last_action) -> np.ndarray:
-        t = self.terms(view, ref, align, last_action)
-        return np.concatenate([np.asarray(t[n], np.float32).reshape(-1) for n in self.names]).astype(np.float32)
-
-
 class _OnnxDriver:
-    """What ``CpuEvaluator`` reads of a bundle (``meta``, ``o_ref``, ``act``), served by the ONNX file."""
+    """What ``CpuEvaluator`` reads of a bundle (``meta``, ``o_ref``, ``act``), served by the ONNX file,
+    in the robot's joint (actuator) order."""
 
-    def __init__(self, policy: OnnxMotionPolicy, pmx_terms, o_ref):
+    def __init__(self, policy: OnnxMotionPolicy, joints: JointMap, state_estimation: bool, o_ref):
         m = policy.meta
         self.policy = policy
+        self.joints = joints
         self.o_ref = np.asarray(o_ref, np.float32)
-        self.meta = {"joint_names": list(m["joint_names"]), "default_joint_pos": list(m["default_joint_pos"]),
-                     "action_scale": list(m["action_scale"]), "ctrl_dt": float(m.get("pmx_ctrl_dt", env_config.EnvConfig.ctrl_dt)),
-                     "observation_terms": list(pmx_terms), "state_estimation": "motion_anchor_pos_b" in pmx_terms,
+        self.meta = {"joint_names": list(joints.robot_names),
+                     "default_joint_pos": joints.to_robot(m["default_joint_pos"]).tolist(),
+                     "action_scale": joints.to_robot(m["action_scale"]).tolist(),
+                     "ctrl_dt": float(m.get("pmx_ctrl_dt", CTRL_DT)), "state_estimation": state_estimation,
                      "policy": m.get("pmx_policy", "onnx"), "motion": str(policy.path)}
 
     def act(self, obs):
-        return self.policy.forward(obs)
+        return self.joints.to_robot(self.policy.forward(obs))
+
+
+def _file_parts(policy: OnnxMotionPolicy, model: mujoco.MjModel, base_velocity: str):
+    joints = JointMap.of(model, policy.joint_names, str(policy.path))
+    obs = BeyondMimicObservation(model, policy.meta, joints, policy.obs_dim, base_velocity, str(policy.path))
+    return joints, obs
 
 
 class OnnxEvaluator(CpuEvaluator):
-    """Trials of a BeyondMimic-layout ONNX file on its clip, in CPU MuJoCo (see the module doc)."""
+    """Trials of a BeyondMimic-layout ONNX file on its clip, in CPU MuJoCo (see the module doc).
 
-    def __init__(self, onnx_path, motion=None, settings: EvalSettings = EvalSettings(), align: str = "controller"):
+    ``base_velocity``: where ``base_lin_vel`` / ``base_ang_vel`` are read, "pelvis" (the controller's
+    estimate, default) or "imu" (the pelvis IMU site, pmx's training). Each trial also records the
+    gap between the two linear velocities along its states (``base_lin_vel_gap_max`` / ``_rms``, m/s)."""
+
+    def __init__(self, onnx_path, motion=None, settings: EvalSettings = EvalSettings(), align: str = "controller",
+                 base_velocity: str = "pelvis"):
         if align not in ALIGN_MODES:
             raise ValueError(f"align must be one of {ALIGN_MODES}, got {align!r}")
         policy = OnnxMotionPolicy(onnx_path)
-        m = policy.meta
-        if list(m["joint_names"]) != list(g1.JOINT_NAMES):
-            raise ValueError(f"{onnx_path}: joint_names are not the G1 29-DoF joints in pmx (MuJoCo) order")
-        pmx_terms = [PMX_TERM_NAMES.get(n, n) for n in m["observation_names"]]
-        self.obs_builder = OnnxObservation(m["observation_names"], policy.body_names, policy.anchor_body,
-                                           m["default_joint_pos"], str(onnx_path))
+        cfg = env_config.default()
+        joints, obs_builder = _file_parts(policy, g1_scene.load_model("train", cfg.scene), base_velocity)
         if motion is None:
-            motion = policy.reference_motion()
+            motion = policy.reference_motion(joints)
         else:
-            self._check_motion(policy, motion, onnx_path)
+            self._check_motion(policy, joints, motion, onnx_path)
         self.policy = policy
+        self.motion = motion
+        self.joints = joints
+        self.obs_builder = obs_builder
         self.align_mode = align
         self.alignment = Alignment.identity()
-        super().__init__(_OnnxDriver(policy, pmx_terms, motion.pressure_offset), motion, settings)
-        # obs_pmx = obs_bm[index]: the noise pmx draws in its layout, put where BeyondMimic's layout has it
-        self._noise_index = beyondmimic_to_pmx_index(self.policy_terms)
-        if self._noise_index.shape[0] != policy.obs_dim:
-            raise ValueError(f"{onnx_path}: obs has {policy.obs_dim} inputs, the terms {m['observation_names']} "
-                             f"{self._noise_index.shape[0]}")
-        self._set_gains(m["joint_stiffness"], m["joint_damping"])
+        state_estimation = "base_lin_vel" in obs_builder.names and "motion_anchor_pos_b" in obs_builder.names
+        super().__init__(_OnnxDriver(policy, joints, state_estimation, motion.pressure_offset), motion, settings)
+        if not joints.same_as(JointMap.of(self.model, policy.joint_names, str(onnx_path))):
+            raise RuntimeError("the evaluator's scene differs from the one the file's joints were mapped on")
+        self.obs_dim = obs_builder.dim
+        self._noise_table = jax.jit(functools.partial(noise_table, sizes=tuple(obs_builder.sizes),
+                                                      widths=tuple(obs_builder.widths), n=self.num_frames - 1))
+        self._set_gains(joints.to_robot(policy.meta["joint_stiffness"]), joints.to_robot(policy.meta["joint_damping"]))
+        self._gaps: list[float] = []
+        self._trial_gaps: list[dict] = []
 
     @staticmethod
-    def _check_motion(policy: OnnxMotionPolicy, motion, onnx_path) -> None:
+    def _check_motion(policy: OnnxMotionPolicy, joints: JointMap, motion, onnx_path) -> None:
         table = policy.reference_table()
         if motion.num_frames != policy.num_frames:
             raise ValueError(f"{onnx_path}: the file's clip has {policy.num_frames} frames, the motion "
                              f"{motion.num_frames}: not the clip it was exported with")
-        err = float(np.max(np.abs(np.asarray(motion.joint_pos) - table["joint_pos"])))
+        err = float(np.max(np.abs(np.asarray(motion.joint_pos) - joints.to_robot(table["joint_pos"]))))
         if err > 1e-4:
             raise ValueError(f"{onnx_path}: the motion's joint angles differ from the file's reference by up to "
                              f"{err:.3g} rad: not the clip it was exported with")
 
     def _set_gains(self, kp, kd) -> None:
-        """The controller writes the file's stiffness and damping into the motors' PD loops."""
+        """The controller writes the file's stiffness and damping (robot order) into the motors' PD loops."""
         m = self.model
         for i in range(m.nu):
-            j = g1.JOINT_NAMES.index(m.joint(m.actuator_trnid[i, 0]).name)
-            m.actuator_gainprm[i, 0] = kp[j]
-            m.actuator_biasprm[i, 1] = -kp[j]
-            m.actuator_biasprm[i, 2] = -kd[j]
-
-    def _in_clip_frame(self, view: RobotView) -> RobotView:
-        a = self.alignment
-        return view.replace(body_pos_w=a.pos_to_clip(view.body_pos_w), body_quat_w=a.quat_to_clip(view.body_quat_w),
-                            body_lin_vel_w=a.vec_to_clip(view.body_lin_vel_w),
-                            body_ang_vel_w=a.vec_to_clip(view.body_ang_vel_w))
+            m.actuator_gainprm[i, 0] = kp[i]
+            m.actuator_biasprm[i, 1] = -kp[i]
+            m.actuator_biasprm[i, 2] = -kd[i]
 
     def _falls(self, view, t):
         """The falls judged in the clip's frame (the reference is the clip's)."""
-        return super()._falls(self._in_clip_frame(view), t)
+        a = self.alignment
+        view = view.replace(body_pos_w=a.pos_to_clip(view.body_pos_w), body_quat_w=a.quat_to_clip(view.body_quat_w),
+                            body_lin_vel_w=a.vec_to_clip(view.body_lin_vel_w),
+                            body_ang_vel_w=a.vec_to_clip(view.body_ang_vel_w))
+        return super()._falls(view, t)
 
     def _obs(self, view, t, last, o_ref, o_robot, noise):
-        """The controller's observation; ``noise`` is pmx's noise row of the step (the same draws as
-        ``pmx.eval policy``'s trial of the same seed)."""
+        """The controller's observation of the current MuJoCo state plus this evaluator's noise row
+        (``view`` and ``last`` are the bundle path's and not used: the last action is the file's)."""
+        m, d = self.model, self.data
         if t == 0:   # the controller's reset: a run at time_step 0, then the alignment
             self.policy.reset(0)
             ref = self.policy.ref
-            a = self.obs_builder.ref_anchor
-            self.alignment = (Alignment.of(view.body_pos_w[self.obs_builder.robot_anchor],
-                                           view.body_quat_w[self.obs_builder.robot_anchor],
-                                           ref["body_pos_w"][a], ref["body_quat_w"][a])
+            a, ra = self.obs_builder.robot_anchor, self.obs_builder.ref_anchor
+            self.alignment = (Alignment.of(d.xpos[a], d.xquat[a], ref["body_pos_w"][ra], ref["body_quat_w"][ra])
                               if self.align_mode == "controller" else Alignment.identity())
-        obs = self.obs_builder(view, self.policy.ref, self.alignment, np.asarray(last))
-        bm_noise = np.empty_like(obs)
-        bm_noise[self._noise_index] = noise   # pmx's noise row, put where BeyondMimic's layout has each entry
-        return obs + bm_noise
+        pelvis = self.obs_builder.base_velocities(m, d, "pelvis")[0]
+        imu = self.obs_builder.base_velocities(m, d, "imu")[0]
+        self._gaps.append(float(np.linalg.norm(pelvis - imu)))
+        return self.obs_builder(m, d, self.policy.ref, self.alignment, self.policy.last_action, noise)
 
     def run_trial(self, trial: int):
         """``CpuEvaluator.run_trial`` with the robot's record in the clip's frame (inverse alignment)."""
         self.alignment = Alignment.identity()
+        self._gaps = []
         robot, fell = super().run_trial(trial)
+        g = np.asarray(self._gaps) if self._gaps else np.zeros(1)
+        self._trial_gaps.append({"base_lin_vel_gap_max": float(g.max()),
+                                 "base_lin_vel_gap_rms": float(np.sqrt(np.mean(g ** 2)))})
         a = self.alignment
         robot = dict(robot, body_pos_w=a.pos_to_clip(robot["body_pos_w"]),
                      body_quat_w=a.quat_to_clip(robot["body_quat_w"]),
@@ -330,3 +556,54 @@ class OnnxEvaluator(CpuEvaluator):
         qpos[:, :3], qpos[:, 3:7] = a.pos_to_clip(qpos[:, :3]), a.quat_to_clip(qpos[:, 3:7])
         robot["qpos"] = qpos
         return robot, fell
+
+    def evaluate(self, progress: bool = True, keep_trial: int | None = None, ground_truth=None) -> dict:
+        """``CpuEvaluator.evaluate`` plus the base velocity point and each trial's IMU-vs-pelvis gap."""
+        self._trial_gaps = []
+        out = super().evaluate(progress, keep_trial, ground_truth)
+        for tm, gap in zip(out["trials"], self._trial_gaps):
+            tm.update(gap)
+        s = out["summary"]
+        s["base_velocity"] = self.obs_builder.base_velocity_point
+        for k in ("base_lin_vel_gap_max", "base_lin_vel_gap_rms"):
+            s[k] = float(np.mean([g[k] for g in self._trial_gaps]))
+        return out
+
+
+def action_agreement(onnx_path, bundle, motion, steps: int | None = None, base_velocity: str = "imu") -> dict:
+    """The file's actions against its policy bundle's on the same states: one noiseless rollout of the
+    bundle (``pmx.eval policy``'s path, training's observation) on ``motion`` from its frame 0, the
+    clip in its own frame; at every step the file is fed this module's observation of the same
+    MuJoCo state (the reference of that step, the bundle's last action) and its action compared with
+    the bundle's. The sensors are brought to the current state each step (``mj_forward``), so with
+    ``base_velocity="imu"`` (what pmx trains on) a right file agrees to float precision.
+
+    Returns ``max_abs`` and ``rms`` over all steps and actions, ``per_step`` (max |difference| of each
+    step) and ``steps``."""
+    ev = CpuEvaluator(bundle, motion, EvalSettings(trials=1, init_noise=False, obs_noise=False, fca_labels="any"))
+    policy = OnnxMotionPolicy(onnx_path)
+    joints, obs_builder = _file_parts(policy, ev.model, base_velocity)
+    m, d = ev.model, ev.data
+    qpos, qvel = ev._init(jax.random.PRNGKey(0))
+    mujoco.mj_resetData(m, d)
+    d.qpos[:], d.qvel[:] = np.asarray(qpos), np.asarray(qvel)
+    n = ev.num_frames - 1 if steps is None else min(int(steps), ev.num_frames - 1)
+    last = np.zeros(len(joints.robot_names), np.float32)
+    zeros = np.zeros(ev.obs_dim, np.float32)
+    diffs = []
+    for t in range(n):
+        mujoco.mj_forward(m, d)
+        a_bundle = np.asarray(ev.bundle.act(ev._obs(ev._view(), t, last, ev.o_ref[t], ev.o_ref[0], zeros)))
+        ref = policy.run(np.zeros(policy.obs_dim, np.float32), float(t))
+        obs = obs_builder(m, d, ref, Alignment.identity(), joints.to_file(last))
+        a_file = joints.to_robot(policy.run(obs, float(t))["actions"])
+        diffs.append(np.abs(a_file - a_bundle))
+        d.ctrl[:] = ev.default + ev.scale * a_bundle
+        for _ in range(ev.n_substeps):
+            mujoco.mj_step(m, d)
+        last = a_bundle.astype(np.float32)
+        if not np.isfinite(d.qpos).all():
+            break
+    diffs = np.asarray(diffs)
+    return {"steps": int(diffs.shape[0]), "max_abs": float(diffs.max()), "rms": float(np.sqrt(np.mean(diffs ** 2))),
+            "per_step": diffs.max(axis=1), "base_velocity": base_velocity}

@@ -120,6 +120,7 @@ class CpuEvaluator:
         self._ref_np = jax.tree_util.tree_map(np.asarray, ref)   # per-step lookups in numpy
         self._ee = tuple(int(i) for i in idx.end_effectors)
         terms, noise = self.policy_terms, cfg.noise
+        self.obs_dim = observations.layout(terms)[-1][2]
         # the few compilations of an evaluator: the reference-state start and a trial's noise table
         self._init = jax.jit(lambda k: reference_state(frame_at(ref, 0), k, cfg.reset, soft))
         self._noise_table = jax.jit(functools.partial(noise_table, terms=terms, noise=noise, n=self.num_frames - 1))
@@ -128,7 +129,8 @@ class CpuEvaluator:
         """Reference frame ``t`` (numpy; the fields of ``pmx.sim.commands.Frame``)."""
         return jax.tree_util.tree_map(lambda a: a[t], self._ref_np)
 
-    # the policy seams (``OnnxEvaluator`` replaces them): plain numpy, the training env's functions
+    # the policy seams (``OnnxEvaluator`` replaces them, with ``obs_dim`` and ``_noise_table``): plain
+    # numpy, the training env's functions
     def _obs(self, view: RobotView, t: int, last, o_ref, o_rob, noise) -> np.ndarray:
         """The policy observation of step ``t`` with its noise row (pmx's layout) added."""
         ctx = observations.context(view, self._frame(t), self.idx, self.default, last, o_ref, o_rob)
@@ -160,9 +162,8 @@ class CpuEvaluator:
         next_push = self._push_interval(rng)
         push_lin_vel = np.asarray(cfg.randomization.push_lin_vel)
         T = self.num_frames
-        obs_dim = observations.layout(self.policy_terms)[-1][2]
         noise = (np.asarray(self._noise_table(key)) if cfg.noise.enabled and T > 1
-                 else np.zeros((max(T - 1, 0), obs_dim), np.float32))
+                 else np.zeros((max(T - 1, 0), self.obs_dim), np.float32))
         last = np.zeros(g1.NUM_JOINTS, np.float32)
         pos, quat, jpos, rootv, contact, qpos_log = [], [], [], [], [], []
         fell = False
