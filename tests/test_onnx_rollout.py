@@ -216,6 +216,27 @@ def test_noise_draws_are_the_bundle_paths(evaluators):
     assert np.abs(mine).max() > 0.4
 
 
+def test_the_first_last_action_is_the_reset_runs_as_in_the_controller(evaluators):
+    """``MotionOnnxPolicy::reset`` runs the file on a zero observation and ``getLastAction`` then returns
+    that run's ``actions``: the first observation's ``actions`` term is it (far from 0), or 0 with
+    ``reset_action="zero"`` (training's); later steps feed the last step's output."""
+    ev = evaluators["controller"]
+    d = _state(ev, 5)
+    view, zeros = ev._view(), np.zeros(160, np.float32)
+    acts = {n: slice(a, b) for n, a, b in ev.obs_builder.layout()}["actions"]
+    first = ev._obs(view, 0, None, 0.0, 0.0, zeros)[acts]
+    expected = ev.policy.run(zeros, 0.0)["actions"]
+    np.testing.assert_array_equal(first, expected)
+    assert np.sqrt(np.mean(expected ** 2)) > 0.5
+    out = ev.policy.forward(ev._obs(view, 0, None, 0.0, 0.0, zeros))
+    np.testing.assert_array_equal(ev._obs(view, 1, None, 0.0, 0.0, zeros)[acts], out)
+    ev.reset_action = "zero"
+    try:
+        np.testing.assert_array_equal(ev._obs(view, 0, None, 0.0, 0.0, zeros)[acts], 0.0)
+    finally:
+        ev.reset_action = "controller"
+
+
 def test_the_clip_rebuilt_from_the_file_is_the_motion_file(evaluators, clip):
     motion = clip[1]
     for name in ("controller", "shuffled"):   # the shuffled file's joint tables mapped back by name

@@ -9,7 +9,7 @@
     python -m pmx.eval worst RESULT.json [--out worst.png] [--n 10] [--by SR|MC]
     python -m pmx.eval onnx --onnx runs/clip_psp/policy/policy_beyondmimic.onnx --trials 20 [--seed 0] \\
         [--motion clip.csv --input-fps 60] [--align controller|none] [--base-velocity pelvis|imu] \\
-        [--bundle RUN] [--pushes] [--no-obs-noise] [--no-init-noise] [--fca-labels human|any] \\
+        [--reset-action controller|zero] [--bundle RUN] [--pushes] [--no-obs-noise] [--no-init-noise] [--fca-labels human|any] \\
         [--reference-label NAME] [--json out.json]
 
 ``policy`` runs a policy bundle in CPU MuJoCo (the C engine, not MJX) on motions (files, folders,
@@ -23,7 +23,8 @@ processes. Its JSON goes to ``--json`` or, for a run folder, to
 ``onnx`` drives the robot through a BeyondMimic-layout ONNX file alone (pmx's ``python -m
 pmx.rl.onnx_export RUN --format beyondmimic``, BeyondMimic's or mjlab's), in onnxruntime, as
 motion_tracking_controller does (``pmx.eval.onnx_rollout``: its own observation, joints mapped by
-name, the base velocity at the pelvis or with ``--base-velocity imu`` at the IMU site), and reports
+name, the base velocity at the pelvis or with ``--base-velocity imu`` at the IMU site, the first
+step's last action the reset run's output or with ``--reset-action zero`` 0), and reports
 the same metrics; the clip is the file's own reference unless ``--motion`` is given. ``--bundle RUN``
 first compares the file's actions with the run's policy bundle on the states of a noiseless bundle
 rollout (``action_agreement``); the command exits with status 1 when they differ by more than
@@ -180,7 +181,8 @@ def cmd_onnx(args) -> int:
                             obs_noise=not args.no_obs_noise, pushes=args.pushes, fca_labels=args.fca_labels)
     try:
         motion = load_motion(args.motion, fps=args.input_fps, target_fps=CONTROL_FPS) if args.motion else None
-        ev = OnnxEvaluator(args.onnx, motion, settings, align=args.align, base_velocity=args.base_velocity)
+        ev = OnnxEvaluator(args.onnx, motion, settings, align=args.align, base_velocity=args.base_velocity,
+                           reset_action=args.reset_action)
         agreement = None
         if args.bundle:
             agreement = action_agreement(args.onnx, load_bundle(Path(args.bundle)), ev.motion)
@@ -193,7 +195,8 @@ def cmd_onnx(args) -> int:
         return 2
     clip = args.motion or f"the file's own reference ({ev.policy.num_frames} frames)"
     print(f"[pmx.eval] {args.onnx}: policy {ev.policy.meta.get('pmx_policy', '?')} through onnxruntime only, "
-          f"clip {clip}, alignment {args.align}, base velocity at the {args.base_velocity}, {settings.trials} trials, "
+          f"clip {clip}, alignment {args.align}, base velocity at the {args.base_velocity}, first last action "
+          f"{args.reset_action}, {settings.trials} trials, "
           f"seed {settings.seed}, init noise "
           f"{settings.init_noise}, obs noise {settings.obs_noise}, pushes {settings.pushes}, FCA labels "
           f"{settings.fca_labels} ({ev.label_source})", flush=True)
@@ -214,7 +217,8 @@ def cmd_onnx(args) -> int:
         dest = Path(args.json)
         dest.parent.mkdir(parents=True, exist_ok=True)
         results = {"onnx": str(args.onnx), "policy": ev.policy.meta.get("pmx_policy"), "align": args.align,
-                   "base_velocity": args.base_velocity, "action_agreement": agreement,
+                   "base_velocity": args.base_velocity, "reset_action": args.reset_action,
+                   "action_agreement": agreement,
                    "reference": args.reference_label,
                    "settings": {k: v for k, v in vars(args).items() if k != "func"},
                    "motions": {str(args.motion or args.onnx): out}}
@@ -280,6 +284,9 @@ def make_parser() -> argparse.ArgumentParser:
     po.add_argument("--base-velocity", choices=("pelvis", "imu"), default="pelvis",
                     help="where base_lin_vel/base_ang_vel are read: pelvis (the controller's state estimate, "
                          "BeyondMimic's training) or imu (the pelvis IMU site, pmx's training)")
+    po.add_argument("--reset-action", choices=("controller", "zero"), default="controller",
+                    help="the first step's last action: controller (the reset run's actions output, as "
+                         "motion_tracking_controller) or zero (as in training)")
     po.add_argument("--bundle", help="the run (or policy folder) the file was exported from: first compare the "
                                      "file's actions with the bundle's on the same states (exit status 1 "
                                      "when they disagree)")

@@ -27,6 +27,8 @@ The loop follows ``MotionOnnxPolicy``: on reset the file runs once on a zero obs
 action, ``getLastAction``) and the clip is aligned to the robot by the anchor body's position and
 yaw (``worldToInit``); each control step builds the observation from the MuJoCo state and the stored
 reference, runs the file at the next ``time_step`` and keeps its outputs for the next step.
+``reset_action="zero"`` feeds 0 as the first step's last action instead, as training does (the
+network's output on a zero observation is far from 0: rms 1.6 on the committed B_HandsUp policies).
 
 Everything else is ``pmx.eval policy``'s (``CpuEvaluator``, which this class extends through its
 policy seams: the observation, its noise table and ``bundle.act``): the scene, the reference-state
@@ -76,6 +78,7 @@ PER_JOINT_KEYS = ("joint_stiffness", "joint_damping", "default_joint_pos", "acti
 REQUIRED_KEYS = LIST_KEYS + ("anchor_body_name",)
 ALIGN_MODES = ("controller", "none")
 BASE_VELOCITY_POINTS = ("pelvis", "imu")
+RESET_ACTIONS = ("controller", "zero")
 # action_agreement of a right file: float32 arithmetic (measured 3.3e-6 to 3.8e-6 on the committed
 # B_HandsUp policies); a layout error gives 0.2 and more
 AGREEMENT_TOL = 1e-3
@@ -467,13 +470,18 @@ class OnnxEvaluator(CpuEvaluator):
     """Trials of a BeyondMimic-layout ONNX file on its clip, in CPU MuJoCo (see the module doc).
 
     ``base_velocity``: where ``base_lin_vel`` / ``base_ang_vel`` are read, "pelvis" (the controller's
-    estimate, default) or "imu" (the pelvis IMU site, pmx's training). Each trial also records the
-    gap between the two linear velocities along its states (``base_lin_vel_gap_max`` / ``_rms``, m/s)."""
+    estimate, default) or "imu" (the pelvis IMU site, pmx's training). ``reset_action``: the first
+    step's last action, "controller" (the reset run's ``actions`` output, default) or "zero"
+    (training's). Each trial also records the gap between the two linear velocities along its
+    states (``base_lin_vel_gap_max`` / ``_rms``, m/s)."""
 
     def __init__(self, onnx_path, motion=None, settings: EvalSettings = EvalSettings(), align: str = "controller",
-                 base_velocity: str = "pelvis"):
+                 base_velocity: str = "pelvis", reset_action: str = "controller"):
         if align not in ALIGN_MODES:
             raise ValueError(f"align must be one of {ALIGN_MODES}, got {align!r}")
+        if reset_action not in RESET_ACTIONS:
+            raise ValueError(f"reset_action must be one of {RESET_ACTIONS}, got {reset_action!r}")
+        self.reset_action = reset_action
         policy = OnnxMotionPolicy(onnx_path)
         cfg = env_config.default()
         joints, obs_builder = _file_parts(policy, g1_scene.load_model("train", cfg.scene), base_velocity)
@@ -531,6 +539,8 @@ class OnnxEvaluator(CpuEvaluator):
         m, d = self.model, self.data
         if t == 0:   # the controller's reset: a run at time_step 0, then the alignment
             self.policy.reset(0)
+            if self.reset_action == "zero":
+                self.policy.last_action = np.zeros_like(self.policy.last_action)
             ref = self.policy.ref
             a, ra = self.obs_builder.robot_anchor, self.obs_builder.ref_anchor
             self.alignment = (Alignment.of(d.xpos[a], d.xquat[a], ref["body_pos_w"][ra], ref["body_quat_w"][ra])
@@ -565,6 +575,7 @@ class OnnxEvaluator(CpuEvaluator):
             tm.update(gap)
         s = out["summary"]
         s["base_velocity"] = self.obs_builder.base_velocity_point
+        s["reset_action"] = self.reset_action
         for k in ("base_lin_vel_gap_max", "base_lin_vel_gap_rms"):
             s[k] = float(np.mean([g[k] for g in self._trial_gaps]))
         return out
