@@ -65,7 +65,6 @@ PMX_METADATA_KEYS = ("pmx_format", "pmx_policy", "pmx_motion", "pmx_motion_sha25
                      "pmx_ctrl_dt", "pmx_observation_notes", "pmx_bundle_version")
 # BeyondMimic's names of pmx's policy observation terms (the others are the same)
 BEYONDMIMIC_TERM_NAMES = {"joint_pos_rel": "joint_pos", "joint_vel_rel": "joint_vel"}
-PMX_TERM_NAMES = {v: k for k, v in BEYONDMIMIC_TERM_NAMES.items()}
 
 OBSERVATION_NOTES = (
     "observation = BeyondMimic's policy observation (names, order, frames, no history, no clipping); "

@@ -2,9 +2,10 @@
 declared order in which they are concatenated (documented in docs/environment.md, "Observations").
 
 The terms are pure functions of an ``ObsContext`` (the robot's ``RobotView``, one reference frame
-and the step's scalars) and take numpy or jax arrays alike (``pmx.xp``): the MJX training env, the
-CPU evaluation (``pmx.eval.rollout``) and the ONNX controller check (``pmx.eval.onnx_rollout``) build
-their observations with them. ``context`` makes the context from a ``SceneIndex``; ``build``
+and the step's scalars) and take numpy or jax arrays alike (``pmx.xp``): the MJX training env and
+the CPU evaluation of a bundle (``pmx.eval.rollout``) build their observations with them. The ONNX
+controller check (``pmx.eval.onnx_rollout``) deliberately does not: it has its own implementation of
+BeyondMimic's terms, so that the two can disagree when an exported layout is wrong. ``context`` makes the context from a ``SceneIndex``; ``build``
 concatenates terms and adds the configured noise.
 """
 
