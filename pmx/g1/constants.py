@@ -125,3 +125,9 @@ SOLE_Y = (-0.025, 0.025)
 UNDESIRED_CONTACT_GEOMS: tuple[str, ...] = (
     "pelvis_collision", "left_shin", "right_shin", "torso_collision3",
 )
+# One MuJoCo `contact` sensor per undesired geom (floor, that geom; data "force", reduce "mindist"):
+# the normal force of each of its floor contacts, read from sensordata the same way under MJX's JAX and
+# Warp implementations and C MuJoCo. Slots per sensor: the most contacts a capsule or sphere makes with
+# a plane (2); unused slots read 0.
+UNDESIRED_CONTACT_SENSORS: tuple[str, ...] = tuple(f"{g}_floor_contact" for g in UNDESIRED_CONTACT_GEOMS)
+UNDESIRED_CONTACT_SLOTS = 2

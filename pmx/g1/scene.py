@@ -12,7 +12,8 @@ What the builder changes relative to the upstream file (all values from ``pmx.g1
     4 sole spheres per foot against the floor, plus the geoms whose floor contact the
     undesired-contact penalty reads (pelvis, shins, torso);
   * sensing: a sole-sized box site and a ``touch`` sensor on each foot (the robot's pressure),
-    gyro / velocimeter / frame orientation on the pelvis IMU;
+    gyro / velocimeter / frame orientation on the pelvis IMU, and a ``contact`` sensor (normal force
+    of each floor contact) per undesired-contact geom;
   * a floor, a light, solver options for MJX (Newton, 3/5 iterations, semi-implicit Euler, 5 ms) and the
     knees-bent keyframe ``default``.
 The result is written to ``assets/g1/generated/`` (ignored by git) with the builder's fingerprint,
@@ -36,6 +37,10 @@ from pmx.g1 import constants as g1
 REPO_ROOT = Path(__file__).resolve().parents[2]
 GENERATED_DIR = REPO_ROOT / "assets" / "g1" / "generated"
 BUILDER_VERSION = 1
+# MuJoCo's contact-sensor parameters (sensor_intprm: data bits, reduction, slots): data "force" is bit 1,
+# a 3-vector per slot in the contact frame (normal first); reduce "mindist" is 1
+CONTACT_DATA_FORCE = 1 << 1
+CONTACT_REDUCE_MINDIST = 1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -155,6 +160,14 @@ def build_spec(variant: str = "train", cfg: SceneConfig = SceneConfig()) -> mujo
                     objtype=mujoco.mjtObj.mjOBJ_SITE, objname=g1.IMU_SITE)
     spec.add_sensor(name="imu_quat", type=mujoco.mjtSensor.mjSENS_FRAMEQUAT,
                     objtype=mujoco.mjtObj.mjOBJ_SITE, objname=g1.IMU_SITE)
+    if cfg.undesired_contacts:
+        # normal force of each floor contact of an undesired geom, public under MJX-JAX, MJX-Warp and
+        # C MuJoCo (after the IMU, so the earlier sensors keep their sensordata addresses)
+        for geom, sensor in zip(g1.UNDESIRED_CONTACT_GEOMS, g1.UNDESIRED_CONTACT_SENSORS):
+            spec.add_sensor(name=sensor, type=mujoco.mjtSensor.mjSENS_CONTACT,
+                            objtype=mujoco.mjtObj.mjOBJ_GEOM, objname="floor",
+                            reftype=mujoco.mjtObj.mjOBJ_GEOM, refname=geom,
+                            intprm=[CONTACT_DATA_FORCE, CONTACT_REDUCE_MINDIST, g1.UNDESIRED_CONTACT_SLOTS])
 
     # Solver options for MJX.
     opt = spec.option

@@ -3,7 +3,10 @@
 ``robot_view`` reads the simulator state through ids resolved by name once (``SceneIndex``). The
 state is a ``SimState``: the few arrays of an ``mjx.Data`` (unbatched; the training env) or of a
 ``mujoco.MjData`` (the CPU evaluation) that the task reads, so both simulators give the robot the
-same view by the same function (numpy in, numpy out; jax in, jax out). ``relative_reference``
+same view by the same function (numpy in, numpy out; jax in, jax out). Every array is a public field
+that MJX's JAX and Warp implementations and C MuJoCo all fill: contact forces come from the scene's
+sensors (the feet's ``touch`` sensors, one ``contact`` sensor per undesired-contact geom) in
+``sensordata``, never from an implementation's private contact or constraint arrays. ``relative_reference``
 re-anchors the reference bodies to the robot anchor's xy and yaw (keeping the reference height), as
 BeyondMimic's body-relative terms do.
 """
@@ -13,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 
 import jax
-import jax.numpy as jnp
 import mujoco
 import numpy as np
 from flax import struct
@@ -36,15 +38,13 @@ class SceneIndex:
     gyro_adr: int
     linvel_adr: int
     jnt_range: np.ndarray            # (29, 2)
-    undesired_geoms: np.ndarray      # geom ids whose floor contact is penalised
+    undesired_adr: np.ndarray        # sensordata address of the normal force of each contact slot of
+                                     # the undesired-contact sensors (empty: scene without them)
     floor_geom: int
-    contact_efc_adr: np.ndarray      # (ncon,) first efc row of each MJX contact slot (empty: C MuJoCo)
-    contact_efc_dim: int             # rows per contact (pyramidal, condim 3: 4)
 
     @classmethod
-    def from_model(cls, model: mujoco.MjModel, efc_address: np.ndarray | None = None) -> "SceneIndex":
-        """Ids of ``model``; ``efc_address`` is the MJX contact slots' first constraint rows
-        (``mjx.make_data(m)._impl.contact.efc_address``), not needed for C MuJoCo data."""
+    def from_model(cls, model: mujoco.MjModel) -> "SceneIndex":
+        """Ids of ``model`` (the same for MJX's JAX and Warp implementations and C MuJoCo)."""
         bodies = [model.body(i).name for i in range(1, model.nbody)]
         if tuple(bodies) != g1.BODY_NAMES:
             raise ValueError(f"scene bodies {bodies} differ from pmx.g1.constants.BODY_NAMES")
@@ -62,12 +62,24 @@ class SceneIndex:
             gyro_adr=int(model.sensor("imu_gyro").adr[0]),
             linvel_adr=int(model.sensor("imu_linvel").adr[0]),
             jnt_range=np.array([model.jnt_range[j] for j in jnt_ids]),
-            undesired_geoms=np.array([model.geom(n).id for n in g1.UNDESIRED_CONTACT_GEOMS
-                                      if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) >= 0]),
+            undesired_adr=undesired_force_addresses(model),
             floor_geom=model.geom("floor").id,
-            contact_efc_adr=np.asarray(efc_address if efc_address is not None else [], np.int32),
-            contact_efc_dim=4,
         )
+
+
+def undesired_force_addresses(model: mujoco.MjModel) -> np.ndarray:
+    """sensordata addresses of the normal force of every slot of the scene's undesired-contact
+    sensors (``contact`` sensors with data "force": 3 values per slot in the contact frame, the
+    normal first). Empty when the scene has none (``SceneConfig(undesired_contacts=False)``)."""
+    adr = []
+    for name in g1.UNDESIRED_CONTACT_SENSORS:
+        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, name) < 0:
+            continue
+        sensor = model.sensor(name)
+        if sensor.type[0] != mujoco.mjtSensor.mjSENS_CONTACT or model.sensor_intprm[sensor.id, 0] != 1 << 1:
+            raise ValueError(f"sensor {name!r} is not a contact sensor of data 'force' alone")
+        adr.extend(int(sensor.adr[0]) + 3 * k for k in range(int(sensor.dim[0]) // 3))
+    return np.asarray(adr, np.int64)
 
 
 @struct.dataclass
@@ -82,7 +94,7 @@ class RobotView:
     base_lin_vel_b: jax.Array   # (3,) IMU velocimeter
     base_ang_vel_b: jax.Array   # (3,) IMU gyro
     foot_force: jax.Array       # (2,) touch sensors [left, right], N
-    undesired_force: jax.Array  # () total normal force of undesired floor contacts, N
+    undesired_force: jax.Array  # () total normal force of undesired floor contacts (contact sensors), N
     undesired_count: jax.Array  # () number of undesired contacts above the force threshold
 
 
@@ -96,53 +108,23 @@ class SimState:
     xquat: jax.Array           # (nbody, 4)
     cvel: jax.Array            # (nbody, 6) [angular, linear] about the root subtree's CoM, world axes
     root_com: jax.Array        # (3,) subtree_com of body 1 (the root)
-    sensordata: jax.Array      # (nsensordata,)
-    contact_force: jax.Array   # (ncon,) normal force of each contact (0 where not touching)
-    contact_geom: jax.Array    # (ncon, 2) geom pair of each contact
-
-
-def contact_normal_forces(data, idx: SceneIndex) -> tuple[jax.Array, jax.Array]:
-    """Normal force of every MJX contact slot (pyramidal cone: sum of its edge forces) and the
-    slot's geom pair. Slots that are not touching carry zero force."""
-    efc_force = data._impl.efc_force
-    rows = idx.contact_efc_adr[:, None] + np.arange(idx.contact_efc_dim)[None, :]
-    force = jnp.sum(efc_force[rows], axis=-1)
-    return force, data._impl.contact.geom
+    sensordata: jax.Array      # (nsensordata,) incl. the touch and undesired-contact sensors
 
 
 def sim_state_from_mjx(data, idx: SceneIndex) -> SimState:
-    """The arrays of an unbatched ``mjx.Data`` (jax arrays; no copies under jit)."""
-    force, geom = contact_normal_forces(data, idx)
+    """The arrays of an unbatched ``mjx.Data`` of either implementation (jax arrays; no copies under
+    jit). ``idx`` is unused (kept for the callers' signature)."""
+    del idx
     return SimState(qpos=data.qpos, qvel=data.qvel, xpos=data.xpos, xquat=data.xquat, cvel=data.cvel,
-                    root_com=data.subtree_com[1], sensordata=data.sensordata, contact_force=force,
-                    contact_geom=geom)
-
-
-def mujoco_contact_normal_forces(model: mujoco.MjModel, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
-    """Normal force and geom pair of each active contact of C MuJoCo data: the sum of a pyramidal
-    contact's edge forces (its first row for an elliptic cone or a frictionless contact), as
-    ``contact_normal_forces`` reads MJX's; a contact without constraint rows carries zero force."""
-    n = data.ncon
-    if n == 0:
-        return np.zeros(0), np.zeros((0, 2), np.int32)
-    con = data.contact
-    adr, dim = np.asarray(con.efc_address[:n]), np.asarray(con.dim[:n])
-    pyramidal = model.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
-    rows = np.where(dim > 1, 2 * (dim - 1), 1) if pyramidal else np.ones_like(dim)
-    k = np.arange(rows.max())
-    take = (k[None, :] < rows[:, None]) & (adr[:, None] >= 0)
-    efc = np.asarray(data.efc_force)
-    idx = np.clip(adr[:, None] + k[None, :], 0, max(efc.shape[0] - 1, 0))
-    force = np.where(take, efc[idx] if efc.size else 0.0, 0.0).sum(axis=-1)
-    return force, np.asarray(con.geom[:n], np.int32)
+                    root_com=data.subtree_com[1], sensordata=data.sensordata)
 
 
 def sim_state_from_mujoco(model: mujoco.MjModel, data: mujoco.MjData) -> SimState:
     """The arrays of C MuJoCo data, copied (float64 numpy)."""
-    force, geom = mujoco_contact_normal_forces(model, data)
+    del model
     return SimState(qpos=data.qpos.copy(), qvel=data.qvel.copy(), xpos=data.xpos.copy(),
                     xquat=data.xquat.copy(), cvel=data.cvel.copy(), root_com=data.subtree_com[1].copy(),
-                    sensordata=data.sensordata.copy(), contact_force=force, contact_geom=geom)
+                    sensordata=data.sensordata.copy())
 
 
 def robot_view(state, idx: SceneIndex, undesired_threshold: float) -> RobotView:
@@ -156,15 +138,16 @@ def robot_view(state, idx: SceneIndex, undesired_threshold: float) -> RobotView:
     ang = cvel[:, :3]
     # cvel is the spatial velocity about the root subtree's centre of mass, world orientation.
     lin = cvel[:, 3:] + xp.cross(ang, xpos - state.root_com[None, :])
-    force, geoms = state.contact_force, state.contact_geom
-    if idx.undesired_geoms.size:
-        undesired = xp.any(geoms[:, :, None] == xp.asarray(idx.undesired_geoms)[None, None, :], axis=(1, 2))
-        undesired_force = xp.sum(xp.where(undesired, force, 0.0))
-        undesired_count = xp.sum(undesired & (force > undesired_threshold))
+    s = state.sensordata
+    if idx.undesired_adr.size:
+        # normal force of each undesired contact (0 in a slot without one); abs: the normal is >= 0,
+        # its sign would only follow a sensor's geom order
+        normal = xp.abs(s[idx.undesired_adr])
+        undesired_force = xp.sum(normal)
+        undesired_count = xp.sum(normal > undesired_threshold)
     else:
         undesired_force = xp.zeros(())
         undesired_count = xp.zeros((), xp.int32)
-    s = state.sensordata
     return RobotView(
         body_pos_w=xpos, body_quat_w=state.xquat[1:], body_lin_vel_w=lin, body_ang_vel_w=ang,
         joint_pos=state.qpos[7:], joint_vel=state.qvel[6:],

@@ -66,8 +66,7 @@ class TrackingEnv:
         self.fps = fps
         self.mj_model = mj_model if mj_model is not None else g1_scene.load_model("train", cfg.scene)
         self.mjx_model = mjx.put_model(self.mj_model)
-        template = mjx.make_data(self.mjx_model)
-        self.idx = SceneIndex.from_model(self.mj_model, np.asarray(template._impl.contact.efc_address))
+        self.idx = SceneIndex.from_model(self.mj_model)
         self.ref: MotionRef = library_ref(library.motions)
         self.num_clips = library.num_clips
         self.clip_frames = np.asarray(library.frame_counts, int)        # (C,)
@@ -112,6 +111,11 @@ class TrackingEnv:
         return {"state": observations.build(ctx, self.policy_terms, self.cfg.noise, rng),
                 "privileged_state": observations.build(ctx, self.critic_terms)}
 
+    def _make_data(self, model):
+        """A fresh one-world ``mjx.Data`` of ``model`` (MJX's JAX implementation; the one place an
+        implementation with other ``make_data`` arguments, e.g. MJX-Warp's contact capacity, differs)."""
+        return mjx.make_data(model)
+
     def _push_interval(self, rng):
         lo, hi = self.cfg.randomization.push_interval_s
         return jax.random.randint(rng, (), int(lo / self.cfg.ctrl_dt), int(hi / self.cfg.ctrl_dt) + 1)
@@ -124,7 +128,7 @@ class TrackingEnv:
         offset = (jax.random.uniform(k_off, (g1.NUM_JOINTS,), minval=-rc.joint_default_offset,
                                      maxval=rc.joint_default_offset) if rc.enabled else jnp.zeros(g1.NUM_JOINTS))
         joint_default = self.default_joint_pos + offset
-        data = mjx.make_data(model)
+        data = self._make_data(model)
         ref = frame_at(self.ref, frame, clip)
         data = data.replace(qpos=qpos, qvel=qvel, ctrl=ref.joint_pos)
         data = mjx.kinematics(model, data)
@@ -222,7 +226,9 @@ class TrackingEnv:
         # auto-reset: a fresh reference-state initialisation replaces finished worlds
         r_data, r_obs, r_info = self._fresh(model, k_reset, params)
         pick = lambda a, b: jax.tree_util.tree_map(lambda x, y: jnp.where(done, x, y), a, b)  # noqa: E731
-        data = pick(r_data, data)
+        # mjx.Data.where: for MJX-JAX the same per-leaf where as ``pick``; MJX-Warp's contact arrays,
+        # shared by all worlds, are kept rather than merged
+        data = data.where(done, r_data)
         obs = pick(r_obs, obs)
         new_info = pick(dict(r_info, rng=rng), {k: new_info[k] for k in r_info})
         new_info.update({
