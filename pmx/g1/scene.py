@@ -214,12 +214,16 @@ def default_qpos(model: mujoco.MjModel) -> np.ndarray:
     return qpos
 
 
+# the builder's source as this process imported it: read once, so that a process that loaded an older
+# builder never stamps its scene with the fingerprint of a newer one edited on disk meanwhile
+_BUILDER_SOURCE = Path(g1.__file__).read_bytes() + Path(__file__).read_bytes()
+
+
 def _fingerprint(variant: str, cfg: SceneConfig) -> str:
     payload = json.dumps({"builder": BUILDER_VERSION, "variant": variant, "cfg": dataclasses.asdict(cfg),
                           "upstream": g1_assets.SHA256, "mujoco": mujoco.__version__,
                           "source": os.environ.get("PMX_G1_DIR", "")}, sort_keys=True)
-    consts = Path(g1.__file__).read_bytes() + Path(__file__).read_bytes()
-    return hashlib.sha256(payload.encode() + consts).hexdigest()[:16]
+    return hashlib.sha256(payload.encode() + _BUILDER_SOURCE).hexdigest()[:16]
 
 
 def scene_path(variant: str = "train", cfg: SceneConfig = SceneConfig(),
