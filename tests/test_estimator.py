@@ -293,22 +293,24 @@ def test_spe_chunks_compute_the_same_function_with_the_same_parameters(seqs):
     batch = D.make_batch(seqs, win.take(np.arange(4) % len(win)), stats, M)
     one, chunked = FrappePP(M), FrappePP(dataclasses.replace(M, spe_chunk=5))
     img, pts, v = batch["image"], batch["pressure"], batch["valid"]
-    params = one.init(jax.random.PRNGKey(0), img, pts, v)
-    params_c = chunked.init(jax.random.PRNGKey(0), img, pts, v)
+    # jitted: eager flax dispatches op by op (58 s of this test on the 2-core box before)
+    params = jax.jit(lambda k: one.init(k, img, pts, v))(jax.random.PRNGKey(0))
+    params_c = jax.eval_shape(lambda k: chunked.init(k, img, pts, v), jax.random.PRNGKey(0))
     assert jax.tree_util.tree_structure(params) == jax.tree_util.tree_structure(params_c)
     assert [x.shape for x in jax.tree_util.tree_leaves(params)] == [x.shape for x in jax.tree_util.tree_leaves(params_c)]
 
     def loss(net, pr):
         return jnp.sum(net.apply(pr, img, pts, v) ** 2)
 
-    (l1, g1), (l2, g2) = (jax.value_and_grad(lambda pr: loss(net, pr))(params) for net in (one, chunked))
+    (l1, g1), (l2, g2) = (jax.jit(jax.value_and_grad(lambda pr, net=net: loss(net, pr)))(params)
+                          for net in (one, chunked))
     assert float(l2) == pytest.approx(float(l1), rel=1e-5)
     scale = max(float(jnp.abs(a).max()) for a in jax.tree_util.tree_leaves(g1))   # some leaves are ~0 (noise)
     for a, b in zip(jax.tree_util.tree_leaves(g1), jax.tree_util.tree_leaves(g2)):
         np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-4, atol=1e-5 * scale)
     maps = jnp.asarray(seqs[0].pressure[:7].astype(np.float32) / 255.0)      # 7 frames, chunks of 5
-    f1 = one.apply(params, img[0, :7], maps, method=FrappePP.encode)[1]
-    f2 = chunked.apply(params, img[0, :7], maps, method=FrappePP.encode)[1]
+    f1, f2 = (jax.jit(lambda pr, net=net: net.apply(pr, img[0, :7], maps, method=FrappePP.encode)[1])(params)
+              for net in (one, chunked))
     assert f2.shape == (7, M.width)
     np.testing.assert_allclose(np.asarray(f2), np.asarray(f1), rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match="spe_chunk must be >= 0"):
