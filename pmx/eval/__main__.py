@@ -326,14 +326,15 @@ def _unavailable_mocap(sub, error: ImportError) -> None:
 
 def _add_trial_args(parser, fca_note: str = "") -> None:
     """The trial settings shared by ``policy`` and ``onnx`` (``EvalSettings``)."""
-    parser.add_argument("--trials", type=int, default=20)
-    parser.add_argument("--seed", type=int, default=0)
+    d = EvalSettings()   # the defaults are EvalSettings' own, written once
+    parser.add_argument("--trials", type=int, default=d.trials, help=f"noisy trials (default {d.trials})")
+    parser.add_argument("--seed", type=int, default=d.seed, help=f"seed of the first trial (default {d.seed})")
     parser.add_argument("--pushes", action="store_true",
                         help="kick the robot as training does (pmx.sim.randomize: linear and angular root-velocity "
                              "kicks at the run's ranges and intervals)")
     parser.add_argument("--no-obs-noise", action="store_true", help="no observation noise")
     parser.add_argument("--no-init-noise", action="store_true", help="start exactly at the reference's first frame")
-    parser.add_argument("--fca-labels", choices=("human", "any"), default="human",
+    parser.add_argument("--fca-labels", choices=("human", "any"), default=d.fca_labels,
                         help="human: FCA only against labels from the human demonstration (the paper); "
                              "any: also against labels pmx derived from the reference's foot geometry" + fca_note)
 

@@ -11,6 +11,7 @@ A file that cannot be read prints ``error: <file>: <problem>`` and exits with st
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import sys
 
@@ -161,8 +162,10 @@ def make_parser() -> argparse.ArgumentParser:
     conv.set_defaults(func=cmd_convert)
     dflt = sub.add_parser("default", help="write pmx's synthetic default motion")
     dflt.add_argument("--out", required=True, help="output .npz; missing parent folders are created")
-    dflt.add_argument("--duration", type=float, default=6.0)
-    dflt.add_argument("--fps", type=float, default=CONTROL_FPS)
+    sig = inspect.signature(synthetic.default_motion).parameters   # its defaults, written once
+    dflt.add_argument("--duration", type=float, default=sig["duration"].default,
+                      help=f"seconds (default {sig['duration'].default:g})")
+    dflt.add_argument("--fps", type=float, default=sig["fps"].default, help=f"frame rate (default {sig['fps'].default:g})")
     dflt.set_defaults(func=cmd_default)
     return p
 
