@@ -171,11 +171,16 @@ def test_the_shipped_configs_are_valid():
         kinds = cfg["policy"]["kinds"]
         assert len(units) == 1 + 4 + 3 + 1 + 2 * 3 * len(kinds) + 1   # data, 2 x (train, infer), 3 retargets, compare, ...
         assert len({u.out for u in units}) == len(units)          # every unit owns its folder
-    for name in ("table3_cpu", "table3_gpu"):
+    every = {"full", "no_pressure", "no_spe", "no_tcam", "frappe_baseline"}
+    for name, ablations in (("table3_cpu", every), ("table3_gpu", every), ("table3_headline", {"full", "no_pressure"})):
         cfg = load_config(ROOT / "experiments" / f"{name}.json", table3.SCHEMA, table3.STAGES)
         rows = table3.check_rows(cfg["rows"], name)
-        assert {ab for ab, _ in rows} == {"full", "no_pressure", "no_spe", "no_tcam", "frappe_baseline"}
+        assert {ab for ab, _ in rows} == ablations
         assert len(table3.build_units(cfg, rows, Path("/tmp/o"), Path("/tmp/r"))) == 1 + 2 * len(rows) + 1
+    # the headline config's rows are table3_gpu.json's own (same units, so the two share their runs)
+    gpu3, head = (json.loads((ROOT / "experiments" / f"{n}.json").read_text()) for n in ("table3_gpu", "table3_headline"))
+    assert all(r in gpu3["rows"] for r in head["rows"]) and head["estimator"] == gpu3["estimator"]
+    assert head["data"] == gpu3["data"] and head["out"] == gpu3["out"]
     gpu = json.loads((ROOT / "experiments" / "table5_gpu.json").read_text())
     assert gpu["policy"]["num_envs"] >= 2048 and gpu["eval"]["trials"] >= 10 and gpu["data"]["motions"] == "all"
     check_config(gpu, table5.SCHEMA, table5.STAGES, "gpu")
