@@ -24,7 +24,7 @@ import sys
 from pathlib import Path
 
 from experiments.estimators import data_unit, estimator_units, run_name
-from experiments.runner import ConfigError, Runner, Unit, load_config, main_wrapper, parser, python, stamp_seconds
+from experiments.runner import STAMP, ConfigError, Runner, Unit, load_config, main_wrapper, parser, python, stamp_seconds
 
 STAGES = ("data", "estimators", "table")
 LETTER = dict(zip(STAGES, "abc"))
@@ -160,13 +160,32 @@ def build_units(cfg: dict, rows: list[tuple[str, int]], out: Path, results: Path
     return units
 
 
+def rows_done(rows: list[tuple[str, int]], out: Path) -> list[tuple[str, int]]:
+    """The rows whose estimator and inference units are stamped done in ``out`` (the runner's
+    completion stamps), in the config's order."""
+    return [(ab, seed) for ab, seed in rows
+            if (out / "estimators" / run_name(ab, seed) / STAMP).is_file()
+            and (out / "pred" / run_name(ab, seed) / STAMP).is_file()]
+
+
 def main(argv=None) -> int:
-    args = parser("table3", __doc__).parse_args(argv)
+    p = parser("table3", __doc__)
+    p.add_argument("--done-rows", action="store_true",
+                   help="the table of the rows trained so far: drop the config's rows whose estimator or "
+                        "inference is not done (a long table made over several sessions); they are listed")
+    args = p.parse_args(argv)
 
     def body():
         cfg = load_config(args.config, SCHEMA, STAGES)
         rows = check_rows(cfg["rows"], args.config)
         out = Path(args.out or cfg["out"])
+        if args.done_rows:
+            done = rows_done(rows, out)
+            left = [run_name(*r) for r in rows if r not in done]
+            if not done:
+                raise ConfigError(f"{args.config}: --done-rows: no row is done in {out}")
+            print(f"[table3] --done-rows: {len(done)} of {len(rows)} rows done; left out: {left or 'none'}", flush=True)
+            rows = done
         runner = Runner("table3", out, deadline_s=args.deadline_s, jobs=args.jobs)
         units = build_units(cfg, rows, out, Path(args.results or cfg["results"]))
         print(f"[table3] config {args.config}: {len(rows)} rows, {len(units)} units -> {out}", flush=True)

@@ -390,3 +390,12 @@ def test_table3_seed_summary_by_hand():
     assert pve["mean"] is None and pve["n"] == 0 and pve["n_missing"] == 3
     md = table3.seed_table(s, columns=("MPJPE", "PVE"))
     assert "| Full Model | 3 | 34.0 +- 4.0 | n/a |" in md and "| w/o Pressure | 2 | 40.5 +- 0.7 | n/a |" in md
+
+
+def test_table3_done_rows_are_the_stamped_ones(tmp_path):
+    rows = [("full", 0), ("full", 1), ("no_pressure", 0)]
+    for name, parts in (("full_s0", ("estimators", "pred")), ("full_s1", ("estimators",)), ("no_pressure_s0", ("estimators", "pred"))):
+        for part in parts:
+            (tmp_path / part / name).mkdir(parents=True)
+            (tmp_path / part / name / STAMP).write_text("{}")
+    assert table3.rows_done(rows, tmp_path) == [("full", 0), ("no_pressure", 0)]   # full_s1: no inference yet
