@@ -5,9 +5,10 @@ rollout's agreement with CPU MuJoCo (a benchmark and a probe, not a test).
     python -m bench.mjx_impl --impl jax warp --parity --worlds 4 --parity-steps 50
     python -m bench.mjx_impl --impl jax warp --env --envs 16 64 --steps 20  # the full tracking env
 
-``--impl warp`` needs NVIDIA Warp (``pip install mujoco-mjx[warp]``, i.e. ``warp-lang``; MJX
+``--impl warp`` needs NVIDIA Warp (``pip install warp-lang==1.18.0``, pmx's ``warp`` extra; MJX
 3.17 carries its own copy of MuJoCo Warp, the ``mujoco-warp`` wheel is not imported) and runs on
-the default JAX device: a CUDA GPU when JAX has one, else the CPU (Warp's LLVM CPU kernels).
+the default JAX device: a CUDA GPU when JAX has one, else the CPU (Warp's LLVM CPU kernels). The
+models and data of both implementations come from ``pmx.sim.physics``, as the env's do.
 
 Throughput is measured as ``bench.env_throughput``'s raw physics: ``vmap`` of ``n_substeps``
 ``mjx.step`` calls (one 50 Hz control step) inside ``scan``, PD targets held at the default pose,
@@ -18,8 +19,7 @@ from the keyframe with a fixed small root velocity, and prints the largest diffe
 MuJoCo of the root position, the joint angles, the two feet's touch forces and o_R (the env's
 deadband and k), plus the spread between worlds of one implementation. ``--env`` times the whole
 tracking environment instead (``bench.env_throughput``'s ``bench_env``: the psp config with
-randomised models, pushes and auto-resets), with ``WarpTrackingEnv`` for ``warp``: pmx's env on an
-MJX-Warp model, its fresh data made from the ``MjModel`` with contact room for all the worlds.
+randomised models, pushes and auto-resets), pmx's env under ``EnvConfig.impl``.
 """
 
 from __future__ import annotations
@@ -28,6 +28,8 @@ import argparse
 import json
 import platform
 import time
+
+import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -43,44 +45,12 @@ from pmx.motion import default_motion
 from pmx.motion.library import MotionLibrary
 from pmx.sim import config as env_config
 from pmx.sim.config import EnvConfig, PressureConfig
+from pmx.sim.physics import Physics
 from pmx.sim.quantities import robot_pressure
 from pmx.sim.tracking_env import TrackingEnv
 
 # a fixed push so that the parity rollout moves (root linear and angular velocity, world frame)
 PARITY_QVEL0 = np.array([0.15, -0.1, 0.0, 0.2, 0.3, -0.1])
-
-
-def _sizes(m: mujoco.MjModel) -> tuple[int, int]:
-    """Contact slots and constraint rows of one MJX-JAX world (Warp gets the same per world)."""
-    d = mjx.make_data(m, impl="jax")
-    return int(d._impl.ncon), int(d._impl.nefc)
-
-
-def put(m: mujoco.MjModel, impl: str):
-    """The MJX model. Warp's is told not to print that the solver used all its (3 / 5) iterations,
-    which MJX-JAX does silently at every step of this scene; its other overflow notices stay on."""
-    mx = mjx.put_model(m, impl=impl)
-    if impl == "warp":
-        from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
-        quiet = mx.opt._impl.warn_overflow & ~(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
-        mx = mx.tree_replace({"opt._impl.warn_overflow": int(quiet)})
-    return mx
-
-
-def batch(m: mujoco.MjModel, mx, impl: str, n: int, qpos, qvel, ctrl):
-    """``n`` worlds at one state. Warp's contact arrays are shared by all worlds (``naconmax``
-    slots in all), so they are sized for ``n`` worlds of the scene's slots."""
-    ncon, nefc = _sizes(m)
-
-    def one(_):
-        if impl == "warp":
-            d = mjx.make_data(m, impl="warp", naconmax=n * ncon, njmax=nefc)
-        else:
-            d = mjx.make_data(mx)
-        return d.replace(qpos=jnp.asarray(qpos, jnp.float32), qvel=jnp.asarray(qvel, jnp.float32),
-                         ctrl=jnp.asarray(ctrl, jnp.float32))
-
-    return jax.jit(jax.vmap(one))(jnp.arange(n))
 
 
 def _time(fn, *args):
@@ -91,8 +61,9 @@ def _time(fn, *args):
 
 
 def throughput(m, impl: str, n: int, steps: int, n_substeps: int, repeats: int = 2) -> dict:
-    mx = put(m, impl)
-    data = batch(m, mx, impl, n, m.key_qpos[0], np.zeros(m.nv), m.key_ctrl[0])
+    phys = Physics.of(m, impl)
+    mx = phys.put_model()
+    data = phys.worlds(mx, n, m.key_qpos[0], np.zeros(m.nv), m.key_ctrl[0])
 
     def control_step(d, _):
         d = jax.vmap(lambda x: jax.lax.fori_loop(0, n_substeps, lambda _, y: mjx.step(mx, y), x),
@@ -136,8 +107,9 @@ def parity(m, impls, worlds: int, steps: int) -> dict:
         "root_pos": ref["root_pos"][-1].round(5).tolist(), "foot_force": ref["foot_force"][-1].round(3).tolist(),
         "o_R": round(float(ref["o_R"][-1]), 5)}, "impls": {}}
     for impl in impls:
-        mx = put(m, impl)
-        data = batch(m, mx, impl, worlds, m.key_qpos[0], qvel0, m.key_ctrl[0])
+        phys = Physics.of(m, impl)
+        mx = phys.put_model()
+        data = phys.worlds(mx, worlds, m.key_qpos[0], qvel0, m.key_ctrl[0])
         def roll(dd):
             def body(x, _):
                 x = jax.vmap(mjx.step, in_axes=(None, 0))(mx, x)
@@ -166,26 +138,10 @@ def parity(m, impls, worlds: int, steps: int) -> dict:
     return out
 
 
-class WarpTrackingEnv(TrackingEnv):
-    """pmx's tracking env on MJX-Warp (a probe, not a supported configuration): Warp's
-    ``make_data`` takes the ``MjModel`` and the contact slots of all ``num_worlds`` worlds."""
-
-    def __init__(self, motion, cfg: EnvConfig, num_worlds: int):
-        super().__init__(motion, cfg)
-        self.mjx_model = put(self.mj_model, "warp")
-        ncon, nefc = _sizes(self.mj_model)
-        self._naconmax, self._njmax = num_worlds * ncon, nefc
-
-    def _make_data(self, model):
-        del model
-        return mjx.make_data(self.mj_model, impl="warp", naconmax=self._naconmax, njmax=self._njmax)
-
-
 def env_throughput(impl: str, n: int, steps: int) -> dict:
     from bench.env_throughput import bench_env
     motion = MotionLibrary.single(default_motion(), "default_motion")
-    cfg = env_config.psp()
-    env = WarpTrackingEnv(motion, cfg, n) if impl == "warp" else TrackingEnv(motion, cfg)
+    env = TrackingEnv(motion, dataclasses.replace(env_config.psp(), impl=impl))
     compile_s, run_s, done_frac, nans = bench_env(env, n, steps)
     return {"impl": impl, "envs": n, "control_steps": steps, "mode": "env", "compile_s": round(compile_s, 2),
             "run_s": round(run_s, 3), "env_steps_per_s": round(n * steps / run_s, 1),

@@ -10,7 +10,7 @@ if _sys.platform.startswith("linux") and not _os.environ.get("DISPLAY"):
     _os.environ.setdefault("MUJOCO_GL", "egl")
 
 # mujoco-mjx prints "Failed to import warp: No module named 'warp'" (and the same for mujoco_warp)
-# on every import when the optional Warp backend is absent; pmx never uses it (pmx/warp_notice.py).
+# on every import when the optional Warp backend is absent, which only --impl warp needs (pmx/warp_notice.py).
 from pmx import warp_notice as _warp_notice  # noqa: E402
 
 _warp_notice.install()

@@ -6,8 +6,8 @@ NVIDIA Warp is not installed::
     Failed to import warp: No module named 'warp'
     Failed to import mujoco_warp: No module named 'warp'
 
-pmx runs MJX's JAX implementation and never that backend, so on every command these lines are
-noise. ``install()`` (called by ``pmx/__init__.py``) puts a finder first on ``sys.meta_path`` that,
+pmx runs that backend only under ``impl="warp"`` (``pmx.sim.physics``), which needs Warp installed,
+where MJX prints no such line; without Warp these lines are noise on every command. ``install()`` (called by ``pmx/__init__.py``) puts a finder first on ``sys.meta_path`` that,
 for that one module only, runs its import with stdout captured and then writes back everything but
 those two exact lines. Any other output of the import, a Warp that is installed but fails to load
 (a different message), and every warning of any other module reach the user unchanged; nothing is

@@ -157,6 +157,10 @@ class Trainer:
         self.make_policy = ppo_networks.make_inference_fn(self.networks, compute_value=True)
         self.optimizer = make_optimizer(ppo)
         self.devices = jax.local_devices()
+        if env.impl == "warp" and len(self.devices) > 1:
+            raise ValueError(f"physics implementation 'warp' on {len(self.devices)} devices: MJX-Warp's contact "
+                             f"arrays are one pool for all worlds, which the env-axis sharding (pmx.rl.sharding) "
+                             f"cannot split; train on one device (e.g. CUDA_VISIBLE_DEVICES=0) or with impl 'jax'")
         self.mesh = env_mesh(self.devices) if len(self.devices) > 1 else None
         self._jit_iteration = None
         self._jit_reset = None

@@ -136,6 +136,12 @@ class PressureConfig:
     k: float = 2.0               # airborne value of the offset
 
 
+# MJX's physics implementations (pmx.sim.physics): its JAX one, MJX-Warp (NVIDIA Warp kernels, the optional
+# ``warp`` extra), or "auto": the faster of the two on the device by pmx's measurement (docs/environment.md)
+IMPL_CHOICES = ("auto", "jax", "warp")
+WARP_REQUIREMENT = "warp-lang==1.18.0"   # the Warp that mujoco-mjx[warp] 3.17.0 pins: pyproject's `warp` extra
+
+
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
     ctrl_dt: float = CTRL_DT   # pmx.control_rate: 50 Hz
@@ -150,6 +156,13 @@ class EnvConfig:
     pressure: PressureConfig = PressureConfig()
     state_estimation: bool = True   # False drops anchor position and base linear velocity (policy)
     extra_critic_terms: tuple = ()  # observation terms appended to the critic's (PBHC's privileged inputs)
+    impl: str = option("auto", f"MJX physics implementation: jax, warp (MJX-Warp: pip install {WARP_REQUIREMENT}, "
+                               "pmx's warp extra) or auto, the faster one on this device by pmx's measurement "
+                               "(jax on the CPU; docs/environment.md)", choices=IMPL_CHOICES)
+
+    def __post_init__(self):
+        if self.impl not in IMPL_CHOICES:
+            raise ValueError(f"EnvConfig.impl {self.impl!r}: expected one of {', '.join(IMPL_CHOICES)}")
 
     @property
     def n_substeps(self) -> int:

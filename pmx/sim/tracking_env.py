@@ -19,9 +19,15 @@ Observations: ``obs["state"]`` (policy) and ``obs["privileged_state"]`` (critic)
   episode_return (running), completed_return / completed_length (return and length in steps of the
   episode that ended at this step, 0 elsewhere),
   nan_reset (1 when this world was reset because its physics went non-finite).
+
+Physics: MJX's JAX implementation or MJX-Warp, ``cfg.impl`` (``pmx.sim.physics``, the one place they
+differ: the model and a fresh world's data). Under Warp the worlds stepped together share one pool of
+contact slots, sized by ``for_worlds`` (``VecTrackingEnv`` calls it with its world count).
 """
 
 from __future__ import annotations
+
+import copy
 
 import jax
 import jax.numpy as jnp
@@ -38,6 +44,7 @@ from pmx.motion.library import MotionLibrary
 from pmx.sim.commands import (MotionRef, TaskParams, clip_table, frame_at, initial_task_params, library_ref,
                               pad_frames, sample_start)
 from pmx.sim.config import EnvConfig
+from pmx.sim.physics import Physics
 from pmx.sim.quantities import SceneIndex, relative_reference, robot_pressure, robot_view
 from pmx.sim.randomize import push_interval, push_step, randomize_model
 from pmx.sim.reference_state import check_motion, reference_state, reset_keys, soft_joint_range
@@ -65,7 +72,10 @@ class TrackingEnv:
         self.cfg = cfg
         self.fps = fps
         self.mj_model = mj_model if mj_model is not None else g1_scene.load_model("train", cfg.scene)
-        self.mjx_model = mjx.put_model(self.mj_model)
+        # cfg.impl resolved ("auto": the faster one here); a "warp" without Warp installed stops here
+        self.physics = Physics.of(self.mj_model, cfg.impl)
+        self.impl = self.physics.impl
+        self.mjx_model = self.physics.put_model()
         self.idx = SceneIndex.from_model(self.mj_model)
         self.ref: MotionRef = library_ref(library.motions)
         self.num_clips = library.num_clips
@@ -111,10 +121,19 @@ class TrackingEnv:
         return {"state": observations.build(ctx, self.policy_terms, self.cfg.noise, rng),
                 "privileged_state": observations.build(ctx, self.critic_terms)}
 
+    def for_worlds(self, num_worlds: int) -> "TrackingEnv":
+        """This env for ``num_worlds`` worlds stepped together: itself under MJX-JAX, whose worlds
+        share nothing; under MJX-Warp a copy whose fresh data has contact room for all of them."""
+        phys = self.physics.for_worlds(num_worlds)
+        if phys is self.physics:
+            return self
+        env = copy.copy(self)
+        env.physics = phys
+        return env
+
     def _make_data(self, model):
-        """A fresh one-world ``mjx.Data`` of ``model`` (MJX's JAX implementation; the one place an
-        implementation with other ``make_data`` arguments, e.g. MJX-Warp's contact capacity, differs)."""
-        return mjx.make_data(model)
+        """A fresh one-world ``mjx.Data`` of the world's ``model`` (``pmx.sim.physics.Physics.make_data``)."""
+        return self.physics.make_data(model)
 
     def _fresh(self, model, rng, params: TaskParams, frame=None, clip=None):
         """Data, obs and per-episode info of a newly initialised world (no physics step)."""
@@ -243,7 +262,7 @@ class VecTrackingEnv:
     ``reset(rng, params)`` / ``step(state, action, params)`` act on the batch; jit them once."""
 
     def __init__(self, env: TrackingEnv, num_envs: int, rng: jax.Array | None = None):
-        self.env = env
+        self.env = env.for_worlds(num_envs)
         self.num_envs = num_envs
         rc = env.cfg.randomization
         if rc.enabled:
