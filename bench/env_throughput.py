@@ -3,6 +3,7 @@
     python -m bench.env_throughput --envs 1024 4096 8192 --steps 100 [--json OUT]
     python -m bench.env_throughput --envs 4096 --skip-raw --motion CLIP.csv --input-fps 30 \
         --compare-library ../shared/data/g1_moves          # one clip vs a motion library, one process
+    python -m bench.env_throughput --envs 1024 4096 --impl jax warp   # MJX-JAX and MJX-Warp, one process
 
 For each environment count it measures, in one process on one device:
   * raw physics: ``vmap`` of 4 ``mjx.step`` substeps (one 50 Hz control step) inside ``scan``, PD
@@ -14,6 +15,9 @@ and prints env-steps/s (control steps x worlds per second), physics steps/s, the
 jit compile time of each program. ``--motion`` takes files, folders or globs (a motion library);
 ``--compare-library`` also measures the environment over that library at each environment count
 and prints its env-steps/s relative to ``--motion``'s, with the device memory of both references.
+``--impl`` takes one or more physics implementations (``pmx.sim.physics``: jax, warp, auto; default
+auto, the faster one on this device); with two, each environment count is measured under both and a
+line gives their ratio (the second's env-steps/s over the first's, raw and full env).
 """
 
 from __future__ import annotations
@@ -26,12 +30,12 @@ import time
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 import pmx  # noqa: F401 -- first, so pmx.warp_notice keeps mjx's Warp notice out of the output
 from mujoco import mjx  # noqa: E402
 
 from pmx.control_rate import CONTROL_FPS
+from pmx.sim import physics
 from pmx.motion import default_motion
 from pmx.motion.library import MotionLibrary, load_library
 from pmx.sim import config as env_config
@@ -49,9 +53,7 @@ def _time(fn, *args):
 def bench_raw(env: TrackingEnv, n: int, steps: int):
     m = env.mj_model
     model = env.mjx_model
-    qpos0 = jnp.asarray(m.key_qpos[0])
-    ctrl0 = jnp.asarray(m.key_ctrl[0])
-    data = jax.vmap(lambda _: mjx.make_data(model).replace(qpos=qpos0, ctrl=ctrl0))(jnp.arange(n))
+    data = env.physics.worlds(model, n, m.key_qpos[0], ctrl=m.key_ctrl[0])
 
     def control_step(d, _):
         d = jax.vmap(lambda x: jax.lax.fori_loop(0, env.n_substeps, lambda _, y: mjx.step(model, y), x))(d)
@@ -82,6 +84,23 @@ def bench_env(env: TrackingEnv, n: int, steps: int):
     return compile_s, run_s, float(jnp.mean(done)), float(jnp.sum(nan))
 
 
+def impl_ratios(rows: list[dict], impls) -> list[dict]:
+    """Per environment count measured under both of ``impls`` (first, second): the second's
+    env-steps/s over the first's, raw physics and full env (None where one was not measured)."""
+    first, second = impls
+    out = []
+    for n in dict.fromkeys(r["envs"] for r in rows):
+        a = next((r for r in rows if r["envs"] == n and r["impl"] == first), None)
+        b = next((r for r in rows if r["envs"] == n and r["impl"] == second), None)
+        if a is None or b is None:
+            continue
+        ratio = {"envs": n, "impls": [first, second]}
+        for key in ("raw_env_steps_per_s", "env_steps_per_s"):
+            ratio[key] = b[key] / a[key] if key in a and key in b else None
+        out.append(ratio)
+    return out
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--envs", type=int, nargs="+", default=[1024, 4096, 8192])
@@ -94,8 +113,16 @@ def main(argv=None):
     p.add_argument("--skip-raw", action="store_true")
     p.add_argument("--iterations", type=int, help="solver iterations (default: the scene's)")
     p.add_argument("--ls-iterations", type=int, help="line-search iterations (default: the scene's)")
+    p.add_argument("--impl", nargs="+", default=["auto"], choices=physics.IMPL_CHOICES,
+                   help="physics implementations to measure, each in turn (default: auto, the faster one here)")
     p.add_argument("--json", help="write the results here")
     args = p.parse_args(argv)
+    try:   # resolved, each once; a warp that is not installed is named here, before anything is built
+        impls = list(dict.fromkeys(physics.require(i) for i in args.impl))
+    except physics.PhysicsImplError as e:
+        p.error(str(e))
+    if len(impls) > 2:
+        p.error("--impl: at most two implementations")
 
     motion = (load_library(args.motion, input_fps=args.input_fps) if args.motion
               else MotionLibrary.single(default_motion(), "default_motion"))
@@ -107,49 +134,63 @@ def main(argv=None):
     if args.ls_iterations:
         scene = dataclasses.replace(scene, ls_iterations=args.ls_iterations)
     cfg = dataclasses.replace(cfg, scene=scene)
-    env = TrackingEnv(motion, cfg)
-    lib_env = (TrackingEnv(load_library(args.compare_library, input_fps=args.input_fps), cfg)
-               if args.compare_library else None)
+    library = load_library(args.compare_library, input_fps=args.input_fps) if args.compare_library else None
+    envs = {i: TrackingEnv(motion, dataclasses.replace(cfg, impl=i)) for i in impls}
+    lib_envs = {i: TrackingEnv(library, dataclasses.replace(cfg, impl=i)) if library is not None else None
+                for i in impls}
+    env = envs[impls[0]]
     dev = jax.devices()[0]
     print(f"device: {dev.device_kind} ({dev.platform}), jax {jax.__version__}, host {platform.node()}")
+    if "warp" in impls:
+        import warp
+        print(f"warp {warp.__version__}")
     print(f"scene: nv={env.mj_model.nv} contact pairs={env.mj_model.npair} "
           f"iterations={env.mj_model.opt.iterations}/{env.mj_model.opt.ls_iterations} dt={env.mj_model.opt.timestep}")
-    for name, e in (("--motion", env), ("--compare-library", lib_env)):
+    for name, e in (("--motion", env), ("--compare-library", lib_envs[impls[0]])):
         if e is not None:
             lib = e.library
             print(f"{name}: {lib.num_clips} clip(s), {lib.durations.sum():.1f} s, {lib.frame_counts.min()}-"
                   f"{lib.max_frames} frames; reference on device {reference_bytes(e.ref) / 2 ** 20:.2f} MiB "
                   f"(padded to {lib.max_frames} frames)")
     rows = []
-    header = f"{'envs':>6} | {'raw env-steps/s':>15} | {'env env-steps/s':>15} | {'ratio':>5} | {'phys steps/s':>12} | {'compile raw/env s':>17} | done/nan"
+    header = (f"{'envs':>6} | {'impl':>4} | {'raw env-steps/s':>15} | {'env env-steps/s':>15} | {'ratio':>5} | "
+              f"{'phys steps/s':>12} | {'compile raw/env s':>17} | done/nan")
     print(header)
     print("-" * len(header))
     for n in args.envs:
-        row = {"envs": n, "steps": args.steps}
-        if not args.skip_raw:
-            c, t, finite = bench_raw(env, n, args.steps)
-            row.update(raw_compile_s=c, raw_env_steps_per_s=n * args.steps / t, raw_finite=finite)
-        c, t, done_frac, nans = bench_env(env, n, args.steps)
-        row.update(env_compile_s=c, env_steps_per_s=n * args.steps / t, done_fraction=done_frac, nan_resets=nans)
-        raw = row.get("raw_env_steps_per_s", float("nan"))
-        row["ratio"] = row["env_steps_per_s"] / raw if raw == raw else None
-        rows.append(row)
-        print(f"{n:>6} | {raw:>15,.0f} | {row['env_steps_per_s']:>15,.0f} | {row['ratio'] or float('nan'):>5.2f} | "
-              f"{raw * env.n_substeps:>12,.0f} | {row.get('raw_compile_s', float('nan')):>7.1f} / {c:>7.1f} | "
-              f"{done_frac:.3f}/{nans:.0f}", flush=True)
-        if lib_env is not None:
-            c, t, done_frac, nans = bench_env(lib_env, n, args.steps)
-            row.update(library_compile_s=c, library_env_steps_per_s=n * args.steps / t,
-                       library_clips=lib_env.num_clips, library_reference_bytes=reference_bytes(lib_env.ref),
-                       library_done_fraction=done_frac, library_nan_resets=nans)
-            row["library_ratio"] = row["library_env_steps_per_s"] / row["env_steps_per_s"]
-            print(f"{'':>6}   library of {lib_env.num_clips} clips: {row['library_env_steps_per_s']:>12,.0f} "
-                  f"env-steps/s = {row['library_ratio']:.3f} x the single reference (compile {c:.1f} s, "
-                  f"done/nan {done_frac:.3f}/{nans:.0f})", flush=True)
+        for impl in impls:
+            env, lib_env = envs[impl], lib_envs[impl]
+            row = {"envs": n, "impl": impl, "steps": args.steps}
+            if not args.skip_raw:
+                c, t, finite = bench_raw(env, n, args.steps)
+                row.update(raw_compile_s=c, raw_env_steps_per_s=n * args.steps / t, raw_finite=finite)
+            c, t, done_frac, nans = bench_env(env, n, args.steps)
+            row.update(env_compile_s=c, env_steps_per_s=n * args.steps / t, done_fraction=done_frac, nan_resets=nans)
+            raw = row.get("raw_env_steps_per_s", float("nan"))
+            row["ratio"] = row["env_steps_per_s"] / raw if raw == raw else None
+            rows.append(row)
+            print(f"{n:>6} | {impl:>4} | {raw:>15,.0f} | {row['env_steps_per_s']:>15,.0f} | "
+                  f"{row['ratio'] or float('nan'):>5.2f} | {raw * env.n_substeps:>12,.0f} | "
+                  f"{row.get('raw_compile_s', float('nan')):>7.1f} / {c:>7.1f} | {done_frac:.3f}/{nans:.0f}", flush=True)
+            if lib_env is not None:
+                c, t, done_frac, nans = bench_env(lib_env, n, args.steps)
+                row.update(library_compile_s=c, library_env_steps_per_s=n * args.steps / t,
+                           library_clips=lib_env.num_clips, library_reference_bytes=reference_bytes(lib_env.ref),
+                           library_done_fraction=done_frac, library_nan_resets=nans)
+                row["library_ratio"] = row["library_env_steps_per_s"] / row["env_steps_per_s"]
+                print(f"{'':>6}   library of {lib_env.num_clips} clips: {row['library_env_steps_per_s']:>12,.0f} "
+                      f"env-steps/s = {row['library_ratio']:.3f} x the single reference (compile {c:.1f} s, "
+                      f"done/nan {done_frac:.3f}/{nans:.0f})", flush=True)
+        if len(impls) == 2:
+            for r in impl_ratios([r for r in rows if r["envs"] == n], impls):
+                raw_ratio = f"{r['raw_env_steps_per_s']:.3f}" if r["raw_env_steps_per_s"] is not None else "n/a"
+                print(f"{'':>6}   {impls[1]} / {impls[0]} at {n} worlds: env {r['env_steps_per_s']:.3f}, "
+                      f"raw {raw_ratio}", flush=True)
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"device": dev.device_kind, "jax": jax.__version__, "reference_bytes": reference_bytes(env.ref),
-                       "rows": rows}, f, indent=1)
+            json.dump({"device": dev.device_kind, "jax": jax.__version__, "impls": impls,
+                       "reference_bytes": reference_bytes(env.ref), "rows": rows,
+                       "impl_ratios": impl_ratios(rows, impls) if len(impls) == 2 else []}, f, indent=1)
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@
     python -m experiments.table5 --config experiments/table5_cpu.json        # CPU smoke size (minutes)
     python -m experiments.table5 --config experiments/table5_gpu.json --deadline-s 570   # GPU size, rerun to continue
     python -m experiments.table5 --config CFG --only 'd.*' [--out DIR]        # some units only
+    python -m experiments.table5 --config CFG --impl warp                      # the policies under MJX-Warp
 
 Stages (``experiments/README.md`` has the sizes and costs; ``experiments.runner`` the skip rules):
 
@@ -18,7 +19,8 @@ c. ``references``: every test-subject motion from three sources, each retargeted
    (``experiments.reference_quality``: WMPJPE, o_ref and contact labels per clip).
 d. ``policies``: per source, one BeyondMimic and one PSP policy on that source's clips as a motion
    library (``python -m pmx.train_policy --motion OUT/motions/<source>``), identical settings but the
-   policy kind.
+   policy kind, under the config's physics implementation (``policy.impl``: auto, jax or warp, passed
+   as ``--impl``; the runner's ``--impl`` overrides it).
 e. ``eval``: CPU MuJoCo from frame 0 (``python -m pmx.eval policy``) against the reference the policy
    was given (the paper's eight metrics), with ``--ground-truth OUT/motions/gt``: WMPJPE against the
    ground-truth robot motion and FCA against the ground truth's mat contact labels.
@@ -34,11 +36,12 @@ import sys
 from pathlib import Path
 
 from pmx.eval import table as pmx_table
+from pmx.sim.config import IMPL_CHOICES
 
 from experiments import reference_quality
 from experiments.estimators import (data_spec, data_unit, estimator_units, has_checkpoint, pred_file, run_name,
                                     test_root)
-from experiments.runner import Runner, Unit, load_config, main_wrapper, parser, python
+from experiments.runner import ConfigError, Runner, Unit, load_config, main_wrapper, parser, python
 
 STAGES = ("data", "estimators", "references", "policies", "eval", "table")
 LETTER = dict(zip(STAGES, "abcdef"))
@@ -55,7 +58,7 @@ SCHEMA = {
                   "extra_args": list},
     "labels": {"gt": str, "full": str, "no_pressure": str},
     "policy": {"kinds": list, "num_envs": int, "iterations": int, "checkpoint_every": int, "seed": int,
-               "extra_args": list},
+               "impl": str, "extra_args": list},    # impl: pmx.train_policy --impl (auto, jax, warp)
     "eval": {"trials": int, "seed": int, "jobs": int},
     "notes": str,
 }
@@ -115,6 +118,8 @@ def build_units(cfg: dict, out: Path, results: Path) -> list[Unit]:
     py = python()
     data = out / "data"
     d, est, pol, ev = cfg["data"], cfg["estimator"], cfg["policy"], cfg["eval"]
+    if pol["impl"] not in IMPL_CHOICES:
+        raise ConfigError(f"policy.impl must be one of {', '.join(IMPL_CHOICES)}, got {pol['impl']!r}")
     stages = cfg["stages"]
     units: list[Unit] = []
 
@@ -167,8 +172,8 @@ def build_units(cfg: dict, out: Path, results: Path) -> list[Unit]:
                 port.parent.mkdir(parents=True, exist_ok=True)
                 cmd = [py, "-m", "pmx.train_policy", "--motion", out / "motions" / src, "--policy", kind,
                        "--num-envs", pol["num_envs"], "--iterations", pol["iterations"],
-                       "--checkpoint-every", pol["checkpoint_every"], "--seed", pol["seed"], "--out", run,
-                       "--export-portable", port, *pol["extra_args"]]
+                       "--checkpoint-every", pol["checkpoint_every"], "--seed", pol["seed"], "--impl", pol["impl"],
+                       "--out", run, "--export-portable", port, *pol["extra_args"]]
                 if resume:
                     return [cmd + ["--resume"]]
                 return [cmd + (["--resume-portable", port] if port.is_file() else [])]
@@ -210,10 +215,15 @@ def build_units(cfg: dict, out: Path, results: Path) -> list[Unit]:
 
 
 def main(argv=None) -> int:
-    args = parser("table5", __doc__, ": 'd.*', eval").parse_args(argv)
+    p = parser("table5", __doc__, ": 'd.*', eval")
+    p.add_argument("--impl", choices=IMPL_CHOICES,
+                   help="the policies' physics implementation (pmx.train_policy --impl; default: the config's policy.impl)")
+    args = p.parse_args(argv)
 
     def body():
         cfg = load_config(args.config, SCHEMA, STAGES)
+        if args.impl is not None:
+            cfg["policy"]["impl"] = args.impl
         out = Path(args.out or cfg["out"])
         results = Path(args.results or cfg["results"])
         runner = Runner("table5", out, deadline_s=args.deadline_s, jobs=args.jobs)

@@ -62,6 +62,7 @@ RUN_FLAGS = ("iterations", "checkpoint_every")
 PPO_FLAGS = ("num_envs", "unroll_length", "num_minibatches", "num_epochs", "seed")
 CURRICULUM_FLAGS = ("switch_threshold", "top_percentile", "kappa")
 PRESSURE_FLAGS = ("weight", "std")          # --pressure-weight, --pressure-std (psp)
+ENV_FLAGS = ("impl",)                       # --impl (pmx.sim.physics)
 TRACKING_FLAGS = ("alpha",)                 # --tracking-alpha (pbhc)
 
 
@@ -84,6 +85,8 @@ def parser() -> argparse.ArgumentParser:
                    help="start a new run in --out from a portable training state (--export-portable): the "
                         "learning state exactly, the worlds reset afresh")
     add_dataclass_args(p, RunSettings, include=RUN_FLAGS)
+    add_dataclass_args(p.add_argument_group("physics (pmx.sim.config.EnvConfig, pmx.sim.physics)"),
+                       env_config.EnvConfig, include=ENV_FLAGS)
     add_dataclass_args(p.add_argument_group("PPO (pmx.rl.ppo_config.PPOConfig)"), PPOConfig, include=PPO_FLAGS)
     add_dataclass_args(p.add_argument_group("PSP pressure reward (pmx.sim.config.PressureRewardConfig)"),
                        env_config.PressureRewardConfig, prefix="pressure", include=PRESSURE_FLAGS)
@@ -116,6 +119,7 @@ def configs(args):
         env_cfg = {"beyondmimic": env_config.beyondmimic, "pbhc": env_config.pbhc}[args.policy]()
     env_cfg = dataclasses.replace(env_cfg, tracking=dataclass_from_args(
         env_config.AdaptiveTrackingConfig, args, prefix="tracking", include=TRACKING_FLAGS, base=env_cfg.tracking))
+    env_cfg = dataclass_from_args(env_config.EnvConfig, args, include=ENV_FLAGS, base=env_cfg)
     ppo = dataclass_from_args(PPOConfig, args, include=PPO_FLAGS)
     ccfg = dataclass_from_args(cur.CurriculumConfig, args, include=CURRICULUM_FLAGS, enabled=args.policy == "psp")
     return env_cfg, ppo, ccfg
@@ -139,20 +143,27 @@ def build(args):
 
 
 # the config.json entries that --resume requires to be unchanged (the library is compared clip by
-# clip first, pmx.rl.train.check_library)
-RESUME_KEYS = ("motion", "policy", "num_frames", "ppo", "curriculum", "rewards", "scene")
+# clip first, pmx.rl.train.check_library); "impl": a checkpoint holds the worlds' physics data of
+# one implementation
+RESUME_KEYS = ("motion", "policy", "num_frames", "ppo", "curriculum", "rewards", "scene", "impl")
+# what a config.json written before an entry existed stands for: every run before --impl ran MJX-JAX
+LEGACY_CONFIG = {"impl": "jax"}
 
 
-# --resume-portable: the same but the motion's paths, which differ between machines; the library
-# record (clip names, frame counts, content hashes) stands for the motion
-PORTABLE_RESUME_KEYS = tuple(k for k in RESUME_KEYS if k != "motion")
+# --resume-portable: the same but the motion's paths, which differ between machines (the library
+# record, clip names, frame counts, content hashes, stands for the motion), and the physics
+# implementation: a portable state holds no per-world physics data, so a run trained under one
+# implementation continues under the other
+PORTABLE_RESUME_KEYS = tuple(k for k in RESUME_KEYS if k not in ("motion", "impl"))
 
 
 def resume_mismatch(old: dict, new: dict, keys=RESUME_KEYS) -> str | None:
-    """The first of ``keys`` in which a run's saved config.json ``old`` and the config of the
-    resuming command ``new`` (``run_config``) differ (compared as JSON), else None."""
+    """The first of ``keys`` in which a run's saved config.json ``old`` (an entry it lacks: its
+    ``LEGACY_CONFIG`` value) and the config of the resuming command ``new`` (``run_config``) differ
+    (compared as JSON), else None."""
     for key in keys:
-        if json.dumps(old.get(key), sort_keys=True) != json.dumps(json.loads(json.dumps(new[key])), sort_keys=True):
+        if (json.dumps(old.get(key, LEGACY_CONFIG.get(key)), sort_keys=True)
+                != json.dumps(json.loads(json.dumps(new[key])), sort_keys=True)):
             return key
     return None
 
@@ -173,7 +184,8 @@ def run_config(args, motion_src, env, ppo, ccfg) -> dict:
             "ppo": dataclasses.asdict(ppo), "curriculum": dataclasses.asdict(ccfg),
             "rewards": {"weights": env.cfg.rewards.weights, "stds": env.cfg.rewards.stds},
             "adaptive_tracking": dataclasses.asdict(env.cfg.tracking), "critic_terms": list(env.critic_terms),
-            "scene": dataclasses.asdict(env.cfg.scene), "friction": list(env.cfg.randomization.friction)}
+            "scene": dataclasses.asdict(env.cfg.scene), "friction": list(env.cfg.randomization.friction),
+            "impl": env.impl}
 
 
 def bundle_metadata(env: TrackingEnv, ppo: PPOConfig, policy: str, motion_src, input_fps: float | None = None) -> dict:
@@ -193,6 +205,7 @@ def bundle_metadata(env: TrackingEnv, ppo: PPOConfig, policy: str, motion_src, i
         # the run's whole environment config (scene, pressure, noise, reset, randomisation and pushes,
         # terminations): what pmx.eval rebuilds its evaluation from (pmx.eval.rollout.bundle_env_config)
         "env_config": env_config.to_record(env.cfg),
+        "impl": env.impl,   # the physics implementation the policy trained under (env_config's impl resolved)
     }
 
 
@@ -249,7 +262,8 @@ def main(argv=None) -> int:
             f"a library of {library.num_clips} clips ({library.durations.sum():.1f} s in all, {library.frame_counts.min()}"
             f"-{library.max_frames} frames at {env.fps:g} fps)")
     print(f"[pmx] {args.policy} on {what}; reference on device {mem / 2 ** 20:.1f} MiB, "
-          f"{ppo.num_envs} envs on {n_dev} x {dev.device_kind}; compiling the training iteration ...", flush=True)
+          f"{ppo.num_envs} envs on {n_dev} x {dev.device_kind} (MJX-{env.impl}); compiling the training iteration ...",
+          flush=True)
     t0 = time.perf_counter()
     trainer = Trainer(env, ppo, ccfg)
     start = 0

@@ -17,7 +17,7 @@ from pmx.cli import add_dataclass_args, dataclass_from_args, option
 from pmx.control_rate import CONTROL_FPS, CTRL_DT
 from pmx.rl.curriculum import CurriculumConfig
 from pmx.rl.ppo_config import PPOConfig
-from pmx.sim import config as env_config
+from pmx.sim import config as env_config, physics
 from pmx.train_policy import RunSettings, configs, parse_args, parser, resume_mismatch, run_config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -113,7 +113,7 @@ def test_committed_run_configs_still_resume(run):
         env_cfg, ppo, ccfg = configs(args)
         library = SimpleNamespace(record=lambda: {"clips": []})   # compared clip by clip before these keys
         env = SimpleNamespace(cfg=env_cfg, num_frames=old["num_frames"], fps=old["fps"], critic_terms=(),
-                              library=library)
+                              library=library, impl=physics.resolve(env_cfg.impl))
         return json.loads(json.dumps(run_config(args, old["motion"], env, ppo, ccfg), default=str))
 
     new = written(argv)

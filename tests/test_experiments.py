@@ -201,6 +201,31 @@ def test_a_policy_unit_goes_on_from_its_portable_state_on_a_fresh_machine(tmp_pa
     assert "--resume-portable" not in other   # each policy its own state
 
 
+def test_policy_units_train_under_the_configs_impl_and_the_runner_flag_overrides_it(tmp_path, monkeypatch):
+    """``policy.impl`` reaches every policy unit's ``pmx.train_policy`` as ``--impl`` and is part of the
+    unit's spec (a stamp made under another implementation is not reused); an unknown value is a config
+    error; ``python -m experiments.table5 --impl`` replaces the config's."""
+    cfg = load_config(ROOT / "experiments" / "table5_cpu.json", table5.SCHEMA, table5.STAGES)
+    assert cfg["policy"]["impl"] == "auto"
+    for impl in ("auto", "jax", "warp"):
+        cfg["policy"]["impl"] = impl
+        units = [u for u in table5.build_units(cfg, tmp_path, tmp_path / "res") if u.stage == "policies"]
+        assert len(units) == 6
+        for u in units:
+            argv = [str(a) for a in u.commands(False)[0]]
+            assert argv[argv.index("--impl") + 1] == impl and argv.count("--impl") == 1
+            assert u.spec["policy"]["impl"] == impl
+    cfg["policy"]["impl"] = "cuda"
+    with pytest.raises(ConfigError, match="policy.impl must be one of auto, jax, warp, got 'cuda'"):
+        table5.build_units(cfg, tmp_path, tmp_path / "res")
+    seen = []
+    monkeypatch.setattr(table5, "build_units", lambda cfg, out, res: seen.append(cfg["policy"]["impl"]) or [])
+    config_file = ROOT / "experiments" / "table5_cpu.json"
+    assert table5.main(["--config", str(config_file), "--out", str(tmp_path / "o"), "--impl", "warp"]) == 0
+    assert table5.main(["--config", str(config_file), "--out", str(tmp_path / "o")]) == 0
+    assert seen == ["warp", "auto"]
+
+
 def _result(path: Path, reference: str, policy: str, clips: dict[str, tuple], trials: int) -> Path:
     """A hand-made `pmx.eval policy` result: clips name -> (duration_s, SR, WMPJPE_gt, FCA_gt)."""
     from pmx.eval.metrics import duration_weighted
