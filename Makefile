@@ -7,7 +7,7 @@ EXTRAS  ?= dev
 # (EXTRAS=dev,cuda on an NVIDIA box: jax's CUDA build; docs/installation.md)
 export PYTHONUNBUFFERED := 1
 
-.PHONY: setup test test-fast bench train-policy train-estimator assets clean-venv
+.PHONY: setup test test-fast test-warp bench train-policy train-estimator assets clean-venv
 
 $(STAMP): pyproject.toml
 	@test -x $(PYTHON) || $(PY) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -24,11 +24,16 @@ assets: $(STAMP)
 # Two worker processes (pytest-xdist), one per core of the 2-core box; a test file stays on one worker,
 # so its module-scoped compiled envs and trainers are still built once (docs/testing.md).
 TEST_JOBS ?= 2
+# The tests marked `warp` need the optional warp extra (MJX-Warp): `make test-warp` installs it and runs them.
 test: $(STAMP)
-	$(PYTHON) -m pytest -q -n $(TEST_JOBS) --dist loadfile tests
+	$(PYTHON) -m pytest -q -n $(TEST_JOBS) --dist loadfile -m "not warp" tests
 
 test-fast: $(STAMP)
-	$(PYTHON) -m pytest -q -n $(TEST_JOBS) --dist loadfile -m "not slow" tests
+	$(PYTHON) -m pytest -q -n $(TEST_JOBS) --dist loadfile -m "not slow and not warp" tests
+
+test-warp: $(STAMP)
+	$(PYTHON) -m pip install -q -e ".[$(EXTRAS),warp]"
+	$(PYTHON) -m pytest -q -p no:xdist -m warp tests
 
 bench: $(STAMP)
 	$(PYTHON) -m bench.env_throughput --envs 16 64 --steps 20

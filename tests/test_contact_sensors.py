@@ -221,8 +221,9 @@ CROSS_RTOL, CROSS_ATOL = 1e-3, 0.05   # N
 
 
 @pytest.mark.slow
+@pytest.mark.warp
 def test_mjx_warp_reads_the_same_forces(model, idx, states, jax_data):
-    pytest.importorskip("warp", reason="MJX-Warp needs warp-lang (pip install mujoco-mjx[warp])")
+    pytest.importorskip("warp", reason="MJX-Warp needs warp-lang==1.18.0 (pmx's warp extra: make test-warp)")
     warp_data = mjx_forward(model, states, "warp")
     for name, d in warp_data.items():
         new = view_readings(robot_view(d, idx, UNDESIRED_THRESHOLD))

@@ -236,6 +236,7 @@ def _cpu_rollout(w: mujoco.MjModel, qvel0) -> tuple[np.ndarray, np.ndarray]:
 
 
 @pytest.mark.slow
+@pytest.mark.warp
 def test_fifty_steps_under_warp_jax_and_cpu_mujoco_agree_world_by_world():
     """4 worlds from the same state (the default keyframe, a root kick), each with its own friction,
     torso mass and CoM and actuator gains (per-world model fields through ``vmap``'s ``in_axes``),
@@ -278,6 +279,7 @@ def test_fifty_steps_under_warp_jax_and_cpu_mujoco_agree_world_by_world():
 
 
 @pytest.mark.slow
+@pytest.mark.warp
 def test_the_env_under_warp_resets_guards_and_randomises_per_world():
     """pmx's env on MJX-Warp, 4 worlds of the psp config (per-world friction and torso CoM, pushes):
     the contact arrays are one pool for the 4 worlds, not batched; a world whose physics went
@@ -322,6 +324,7 @@ WARP_TRAIN = ["--policy", "psp", "--num-envs", "4", "--unroll-length", "8", "--n
 
 
 @pytest.mark.slow
+@pytest.mark.warp
 def test_psp_training_under_warp_checkpoints_resumes_bit_for_bit_and_exports(tmp_path, capsys):
     """``python -m pmx.train_policy --impl warp`` at 4 worlds: 2 iterations, then --resume to 3,
     equal bit for bit to 3 uninterrupted iterations (the checkpoints hold Warp's data, its shared
