@@ -77,6 +77,35 @@ class NoiseConfig:
     joint_vel_rel: float = 0.5
 
 
+# PBHC's actor observation (KungfuBot's released ``obs/motion_tracking/main.yaml``, docs/pbhc.md): the
+# terms of one frame, pmx's name -> PBHC's. PBHC concatenates an observation's terms in the sorted
+# order of its names, the history block (``history_actor``) among them.
+PBHC_OBS_NAMES = {"actions": "actions", "base_ang_vel": "base_ang_vel", "joint_pos_rel": "dof_pos",
+                  "joint_vel_rel": "dof_vel", "projected_gravity": "projected_gravity",
+                  "motion_phase": "ref_motion_phase"}
+PBHC_HISTORY_NAME = "history_actor"
+
+
+@dataclasses.dataclass(frozen=True)
+class ProprioObsConfig:
+    """PBHC's actor observation: proprioception with a history and the motion phase, no reference
+    targets (docs/pbhc.md). Disabled (the default): BeyondMimic's actor (``observations.policy_terms``).
+
+    One frame is ``terms``, each term (value + U(-noise, noise)) * scale (PBHC adds its noise before
+    scaling; widths in the term's own units, off with ``NoiseConfig.enabled``); the actor sees the
+    current frame and the ``history`` frames before it (explicit env state, zeros after a reset), in
+    PBHC's order (``observations.proprio_order``). A motion library adds the world's clip as a
+    one-hot after them (``clip_one_hot``)."""
+    enabled: bool = False
+    history: int = 4
+    terms: tuple = ("actions", "base_ang_vel", "joint_pos_rel", "joint_vel_rel", "projected_gravity",
+                    "motion_phase")
+    scales: dict = field(default_factory=lambda: {"base_ang_vel": 0.25, "joint_vel_rel": 0.05})   # others 1
+    noise: dict = field(default_factory=lambda: {"base_ang_vel": 0.3, "projected_gravity": 0.2,
+                                                 "joint_pos_rel": 0.01, "joint_vel_rel": 1.0})
+    clip_one_hot: bool = True   # motion library: the clip as a one-hot (a single motion: never)
+
+
 @dataclasses.dataclass(frozen=True)
 class ResetConfig:
     """Reference-state initialisation noise (uniform half-widths)."""
@@ -156,6 +185,10 @@ class EnvConfig:
     pressure: PressureConfig = PressureConfig()
     state_estimation: bool = True   # False drops anchor position and base linear velocity (policy)
     extra_critic_terms: tuple = ()  # observation terms appended to the critic's (PBHC's privileged inputs)
+    actor: ProprioObsConfig = ProprioObsConfig()   # PBHC's actor observation when enabled
+    # PBHC's reward vectorisation (its ``use_vec_reward``): one value head per active reward term, GAE per
+    # term, the advantages summed over the terms (pmx.rl.losses); False: one value head (Brax's loss)
+    vector_reward: bool = False
     impl: str = option("auto", f"MJX physics implementation: jax, warp (MJX-Warp: pip install {WARP_REQUIREMENT}, "
                                "pmx's warp extra) or auto, the faster one on this device by pmx's measurement "
                                "(jax on the CPU; docs/environment.md)", choices=IMPL_CHOICES)
@@ -241,18 +274,25 @@ PBHC_WEIGHTS = {
     "motion_feet_pos": 1.5, "motion_joint_pos": 1.0, "motion_joint_vel": 1.0,
     "feet_contact_mask": 0.5,
     "action_rate_l2": -0.5, "joint_limit": -10.0, "undesired_contacts": -0.1,
+    "termination": -200.0,   # paid on a terminating step (a fall), not on a time-out
     "foot_pressure_offset": 0.0,
 }
+# PBHC's critic beyond pmx's critic terms: the reference's body positions (local_ref_rigid_body_pos),
+# projected gravity and the motion phase; the actor's history frames are appended too
+PBHC_CRITIC_TERMS = ("ref_body_pos_b", "projected_gravity", "motion_phase")
 
 
 def pbhc() -> EnvConfig:
-    """PBHC (KungfuBot): PBHC's tracking terms and weights with adaptive tracking factors, and the
-    reference's tracked-body positions in the critic (docs/pbhc.md)."""
+    """PBHC (KungfuBot) as its released configuration defines it (docs/pbhc.md): PBHC's actor
+    observation (proprioception with a 4-step history and the motion phase, no reference targets),
+    its tracking terms, weights and termination penalty with adaptive tracking factors, a
+    privileged critic with the reference's body positions, and one value head per reward term."""
     base = default()
     stds = dict(base.rewards.stds, **{k: v ** 0.5 for k, v in PBHC_SIGMA.items()})
     rewards = dataclasses.replace(base.rewards, weights=dict(PBHC_WEIGHTS), stds=stds)
     return dataclasses.replace(base, rewards=rewards, tracking=AdaptiveTrackingConfig(enabled=True),
-                               extra_critic_terms=("ref_body_pos_b",))
+                               extra_critic_terms=PBHC_CRITIC_TERMS, actor=ProprioObsConfig(enabled=True),
+                               vector_reward=True)
 
 
 def without_reset_noise(cfg: EnvConfig) -> EnvConfig:

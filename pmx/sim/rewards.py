@@ -31,6 +31,7 @@ class RewardContext:
     feet: tuple = struct.field(pytree_node=False, default=())
     foot_contact: jax.Array = None     # (2,) robot foot contact [left, right]
     tracking_sigma: dict = None        # name -> adaptive tracking factor (PBHC); None / {}: fixed std**2
+    terminated: jax.Array = None       # () bool: this step ends the episode by a fall (not a time-out)
 
 
 def _exp(err, std):
@@ -152,6 +153,12 @@ def foot_pressure_offset(c: RewardContext, cfg: RewardConfig):
     return _exp((c.o_robot - c.o_ref) ** 2, cfg.stds["foot_pressure_offset"])
 
 
+def termination(c: RewardContext, cfg: RewardConfig):
+    """PBHC's termination term: 1 on a step that terminates the episode (a fall), 0 on a time-out and
+    elsewhere (its weight is the penalty, -200 in PBHC's config)."""
+    return jnp.asarray(c.terminated, jnp.float32)
+
+
 REWARD_FNS = {
     # every exponential tracking term: its error function through the one kernel
     **{name: functools.partial(tracking_kernel, name=name) for name in TRACKING_ERRORS},
@@ -160,7 +167,14 @@ REWARD_FNS = {
     "undesired_contacts": undesired_contacts,
     "foot_pressure_offset": foot_pressure_offset,
     "feet_contact_mask": feet_contact_mask,
+    "termination": termination,
 }
+
+
+def active_terms(cfg: RewardConfig) -> tuple:
+    """The terms ``compute_rewards`` computes (weight != 0), in ``cfg.weights`` order: the reward's
+    components (``reward/<name>``), one value head each under PBHC's reward vectorisation."""
+    return tuple(name for name, w in cfg.weights.items() if w != 0.0)
 
 
 def compute_rewards(c: RewardContext, cfg: RewardConfig, dt: float) -> tuple[jax.Array, dict]:

@@ -91,8 +91,16 @@ class TrackingEnv:
         self.default_joint_pos = jnp.asarray([g1.DEFAULT_JOINT_POS[j] for j in g1.JOINT_NAMES], jnp.float32)
         self.action_scale = jnp.asarray([g1.action_scale(j) for j in g1.JOINT_NAMES], jnp.float32)
         self.jnt_soft_range = soft_joint_range(self.idx.jnt_range, cfg.rewards.soft_joint_limit_factor)
-        self.policy_terms = observations.policy_terms(cfg.state_estimation)
         self.critic_terms = observations.CRITIC_TERMS + tuple(cfg.extra_critic_terms)
+        # PBHC's actor (cfg.actor.enabled): a frame of proprioceptive terms and its history, which the
+        # env state carries (info["obs_history"]); otherwise BeyondMimic's policy terms
+        self.proprio = cfg.actor if cfg.actor.enabled else None
+        if self.proprio is None:
+            self.policy_terms = observations.policy_terms(cfg.state_estimation)
+        else:
+            self.policy_terms = tuple(cfg.actor.terms)
+            self.history_shape = (cfg.actor.history, observations.frame_size(cfg.actor))
+            self.clip_one_hot = observations.clip_one_hot_size(cfg.actor, self.num_clips) > 0
         self.adaptive_terms = rewards.adaptive_terms(cfg.rewards, cfg.tracking)
         self._torso_body = self.mj_model.body(g1.ANCHOR_BODY).id
 
@@ -115,11 +123,29 @@ class TrackingEnv:
         qpos, qvel = reference_state(frame_at(self.ref, frame, clip), rng, self.cfg.reset, self.jnt_soft_range)
         return clip, frame, qpos, qvel
 
-    def _obs(self, view, clip, frame, joint_default, last_action, o_ref, o_robot, rng):
+    def policy_layout(self) -> list[tuple[str, int, int]]:
+        """(name, start, stop) of the pieces of the policy observation ``obs["state"]``."""
+        if self.proprio is None:
+            return observations.layout(self.policy_terms)
+        return observations.proprio_layout(self.proprio, self.num_clips)
+
+    def _obs(self, view, clip, frame, joint_default, last_action, o_ref, o_robot, rng, history=None):
+        """``(obs, history)``: the observations of a step and, for PBHC's actor, the history after it
+        (None otherwise). ``history``: (H, D) frames before this step (PBHC's actor only)."""
+        phase = observations.motion_phase(frame, self.ref.clip_frames[clip])
         ctx = observations.context(view, frame_at(self.ref, frame, clip), self.idx, joint_default, last_action,
-                                   o_ref, o_robot)
-        return {"state": observations.build(ctx, self.policy_terms, self.cfg.noise, rng),
-                "privileged_state": observations.build(ctx, self.critic_terms)}
+                                   o_ref, o_robot, phase)
+        critic = observations.build(ctx, self.critic_terms)
+        if self.proprio is None:
+            return {"state": observations.build(ctx, self.policy_terms, self.cfg.noise, rng),
+                    "privileged_state": critic}, None
+        cfg = self.proprio
+        noise = observations.frame_noise(rng, cfg) if self.cfg.noise.enabled else None
+        current = observations.proprio_frame(ctx, cfg, noise)
+        one_hot = jax.nn.one_hot(clip, self.num_clips, dtype=jnp.float32) if self.clip_one_hot else None
+        return ({"state": observations.proprio_obs(current, history, cfg, one_hot),
+                 "privileged_state": jnp.concatenate([critic, history.reshape(-1)])},
+                observations.push_history(history, current))
 
     def for_worlds(self, num_worlds: int) -> "TrackingEnv":
         """This env for ``num_worlds`` worlds stepped together: itself under MJX-JAX, whose worlds
@@ -151,7 +177,8 @@ class TrackingEnv:
         view = robot_view(data, self.idx, self.cfg.rewards.undesired_contact_force)
         o_ref = params.o_ref[clip, frame]
         zeros = jnp.zeros(g1.NUM_JOINTS)
-        obs = self._obs(view, clip, frame, joint_default, zeros, o_ref, o_ref, k_obs)
+        history = None if self.proprio is None else jnp.zeros(self.history_shape, jnp.float32)
+        obs, history = self._obs(view, clip, frame, joint_default, zeros, o_ref, o_ref, k_obs, history)
         info = {
             "rng": k_next, "clip": clip, "frame": jnp.asarray(frame, jnp.int32), "start_frame": jnp.asarray(frame, jnp.int32),
             "step": jnp.zeros((), jnp.int32), "last_action": zeros, "joint_offset": offset,
@@ -159,6 +186,8 @@ class TrackingEnv:
             "foot_contact": ref.foot_contact,
             "episode_return": jnp.zeros(()),
         }
+        if history is not None:
+            info["obs_history"] = history
         return data, obs, info
 
     # --------------------------------------------------------------------------------- interface
@@ -210,16 +239,16 @@ class TrackingEnv:
         o_robot, contact = robot_pressure(view.foot_force, cfg.pressure.contact_force, cfg.pressure.k)
         o_ref = params.o_ref[clip, jnp.clip(frame, 0, clip_frames - 1)]
         tracked = tuple(int(i) for i in self.idx.tracked)
+        fell, term_flags = terminations.compute_falls(view, ref, rel, self.idx.anchor,
+                                                      tuple(int(i) for i in self.idx.end_effectors),
+                                                      cfg.terminations)
         rctx = rewards.RewardContext(robot=view, ref=ref, rel=rel, anchor=self.idx.anchor, tracked=tracked,
                                      action=action, last_action=info["last_action"],
                                      jnt_soft_range=self.jnt_soft_range, o_robot=o_robot, o_ref=o_ref,
                                      feet=tuple(int(i) for i in self.idx.feet), foot_contact=contact,
-                                     tracking_sigma=params.tracking_sigma)
+                                     tracking_sigma=params.tracking_sigma, terminated=fell)
         reward, reward_terms = rewards.compute_rewards(rctx, cfg.rewards, cfg.ctrl_dt)
         reward_terms.update(rewards.tracking_errors(rctx, self.adaptive_terms))
-        fell, term_flags = terminations.compute_falls(view, ref, rel, self.idx.anchor,
-                                                      tuple(int(i) for i in self.idx.end_effectors),
-                                                      cfg.terminations)
         finite = terminations.physics_ok(data) & jnp.isfinite(reward)
         time_out = (frame >= clip_frames - 1) | (step >= self.max_episode_steps)   # the world's clip ends
         failed = fell | ~finite
@@ -227,10 +256,13 @@ class TrackingEnv:
         reward = jnp.where(finite, reward, 0.0)
         episode_return = info["episode_return"] + reward
 
-        obs = self._obs(view, clip, frame, joint_default, action, o_ref, o_robot, k_obs)
+        obs, history = self._obs(view, clip, frame, joint_default, action, o_ref, o_robot, k_obs,
+                                 info.get("obs_history"))
         new_info = dict(info, rng=rng, frame=frame, step=step, last_action=action,
                         push_countdown=countdown, o_robot=o_robot, o_ref=o_ref, foot_contact=contact,
                         episode_return=episode_return)
+        if history is not None:
+            new_info["obs_history"] = history
 
         # auto-reset: a fresh reference-state initialisation replaces finished worlds
         r_data, r_obs, r_info = self._fresh(model, k_reset, params)
