@@ -145,9 +145,12 @@ def build(args):
 # the config.json entries that --resume requires to be unchanged (the library is compared clip by
 # clip first, pmx.rl.train.check_library); "impl": a checkpoint holds the worlds' physics data of
 # one implementation
-RESUME_KEYS = ("motion", "policy", "num_frames", "ppo", "curriculum", "rewards", "scene", "impl")
-# what a config.json written before an entry existed stands for: every run before --impl ran MJX-JAX
-LEGACY_CONFIG = {"impl": "jax"}
+RESUME_KEYS = ("motion", "policy", "num_frames", "ppo", "curriculum", "rewards", "scene", "impl", "actor",
+               "vector_reward")
+# what a config.json written before an entry existed stands for: every run before --impl ran MJX-JAX;
+# before PBHC's actor and reward vectorisation (issue 30) every run had BeyondMimic's actor and one
+# value head, so a pbhc run of then cannot continue as today's pbhc
+LEGACY_CONFIG = {"impl": "jax", "actor": dataclasses.asdict(env_config.ProprioObsConfig()), "vector_reward": False}
 
 
 # --resume-portable: the same but the motion's paths, which differ between machines (the library
@@ -185,7 +188,7 @@ def run_config(args, motion_src, env, ppo, ccfg) -> dict:
             "rewards": {"weights": env.cfg.rewards.weights, "stds": env.cfg.rewards.stds},
             "adaptive_tracking": dataclasses.asdict(env.cfg.tracking), "critic_terms": list(env.critic_terms),
             "scene": dataclasses.asdict(env.cfg.scene), "friction": list(env.cfg.randomization.friction),
-            "impl": env.impl}
+            "impl": env.impl, "actor": dataclasses.asdict(env.cfg.actor), "vector_reward": env.cfg.vector_reward}
 
 
 def bundle_metadata(env: TrackingEnv, ppo: PPOConfig, policy: str, motion_src, input_fps: float | None = None) -> dict:
@@ -199,7 +202,9 @@ def bundle_metadata(env: TrackingEnv, ppo: PPOConfig, policy: str, motion_src, i
         "effort_limit": [g1.effort_limit(j) for j in g1.JOINT_NAMES],
         "ctrl_dt": env.cfg.ctrl_dt, "sim_dt": env.cfg.scene.timestep, "n_substeps": env.n_substeps,
         "observation_terms": list(env.policy_terms),
-        "observation_layout": observations.layout(env.policy_terms),
+        "observation_layout": env.policy_layout(),
+        # PBHC's actor: observation_terms are one frame's, the policy sees it and this many frames before
+        "observation_history": env.cfg.actor.history if env.proprio is not None else 0,
         "state_estimation": env.cfg.state_estimation,
         "activation": ppo.activation, "policy_hidden": list(ppo.policy_hidden),
         # the run's whole environment config (scene, pressure, noise, reset, randomisation and pushes,
@@ -365,7 +370,8 @@ def export(run_dir: Path, ts, env, ppo, policy: str, motion_src, input_fps: floa
                 meta, cur_state.o_human, cur_state.o_ref, reference=env.library.motions[0], reference_fps=env.fps)
     try:
         export_onnx(run_dir)
-        export_onnx(run_dir, fmt="beyondmimic")   # policy_beyondmimic.onnx: motion_tracking_controller's layout
+        if env.proprio is None:   # PBHC's actor observation is not BeyondMimic's: no controller-layout file
+            export_onnx(run_dir, fmt="beyondmimic")   # policy_beyondmimic.onnx: motion_tracking_controller's layout
     except ImportError:
         print("[pmx] the onnx package is not installed: no policy.onnx / policy_beyondmimic.onnx "
               "(python -m pmx.rl.onnx_export RUN [--format beyondmimic] later)")

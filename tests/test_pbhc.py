@@ -141,7 +141,11 @@ def test_stability_report_of_a_motion_standing_on_one_labelled_foot():
 def pbhc_trainer():
     from pmx.motion import default_motion
     from pmx.sim.tracking_env import TrackingEnv
-    env = TrackingEnv(default_motion(duration=2.0), config.pbhc())
+    from dataclasses import replace
+    cfg = config.pbhc()
+    # episodes of 6 steps: within the test's 8 steps every world has timed out and started again
+    cfg = replace(cfg, terminations=replace(cfg.terminations, episode_length_s=6 * cfg.ctrl_dt))
+    env = TrackingEnv(default_motion(duration=2.0), cfg)
     ppo = PPOConfig(num_envs=4, unroll_length=4, num_minibatches=2, num_epochs=1,
                     policy_hidden=(16, 16), value_hidden=(16, 16))
     return Trainer(env, ppo, cur.CurriculumConfig(enabled=False))
@@ -174,6 +178,13 @@ def test_pbhc_iteration_adapts_the_factors_and_resumes_exactly(pbhc_trainer, tmp
     again, _ = tr.iteration(restored)
     for a, b in zip(jax.tree_util.tree_leaves(again), jax.tree_util.tree_leaves(ts2)):
         assert np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
+    _check_history_and_phase(tr, ts1)
+    _check_history_and_phase(tr, ts2)
+    # one value head per reward term; the time-outs of these short episodes pay no termination penalty
+    assert tr.reward_components == rewards.active_terms(tr.env.cfg.rewards) and "termination" in tr.reward_components
+    assert np.asarray(ts1.params.value["params"]["hidden_2"]["bias"]).shape == (len(tr.reward_components),)
+    assert float(m2["termination/time_out"]) > 0 and float(m1["termination/anchor_height"]) == 0.0
+    assert float(m1["reward/termination"]) == 0.0 == float(m2["reward/termination"])
     # a checkpoint of the older layout (the env's TaskParams stored too, the factors as copies at
     # .task.tracking_sigma[name]) resumes into the same state; a copy that is not one is refused
     flat = Checkpointer._flat(ts1)
@@ -233,7 +244,7 @@ def test_pbhc_rewards_on_the_reference_and_with_adapted_factors():
                                      last_action=jnp.zeros(29), jnt_soft_range=env.jnt_soft_range,
                                      o_robot=jnp.asarray(0.5), o_ref=jnp.asarray(0.5),
                                      feet=tuple(int(i) for i in env.idx.feet), foot_contact=jnp.array([True, True]),
-                                     tracking_sigma=sigma)
+                                     tracking_sigma=sigma, terminated=jnp.asarray(False))
     sigma0 = env.initial_params().tracking_sigma
     total, terms = rewards.compute_rewards(ctx(view, sigma0), cfg, dt)
     np.testing.assert_allclose(float(total), sum(w for w in cfg.weights.values() if w > 0) * dt, rtol=1e-5)
@@ -242,6 +253,10 @@ def test_pbhc_rewards_on_the_reference_and_with_adapted_factors():
     for s in (float(sigma0["motion_joint_pos"]), 0.01):
         _, t = rewards.compute_rewards(ctx(bent, dict(sigma0, motion_joint_pos=jnp.asarray(s))), cfg, dt)
         np.testing.assert_allclose(float(t["reward/motion_joint_pos"]) / dt, np.exp(-0.04 / s), rtol=1e-4)
+    # PBHC's termination penalty: -200 (x dt) on a terminating step, nothing otherwise
+    assert float(terms["reward/termination"]) == 0.0
+    _, t = rewards.compute_rewards(ctx(view, sigma0).replace(terminated=jnp.asarray(True)), cfg, dt)
+    np.testing.assert_allclose(float(t["reward/termination"]), -200.0 * dt, rtol=1e-6)
     # one foot's contact lost: the mask reward halves
     _, t = rewards.compute_rewards(ctx(view, sigma0).replace(foot_contact=jnp.array([True, False])), cfg, dt)
     np.testing.assert_allclose(float(t["reward/feet_contact_mask"]) / dt, 0.5 * cfg.weights["feet_contact_mask"], rtol=1e-6)
@@ -270,3 +285,253 @@ def test_tracking_alpha_flag_sets_the_factor_rate_of_pbhc_only():
     for bad in (["--policy", "psp", "--tracking-alpha", "0"], ["--policy", "pbhc", "--tracking-alpha", "2"]):
         with pytest.raises(SystemExit):
             parse_args(bad + ["--out", "unused"])
+
+
+# ------------------------------------------------------------------ PBHC's actor observation
+
+REFERENCE_TERMS = {"command", "motion_anchor_pos_b", "motion_anchor_ori_b", "ref_body_pos_b", "body_pos_b",
+                   "body_ori_b", "pressure_reference", "base_lin_vel"}
+
+
+def _check_history_and_phase(tr, ts):
+    """Per world of a training state: the history's row 0 is the frame of the current observation,
+    its other rows are the observation's history (shifted by one), a world holds only the frames of
+    its own episode (zeros before: the history restarts at its reset), and the phase is t / T."""
+    from pmx.sim import observations as O
+    cfg = tr.env.proprio
+    obs = np.asarray(ts.env_state.obs["state"])
+    hist = np.asarray(ts.env_state.info["obs_history"])
+    steps, frames = np.asarray(ts.env_state.info["step"]), np.asarray(ts.env_state.info["frame"])
+    order = O.proprio_order(cfg)
+    d, h = O.frame_size(cfg), cfg.history
+    t_len = int(tr.env.clip_frames[0])
+    assert (steps < 6).all() and (steps < 4).any()   # every world restarted (episodes of 6 steps)
+    for w in range(obs.shape[0]):
+        full = np.empty(d * (h + 1), np.float32)
+        full[order] = obs[w]                            # undo PBHC's order: [frame, history rows]
+        frame, seen = full[:d], full[d:].reshape(h, d)
+        np.testing.assert_array_equal(hist[w, 0], frame)
+        np.testing.assert_array_equal(hist[w, 1:], seen[:-1])
+        filled = min(int(steps[w]) + 1, h)
+        assert np.all(np.any(hist[w, :filled] != 0, axis=-1)) and np.all(hist[w, filled:] == 0)
+        phase = obs[w][dict((n, (a, b)) for n, a, b in O.proprio_layout(cfg))["motion_phase"][0]]
+        assert phase == pytest.approx(frames[w] / (t_len - 1), rel=1e-6)
+
+
+def test_proprio_order_and_history_shift_on_numbered_frames():
+    """Frames whose entries are their own (step, index): the actor vector holds PBHC's sorted terms with
+    the history block between dof_vel and projected_gravity, each term's frames newest first."""
+    from pmx.sim import observations as O
+    cfg = config.pbhc().actor
+    d, h = O.frame_size(cfg), cfg.history
+    assert d == 29 * 3 + 3 + 3 + 1 and O.proprio_size(cfg) == (h + 1) * d == 470
+    assert not REFERENCE_TERMS & set(cfg.terms)
+    hist = np.zeros((h, d), np.float32)
+    frames = [np.arange(d, dtype=np.float32) + 1000.0 * (k + 1) for k in range(6)]
+    for k, f in enumerate(frames):
+        obs = O.proprio_obs(f, hist, cfg)
+        spans = {n: (a, b) for n, a, b in O.proprio_layout(cfg)}
+        assert [n for n, _, _ in O.proprio_layout(cfg)] == [
+            "actions", "base_ang_vel", "joint_pos_rel", "joint_vel_rel", "history/actions", "history/base_ang_vel",
+            "history/joint_pos_rel", "history/joint_vel_rel", "history/projected_gravity", "history/motion_phase",
+            "projected_gravity", "motion_phase"]
+        a, b = spans["history/actions"]
+        past = obs[a:b].reshape(h, 29)   # newest first
+        for j in range(h):
+            want = frames[k - 1 - j][:29] if k - 1 - j >= 0 else np.zeros(29)
+            np.testing.assert_array_equal(past[j], want)
+        np.testing.assert_array_equal(obs[slice(*spans["motion_phase"])], f[-1:])
+        hist = O.push_history(hist, f)
+    # per world under vmap: one world's reset (zeros) does not touch the other's history
+    import jax.numpy as jnp
+    hs = jnp.stack([jnp.asarray(hist), jnp.asarray(hist)])
+    fs = jnp.stack([jnp.asarray(frames[0]), jnp.asarray(frames[1])])
+    pushed = jax.vmap(O.push_history)(hs, fs)
+    np.testing.assert_array_equal(np.asarray(pushed[0, 1:]), hist[:-1])
+    assert O.motion_phase(0, 11) == 0.0 and O.motion_phase(10, 11) == 1.0 and O.motion_phase(5, 11) == 0.5
+
+
+def _env(motion, cfg=None):
+    from pmx.sim.tracking_env import TrackingEnv
+    return TrackingEnv(motion, cfg or config.deterministic(config.pbhc()))
+
+
+def _view_of(frame, push=0.0):
+    """The robot exactly at reference ``frame`` (plus ``push`` on its joints)."""
+    from pmx import rotations as R
+    from pmx.sim.quantities import RobotView
+    return RobotView(body_pos_w=frame.body_pos_w, body_quat_w=frame.body_quat_w, body_lin_vel_w=frame.body_lin_vel_w,
+                     body_ang_vel_w=frame.body_ang_vel_w, joint_pos=frame.joint_pos + push, joint_vel=frame.joint_vel,
+                     base_lin_vel_b=R.quat_rotate_inv(frame.root_quat_w, frame.root_lin_vel_w),
+                     base_ang_vel_b=R.quat_rotate_inv(frame.root_quat_w, frame.root_ang_vel_w),
+                     foot_force=jnp.array([160.0, 160.0]), undesired_force=jnp.zeros(()),
+                     undesired_count=jnp.zeros(()))
+
+
+def _env_obs_sequence(env, views, actions):
+    hist = jnp.zeros(env.history_shape, jnp.float32)
+    last = jnp.zeros(29)
+    out = []
+    for t, (v, a) in enumerate(zip(views, actions)):
+        obs, hist = env._obs(v, jnp.int32(0), jnp.int32(t), env.default_joint_pos, last, jnp.zeros(()),
+                             jnp.zeros(()), jax.random.PRNGKey(t), hist)
+        out.append(obs)
+        last = jnp.asarray(a)
+    return out
+
+
+def test_pbhc_actor_sees_no_reference_target():
+    """Two references of the same length, the same robot states: the actor's observations agree
+    exactly (it sees none of the reference), the critic's differ (it sees the reference)."""
+    from pmx.motion import default_motion
+    from pmx.sim import commands
+    m = default_motion(duration=1.0)
+    other = m.replace(joint_pos=m.joint_pos + 0.3, body_pos_w=m.body_pos_w + np.array([0.5, 0.0, 0.0]))
+    env_a, env_b = _env(m), _env(other)
+    assert env_a.policy_terms == env_b.policy_terms and not REFERENCE_TERMS & set(env_a.policy_terms)
+    views = [_view_of(commands.frame_at(env_a.ref, t, 0), 0.01 * t) for t in range(3)]
+    actions = [np.full(29, 0.1 * t, np.float32) for t in range(3)]
+    for a, b in zip(_env_obs_sequence(env_a, views, actions), _env_obs_sequence(env_b, views, actions)):
+        np.testing.assert_array_equal(np.asarray(a["state"]), np.asarray(b["state"]))
+        assert not np.allclose(np.asarray(a["privileged_state"]), np.asarray(b["privileged_state"]))
+
+
+def test_cpu_evaluation_builds_the_envs_pbhc_observation(tmp_path):
+    """A tiny pbhc bundle: CPU evaluation's observation of the same robot states, actions and steps
+    is the env's (history included), and a trial runs in CPU MuJoCo."""
+    from pmx.eval.rollout import CpuEvaluator, EvalSettings
+    from pmx.motion import default_motion
+    from pmx.rl.bundle import load_bundle, save_bundle
+    from pmx.rl.networks import init_normalizer, make_networks
+    from pmx.sim import commands
+    from pmx.train_policy import bundle_metadata
+    m = default_motion(duration=1.0)
+    env = _env(m)
+    ppo = PPOConfig(num_envs=4, policy_hidden=(8,), value_hidden=(8,))
+    sizes = {"state": 470, "privileged_state": 8}
+    nets = make_networks(sizes, 29, ppo)
+    meta = dict(bundle_metadata(env, ppo, "pbhc", "default_motion"), reference_clip="motion")
+    assert meta["observation_history"] == 4 and meta["observation_layout"][-1][2] == 470
+    save_bundle(tmp_path / "policy", nets.policy_network.init(jax.random.PRNGKey(0)), init_normalizer(sizes), meta,
+                np.zeros(m.num_frames), np.zeros(m.num_frames))
+    bundle = load_bundle(tmp_path)
+    ev = CpuEvaluator(bundle, m, EvalSettings(trials=1, obs_noise=False, init_noise=False))
+    assert ev.proprio is not None and ev.obs_dim == 470
+    views = [_view_of(commands.frame_at(env.ref, t, 0), 0.01 * t) for t in range(6)]
+    actions = [np.linspace(-0.2, 0.2, 29).astype(np.float32) * t for t in range(6)]
+    want = _env_obs_sequence(env, views, actions)
+    ev.reset_history()
+    last = np.zeros(29, np.float32)
+    for t, (v, a) in enumerate(zip(views, actions)):
+        v_np = jax.tree_util.tree_map(np.asarray, v)
+        got = ev._obs(v_np, t, last, np.zeros(observations_frame(env), np.float32))
+        np.testing.assert_allclose(got, np.asarray(want[t]["state"]), rtol=1e-6, atol=1e-6)
+        last = a
+    robot, fell = ev.run_trial(0)
+    assert robot["qpos"].shape[0] >= 2
+
+
+def observations_frame(env):
+    from pmx.sim import observations as O
+    return O.frame_size(env.proprio)
+
+
+# ------------------------------------------------------------------ reward vectorisation
+
+def _numpy_gae(r, v, boot, trunc, term, lam, gamma):
+    """GAE written out per component (Brax's convention: a truncated step contributes nothing)."""
+    t_len = r.shape[0]
+    adv = np.zeros_like(r)
+    acc = np.zeros_like(boot)
+    for t in reversed(range(t_len)):
+        v_next = boot if t == t_len - 1 else v[t + 1]
+        mask = (1 - trunc[t])[..., None]
+        not_term = (1 - term[t])[..., None]
+        delta = (r[t] + gamma * not_term * v_next - v[t]) * mask
+        acc = delta + gamma * not_term * mask * lam * acc
+        adv[t] = acc
+    return adv + v, adv
+
+
+def test_per_component_gae_matches_a_hand_computation():
+    from pmx.rl import losses
+    rng = np.random.default_rng(0)
+    t_len, b, k = 6, 3, 2
+    r = rng.normal(size=(t_len, b, k)).astype(np.float32)
+    v = rng.normal(size=(t_len, b, k)).astype(np.float32)
+    boot = rng.normal(size=(b, k)).astype(np.float32)
+    term = np.zeros((t_len, b), np.float32)
+    trunc = np.zeros((t_len, b), np.float32)
+    term[2, 0] = 1.0      # world 0 falls at step 2
+    trunc[4, 1] = 1.0     # world 1 times out at step 4
+    vs, adv = losses.compute_vector_gae(jnp.asarray(trunc), jnp.asarray(term), jnp.asarray(r), jnp.asarray(v),
+                                        jnp.asarray(boot), 0.95, 0.99)
+    want_vs, want_adv = _numpy_gae(r, v, boot, trunc, term, 0.95, 0.99)
+    np.testing.assert_allclose(np.asarray(vs), want_vs, rtol=1e-5, atol=1e-5)
+    # Brax's advantage is the one-step form r + gamma vs' - v, equal to the recursion's where nothing truncates
+    a = np.asarray(adv)
+    vs_next = np.concatenate([want_vs[1:], boot[None]], 0)
+    np.testing.assert_allclose(a, (r + 0.99 * (1 - term)[..., None] * vs_next - v) * (1 - trunc)[..., None],
+                               rtol=1e-5, atol=1e-5)
+    # a world's fall cuts the return of every component there: step 2's target is its reward alone
+    np.testing.assert_allclose(np.asarray(vs)[2, 0], r[2, 0], rtol=1e-6)
+
+
+def _transition(rng, b, t_len, obs_sizes, k):
+    from brax.training.types import Transition
+    f = lambda *s: jnp.asarray(rng.normal(size=s).astype(np.float32))  # noqa: E731
+    obs = {n: f(b, t_len, d) for n, d in obs_sizes.items()}
+    nxt = {n: f(b, t_len, d) for n, d in obs_sizes.items()}
+    disc = np.ones((b, t_len), np.float32)
+    disc[0, 2] = 0.0
+    trunc = np.zeros((b, t_len), np.float32)
+    trunc[1, 3] = 1.0
+    disc[1, 3] = 0.0
+    reward = f(b, t_len, k) if k else f(b, t_len)
+    extras = {"state_extras": {"truncation": jnp.asarray(trunc)},
+              "policy_extras": {"raw_action": f(b, t_len, 3), "log_prob": f(b, t_len) * 0.1,
+                                "value": f(b, t_len, k) if k else f(b, t_len)}}
+    return Transition(observation=obs, action=f(b, t_len, 3), reward=reward, discount=jnp.asarray(disc),
+                      next_observation=nxt, extras=extras)
+
+
+def test_vector_loss_with_one_component_is_braxs_loss_and_sums_advantages():
+    """K = 1: the vectorised loss is Brax's compute_ppo_loss to float precision (same parameters). K = 2
+    with the reward split in two: the policy loss is the one of the summed advantage."""
+    from brax.training.agents.ppo import losses as brax_losses
+    from pmx.rl import losses
+    from pmx.rl.networks import init_normalizer, make_networks
+    sizes = {"state": 5, "privileged_state": 7}
+    ppo = PPOConfig(num_envs=4, policy_hidden=(8,), value_hidden=(8,))
+    scalar, vec = make_networks(sizes, 3, ppo), make_networks(sizes, 3, ppo, value_heads=1)
+    params = brax_losses.PPONetworkParams(policy=scalar.policy_network.init(jax.random.PRNGKey(1)),
+                                          value=scalar.value_network.init(jax.random.PRNGKey(2)))
+    norm = init_normalizer(sizes)
+    kw = dict(entropy_cost=0.005, discounting=0.99, reward_scaling=1.0, gae_lambda=0.95, clipping_epsilon=0.2,
+              normalize_advantage=True, vf_coefficient=1.0, clipping_epsilon_value=0.2)
+    data = _transition(np.random.default_rng(3), 4, 5, sizes, 0)
+    logits = scalar.policy_network.apply(norm, params.policy, data.observation)   # what the rollout records
+    data = data._replace(extras=dict(data.extras, policy_extras=dict(data.extras["policy_extras"],
+                                                                     distribution_params=logits)))
+    key = jax.random.PRNGKey(4)
+    want, wm = brax_losses.compute_ppo_loss(params, norm, data, key, scalar, **kw)
+    one = data._replace(reward=data.reward[..., None], extras=dict(data.extras, policy_extras=dict(
+        data.extras["policy_extras"], value=data.extras["policy_extras"]["value"][..., None])))
+    got, gm = losses.compute_vec_ppo_loss(params, norm, one, key, vec, **kw)
+    for name in ("policy_loss", "v_loss", "entropy_loss"):
+        np.testing.assert_allclose(float(gm[name]), float(wm[name]), rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(float(got), float(want), rtol=1e-5, atol=1e-7)
+    # closed form of the value loss: 0.5 * vf * mean(max((vs - V)^2, (vs - V_clip)^2)), summed over heads
+    two_net = make_networks(sizes, 3, ppo, value_heads=2)
+    p2 = params.replace(value=two_net.value_network.init(jax.random.PRNGKey(5)))
+    split = np.random.default_rng(6).uniform(size=np.shape(data.reward)).astype(np.float32)
+    two = data._replace(reward=jnp.stack([data.reward * split, data.reward * (1 - split)], -1),
+                        extras=dict(data.extras, policy_extras=dict(
+                            data.extras["policy_extras"], value=jnp.zeros(np.shape(data.reward) + (2,)))))
+    _, m2 = losses.compute_vec_ppo_loss(p2, norm, two, key, two_net, **dict(kw, clipping_epsilon_value=None))
+    sw = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), two)
+    base = two_net.value_network.apply(norm, p2.value, sw.observation)
+    boot = two_net.value_network.apply(norm, p2.value, jax.tree_util.tree_map(lambda x: x[-1], sw.next_observation))
+    trunc = sw.extras["state_extras"]["truncation"]
+    vs, _ = losses.compute_vector_gae(trunc, (1 - sw.discount) * (1 - trunc), sw.reward, base, boot, 0.95, 0.99)
+    np.testing.assert_allclose(float(m2["v_loss"]), 0.5 * float(jnp.mean(jnp.sum((vs - base) ** 2, -1))), rtol=1e-5)

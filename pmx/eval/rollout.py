@@ -137,10 +137,16 @@ class CpuEvaluator:
 
     ``cfg``: the run's ``EnvConfig``; by default ``bundle_env_config(bundle)`` (``self.cfg_source``
     says where it came from). The settings' switches turn its noise off (``obs_noise``,
-    ``init_noise``) and its pushes on (``pushes``)."""
+    ``init_noise``) and its pushes on (``pushes``).
+
+    PBHC's actor (``cfg.actor.enabled``): the observation is a frame of proprioceptive terms and the
+    frames before it, kept here from step to step (zeros at a trial's start) exactly as the env keeps
+    them (``pmx.sim.observations.proprio_*``), with the motion phase t / T of this motion. A bundle
+    trained on a motion library also sees its clip's one-hot: ``clip`` (the clip's index or name in
+    the bundle's library) or, by default, the clip named like the motion's file."""
 
     def __init__(self, bundle: PolicyBundle, motion, settings: EvalSettings = EvalSettings(),
-                 cfg: env_config.EnvConfig | None = None):
+                 cfg: env_config.EnvConfig | None = None, clip: int | str | None = None):
         if cfg is None:
             cfg, self.cfg_source = bundle_env_config(bundle)
         else:
@@ -160,7 +166,9 @@ class CpuEvaluator:
             cfg = env_config.without_reset_noise(cfg)
         self.cfg = cfg = dataclasses.replace(cfg, state_estimation=bool(bundle.meta.get("state_estimation",
                                                                                         cfg.state_estimation)))
-        self.policy_terms = observations.policy_terms(cfg.state_estimation)
+        self.proprio = cfg.actor if cfg.actor.enabled else None
+        self.policy_terms = (observations.policy_terms(cfg.state_estimation) if self.proprio is None
+                             else tuple(cfg.actor.terms))
         if list(self.policy_terms) != list(bundle.meta.get("observation_terms", self.policy_terms)):
             raise ValueError(f"{bundle_source(bundle)}: bundle observation terms {bundle.meta.get('observation_terms')} differ from "
                              f"the environment's {list(self.policy_terms)}")
@@ -178,9 +186,19 @@ class CpuEvaluator:
         self._ee = tuple(int(i) for i in idx.end_effectors)
         terms, noise = self.policy_terms, cfg.noise
         self.obs_dim = observations.layout(terms)[-1][2]
+        self._clip_one_hot = None
+        if self.proprio is not None:
+            clips = [c["name"] for c in (bundle.meta.get("library") or {}).get("clips", [])] or ["motion"]
+            self.obs_dim = observations.proprio_size(self.proprio, len(clips))
+            if observations.clip_one_hot_size(self.proprio, len(clips)):
+                self._clip_one_hot = np.eye(len(clips), dtype=np.float32)[bundle_clip(clips, motion, clip,
+                                                                                       bundle_source(bundle))]
+            self._history = np.zeros((self.proprio.history, observations.frame_size(self.proprio)), np.float32)
         # the few compilations of an evaluator: the reference-state start and a trial's noise table
         self._init = jax.jit(lambda k: reference_state(frame_at(ref, 0), k, cfg.reset, soft))
-        self._noise_table = jax.jit(functools.partial(noise_table, terms=terms, noise=noise, n=self.num_frames - 1))
+        self._noise_table = jax.jit(functools.partial(noise_table, terms=terms, noise=noise, n=self.num_frames - 1)
+                                    if self.proprio is None else
+                                    functools.partial(frame_noise_table, cfg=self.proprio, n=self.num_frames - 1))
         self._push_table = jax.jit(functools.partial(push_schedule, cfg=cfg.randomization, ctrl_dt=cfg.ctrl_dt,
                                                      n=self.num_frames - 1))
 
@@ -191,9 +209,21 @@ class CpuEvaluator:
     # the policy seams (``OnnxEvaluator`` replaces them, with ``obs_dim`` and ``_noise_table``): plain
     # numpy, the training env's functions
     def _obs(self, view: RobotView, t: int, last, noise) -> np.ndarray:
-        """The policy observation of step ``t`` with its noise row (pmx's layout) added."""
-        ctx = observations.context(view, self._frame(t), self.idx, self.default, last)
-        return (observations.build(ctx, self.policy_terms) + noise).astype(np.float32)
+        """The policy observation of step ``t`` with its noise row (pmx's layout) added; for PBHC's
+        actor the row is the frame's noise and the step's frame joins the history."""
+        phase = observations.motion_phase(np.float32(t), np.float32(self.num_frames))
+        ctx = observations.context(view, self._frame(t), self.idx, self.default, last, phase=phase)
+        if self.proprio is None:
+            return (observations.build(ctx, self.policy_terms) + noise).astype(np.float32)
+        frame = observations.proprio_frame(ctx, self.proprio, noise)
+        obs = observations.proprio_obs(frame, self._history, self.proprio, self._clip_one_hot)
+        self._history = observations.push_history(self._history, frame)
+        return obs.astype(np.float32)
+
+    def reset_history(self) -> None:
+        """PBHC's actor: no frames before a trial's first step (zeros, as after an env reset)."""
+        if self.proprio is not None:
+            self._history = np.zeros_like(self._history)
 
     def _falls(self, view: RobotView, t: int) -> bool:
         f = self._frame(t)
@@ -222,8 +252,10 @@ class CpuEvaluator:
         mujoco.mj_forward(m, d)
         kicks = self.push_kicks(trial) if s.pushes else None
         T = self.num_frames
+        width = self.obs_dim if self.proprio is None else observations.frame_size(self.proprio)
         noise = (np.asarray(self._noise_table(key)) if cfg.noise.enabled and T > 1
-                 else np.zeros((max(T - 1, 0), self.obs_dim), np.float32))
+                 else np.zeros((max(T - 1, 0), width), np.float32))
+        self.reset_history()
         last = np.zeros(g1.NUM_JOINTS, np.float32)
         pos, quat, jpos, rootv, contact, qpos_log = [], [], [], [], [], []
         fell = False
@@ -343,3 +375,27 @@ def noise_table(key: jax.Array, terms, noise: env_config.NoiseConfig, n: int) ->
         k, sub = jax.random.split(k)
         return k, observations.noise_vector(sub, terms, noise)
     return jax.lax.scan(step, key, None, length=n)[1]
+
+
+def frame_noise_table(key: jax.Array, cfg: env_config.ProprioObsConfig, n: int) -> jax.Array:
+    """(n, D) PBHC's frame noise (``observations.frame_noise``) of a trial's n steps, keyed as
+    ``noise_table``."""
+    def step(k, _):
+        k, sub = jax.random.split(k)
+        return k, observations.frame_noise(sub, cfg)
+    return jax.lax.scan(step, key, None, length=n)[1]
+
+
+def bundle_clip(clips: list[str], motion, clip: int | str | None, where) -> int:
+    """The index of the evaluated clip in the bundle's library ``clips`` (names): ``clip`` as an index
+    or a name, by default the name of the motion's file (its ``metadata["source"]`` stem)."""
+    if isinstance(clip, (int, np.integer)):
+        if not 0 <= int(clip) < len(clips):
+            raise ValueError(f"{where}: clip {clip} of a library of {len(clips)} clips")
+        return int(clip)
+    name = clip if clip is not None else str(motion.metadata.get("source", "")).rsplit("/", 1)[-1].rsplit(".", 1)[0]
+    if name not in clips:
+        raise ValueError(f"{where}: a PBHC policy of a {len(clips)}-clip library sees its clip's one-hot; "
+                         f"{name!r} is none of its clips ({', '.join(clips[:6])}{', ...' if len(clips) > 6 else ''}): "
+                         f"pass the clip")
+    return clips.index(name)

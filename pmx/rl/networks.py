@@ -1,12 +1,14 @@
 """Actor and asymmetric critic from Brax's PPO network factory (policy on ``obs['state']``, value on
 ``obs['privileged_state']``, Gaussian with a state-independent std, ELU MLPs 512-256-128, kernels
-initialised as PyTorch's nn.Linear, like rsl_rl)."""
+initialised as PyTorch's nn.Linear, like rsl_rl). ``value_heads`` K > 0 replaces Brax's one-output
+value network by one with K outputs, ``[..., K]`` (PBHC's reward vectorisation, ``pmx.rl.losses``)."""
 
 from __future__ import annotations
 
 import jax
 from brax.training.acme import running_statistics
 from brax.training.agents.ppo import networks as ppo_networks
+from brax.training import networks as brax_networks
 from brax.training import types
 from flax import linen
 
@@ -23,10 +25,33 @@ KERNEL_INITS = {
 }
 
 
-def make_networks(obs_sizes: dict, action_size: int, cfg: PPOConfig) -> ppo_networks.PPONetworks:
+def make_networks(obs_sizes: dict, action_size: int, cfg: PPOConfig, value_heads: int = 0) -> ppo_networks.PPONetworks:
+    """Brax's PPO networks; with ``value_heads`` K > 0 the value network has K outputs."""
     init_fn, init_kw = KERNEL_INITS[cfg.kernel_init]
     preprocess = (running_statistics.normalize if cfg.normalize_observations
                   else types.identity_observation_preprocessor)
+    nets = _brax_networks(obs_sizes, action_size, cfg, preprocess, init_fn, init_kw)
+    if not value_heads:
+        return nets
+    value = make_multi_value_network(obs_sizes["privileged_state"], value_heads, preprocess, tuple(cfg.value_hidden),
+                                     ACTIVATIONS[cfg.activation], init_fn(**init_kw))
+    return nets.replace(value_network=value)
+
+
+def make_multi_value_network(obs_size: int, heads: int, preprocess, hidden: tuple, activation, kernel_init,
+                             obs_key: str = "privileged_state") -> brax_networks.FeedForwardNetwork:
+    """Brax's value MLP (``hidden`` + [heads]) on ``obs[obs_key]`` returning ``[..., heads]`` unsqueezed."""
+    module = brax_networks.MLP(layer_sizes=list(hidden) + [heads], activation=activation, kernel_init=kernel_init)
+
+    def apply(normalizer_params, params, obs):
+        x = preprocess(obs[obs_key], brax_networks.normalizer_select(normalizer_params, obs_key))
+        return module.apply(params, x)
+
+    return brax_networks.FeedForwardNetwork(init=lambda key: module.init(key, jax.numpy.zeros((1, obs_size))),
+                                            apply=apply)
+
+
+def _brax_networks(obs_sizes, action_size, cfg, preprocess, init_fn, init_kw):
     return ppo_networks.make_ppo_networks(
         observation_size={k: (v,) for k, v in obs_sizes.items()},
         action_size=action_size,

@@ -246,6 +246,9 @@ def build_beyondmimic_model(bundle: PolicyBundle, reference: dict[str, np.ndarra
     import onnx
     from onnx import TensorProto, helper, numpy_helper
 
+    if int(bundle.meta.get("observation_history", 0)):
+        raise ValueError("a policy with PBHC's actor observation (proprioception with history and the motion "
+                         "phase) has no BeyondMimic-layout file: export the pmx format (policy.onnx)")
     terms = list(bundle.meta["observation_terms"])
     obs_dim = int(bundle.obs_mean.shape[0])
     if observations.layout(terms)[-1][2] != obs_dim:

@@ -26,11 +26,12 @@ from flax import struct
 
 from pmx.rl import adaptive_tracking as adapt
 from pmx.rl import curriculum as cur
+from pmx.rl import losses as vec_losses
 from pmx.rl.networks import init_normalizer, make_networks
 from pmx.rl.ppo_config import PPOConfig
 from pmx.rl.sharding import env_mesh, replicated, state_shardings
 from pmx.run.checkpoint import CheckpointError
-from pmx.sim import commands
+from pmx.sim import commands, rewards
 from pmx.sim.tracking_env import BoundEnv, TrackingEnv, VecTrackingEnv
 
 NORMALIZER_STD_MIN = 1e-2   # as rsl_rl's eps: an observation that barely varies is not blown up 1e6-fold
@@ -153,7 +154,9 @@ class Trainer:
         self.venv = VecTrackingEnv(env, ppo.num_envs, jax.random.PRNGKey(ppo.seed + 1))
         obs = jax.eval_shape(lambda k: env.reset(env.mjx_model, k, env.initial_params()), jax.random.PRNGKey(0)).obs
         self.obs_sizes = {k: int(v.shape[-1]) for k, v in obs.items()}
-        self.networks = make_networks(self.obs_sizes, env.action_size, ppo)
+        # PBHC's reward vectorisation: one value head per active reward term (its reward/<name> metric)
+        self.reward_components = rewards.active_terms(env.cfg.rewards) if env.cfg.vector_reward else ()
+        self.networks = make_networks(self.obs_sizes, env.action_size, ppo, value_heads=len(self.reward_components))
         self.make_policy = ppo_networks.make_inference_fn(self.networks, compute_value=True)
         self.optimizer = make_optimizer(ppo)
         self.devices = jax.local_devices()
@@ -220,13 +223,17 @@ class Trainer:
             state, k = carry
             k, k_step = jax.random.split(k)
             nstate, transition = acting.actor_step(env, state, policy, k_step, extra_fields=EXTRA_FIELDS)
+            if self.reward_components:   # the reward's components [N, K] (they sum to the reward)
+                transition = transition._replace(reward=jnp.stack(
+                    [nstate.metrics[f"reward/{k}"] for k in self.reward_components], axis=-1))
             return (nstate, k), (transition, nstate.metrics)
 
         (final, _), (data, metrics) = jax.lax.scan(body, (ts.env_state, key), None, length=self.cfg.unroll_length)
         return final, data, metrics
 
     def _loss(self, params, normalizer, batch, key):
-        return ppo_losses.compute_ppo_loss(
+        loss = vec_losses.compute_vec_ppo_loss if self.reward_components else ppo_losses.compute_ppo_loss
+        return loss(
             params, normalizer, batch, key, self.networks, entropy_cost=self.cfg.entropy_cost,
             discounting=self.cfg.discounting, reward_scaling=self.cfg.reward_scaling,
             gae_lambda=self.cfg.gae_lambda, clipping_epsilon=self.cfg.clipping_epsilon,
@@ -311,7 +318,7 @@ class Trainer:
         safe = jnp.maximum(n_done, 1)
         ep_return = jnp.sum(ex["completed_return"]) / safe
         ep_length = jnp.sum(ex["completed_length"]) / safe
-        step_reward = jnp.mean(data.reward)
+        step_reward = jnp.mean(jnp.sum(data.reward, axis=-1) if self.reward_components else data.reward)
         switch_metric = cur.mean_metric(curriculum, self.curriculum_cfg)
         curriculum, switched = cur.maybe_switch(curriculum, switch_metric, ts.iteration + 1, self.curriculum_cfg)
         curriculum = cur.reset_stats(curriculum)
