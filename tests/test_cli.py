@@ -117,6 +117,11 @@ def test_committed_run_configs_still_resume(run):
         return json.loads(json.dumps(run_config(args, old["motion"], env, ppo, ccfg), default=str))
 
     new = written(argv)
+    if old["policy"] == "pbhc" and "actor" not in old:
+        # a pbhc run from before PBHC's actor (issue 30): BeyondMimic's actor and one value head, which
+        # today's pbhc is not; it cannot resume, and the named entry says why
+        assert resume_mismatch(old, new) == "actor"
+        return
     assert resume_mismatch(old, new) is None
     if "adaptive_tracking" in old:
         assert new["adaptive_tracking"] == old["adaptive_tracking"]

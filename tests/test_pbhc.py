@@ -179,7 +179,7 @@ def test_pbhc_iteration_adapts_the_factors_and_resumes_exactly(pbhc_trainer, tmp
     for a, b in zip(jax.tree_util.tree_leaves(again), jax.tree_util.tree_leaves(ts2)):
         assert np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
     _check_history_and_phase(tr, ts1)
-    _check_history_and_phase(tr, ts2)
+    _check_history_and_phase(tr, ts2, restarted=True)
     # one value head per reward term; the time-outs of these short episodes pay no termination penalty
     assert tr.reward_components == rewards.active_terms(tr.env.cfg.rewards) and "termination" in tr.reward_components
     assert np.asarray(ts1.params.value["params"]["hidden_2"]["bias"]).shape == (len(tr.reward_components),)
@@ -293,7 +293,7 @@ REFERENCE_TERMS = {"command", "motion_anchor_pos_b", "motion_anchor_ori_b", "ref
                    "body_ori_b", "pressure_reference", "base_lin_vel"}
 
 
-def _check_history_and_phase(tr, ts):
+def _check_history_and_phase(tr, ts, restarted=False):
     """Per world of a training state: the history's row 0 is the frame of the current observation,
     its other rows are the observation's history (shifted by one), a world holds only the frames of
     its own episode (zeros before: the history restarts at its reset), and the phase is t / T."""
@@ -305,7 +305,7 @@ def _check_history_and_phase(tr, ts):
     order = O.proprio_order(cfg)
     d, h = O.frame_size(cfg), cfg.history
     t_len = int(tr.env.clip_frames[0])
-    assert (steps < 6).all() and (steps < 4).any()   # every world restarted (episodes of 6 steps)
+    assert (steps < 6).all() and (not restarted or (steps < 4).all())   # episodes of 6 steps: after 8, all restarted
     for w in range(obs.shape[0]):
         full = np.empty(d * (h + 1), np.float32)
         full[order] = obs[w]                            # undo PBHC's order: [frame, history rows]
