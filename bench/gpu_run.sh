@@ -36,6 +36,7 @@
 #                                                  on the warm machine to continue (runs/ stays there).
 #                                                  $OUT/experiment_MODULE.tgz: the runner's logs and each
 #                                                  policy's bundle, config, metrics, per-clip falls, plots, stamp;
+#                                                  (table3: each estimator's config, metrics, split, stamp and pred/);
 #                                                  $OUT/portable/*.npz: the policies' portable states (carry them
 #                                                  as <out>/portable on a fresh machine: the runner goes on from them)
 #   bench/gpu_run.sh parallel "SUBCOMMAND" "SUBCOMMAND" ...
@@ -105,7 +106,10 @@ case "${1:-}" in
     echo "[gpu_run] experiments.$module exited with status $?" >> "$OUT/experiment_${module}.log"
     out=$(python3 -c "import json, sys; print(json.load(open(sys.argv[1]))['out'])" "$config")
     (cd "$out" && tar czf "$OUT/experiment_${module}.tgz" logs $(ls -d policies/*/policy policies/*/config.json \
-      policies/*/metrics.jsonl policies/*/clips.jsonl policies/*/*.png policies/*/.pmx-complete 2>/dev/null))
+      policies/*/metrics.jsonl policies/*/clips.jsonl policies/*/*.png policies/*/.pmx-complete \
+      estimators/*/config.json estimators/*/metrics.jsonl estimators/*/split.json estimators/*/.pmx-complete \
+      pred 2>/dev/null))
+    # (table3: each estimator's record and its held-out estimates, not its checkpoints: they do not fit)
     # the policies' portable states, one file each (a later machine continues from them: carry <out>/portable)
     if ls "$out"/portable/*.npz > /dev/null 2>&1; then   # (table3 has none: not an error)
       mkdir -p "$OUT/portable" && cp "$out"/portable/*.npz "$OUT/portable/"
