@@ -18,17 +18,17 @@ file of a few MB that can move between machines (``pmx.rl.portable``; docs/train
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import sys
 import time
 from pathlib import Path
+from typing import Annotated, Literal
 
 import jax
 import numpy as np
+import tyro
 
-from pmx.cli import add_dataclass_args, dataclass_from_args, option
 from pmx.control_rate import CONTROL_FPS
 from pmx.g1 import constants as g1
 from pmx.motion import MotionFileError, default_motion
@@ -50,79 +50,76 @@ from pmx.sim.tracking_env import TrackingEnv
 
 
 @dataclasses.dataclass(frozen=True)
-class RunSettings:
-    """How long a run trains and how often it saves (not part of config.json: a resumed run may
-    change them)."""
-    iterations: int = option(1000, "training iterations (a resumed run continues up to this number)")
-    checkpoint_every: int = option(50, "save a checkpoint every this many iterations (and after the last)")
+class TrainPolicyArgs:
+    """The command's options: each field a flag (tyro; ``--help`` shows the docstrings), each default
+    written once, here or in the config dataclass a field nests. ``iterations`` and
+    ``checkpoint_every`` are not part of config.json: a resumed run may change them."""
+    out: str
+    """run directory"""
+    motion: Annotated[tuple[str, ...], tyro.conf.arg(metavar="MOTION [MOTION ...]",
+                                                     help_behavior_hint="(default: the bundled synthetic motion)")] = ()
+    """motion files (.npz pmx/BeyondMimic, Unitree .csv), folders (searched recursively), globs: a clip or a library"""
+    input_fps: float | None = None
+    """frame rate of .csv motions"""
+    policy: Literal["psp", "beyondmimic", "pbhc"] = "psp"
+    """psp: BeyondMimic + pressure reward and curriculum; beyondmimic; pbhc: KungfuBot's (docs/pbhc.md)"""
+    resume: bool = False
+    """continue from the last checkpoint in --out"""
+    export_portable: Annotated[str | None, tyro.conf.arg(metavar="FILE")] = None
+    """also write the portable training state (a few MB) to FILE at the end and when a stop request ends the run"""
+    resume_portable: Annotated[str | None, tyro.conf.arg(metavar="FILE")] = None
+    """start a new run in --out from a portable training state (--export-portable), the worlds reset afresh"""
+    iterations: int = 1000
+    """training iterations (a resumed run continues up to this number)"""
+    checkpoint_every: int = 50
+    """save a checkpoint every this many iterations (and after the last)"""
+    impl: env_config.Impl = env_config.EnvConfig.impl
+    """MJX physics implementation: jax, warp (MJX-Warp: pip install -e '.[warp]') or auto (docs/environment.md)"""
+    pressure_weight: float = env_config.PressureRewardConfig.weight
+    """psp: weight w of the pressure-offset reward (pmx.sim.config.PressureRewardConfig)"""
+    pressure_std: float = env_config.PressureRewardConfig.std
+    """psp: std of the pressure-offset reward"""
+    tracking_alpha: Annotated[float | None, tyro.conf.arg(
+        metavar="FLOAT", help_behavior_hint="(default: pmx.sim.config.AdaptiveTrackingConfig.alpha)")] = None
+    """pbhc: EMA rate of the adaptive tracking factors in [0, 1]; 0 keeps them at their start values (ablation)"""
+    ppo: tyro.conf.OmitArgPrefixes[PPOConfig] = PPOConfig()
+    """PPO (pmx.rl.ppo_config.PPOConfig)"""
+    curriculum: tyro.conf.OmitArgPrefixes[cur.CurriculumConfig] = cur.CurriculumConfig()
+    """PSP curriculum (pmx.rl.curriculum.CurriculumConfig)"""
 
 
-# the config fields that are flags (flag = --<prefix>-<field>, pmx.cli); their defaults live in the dataclasses
-RUN_FLAGS = ("iterations", "checkpoint_every")
-PPO_FLAGS = ("num_envs", "unroll_length", "num_minibatches", "num_epochs", "seed")
-CURRICULUM_FLAGS = ("switch_threshold", "top_percentile", "kappa")
-PRESSURE_FLAGS = ("weight", "std")          # --pressure-weight, --pressure-std (psp)
-ENV_FLAGS = ("impl",)                       # --impl (pmx.sim.physics)
-TRACKING_FLAGS = ("alpha",)                 # --tracking-alpha (pbhc)
+PROG = "python -m pmx.train_policy"
 
 
-def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m pmx.train_policy", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--motion", nargs="+", help="motion files (.npz pmx/BeyondMimic or Unitree .csv), folders "
-                                              "(searched recursively) or globs: one clip or a motion library; "
-                                              "default: bundled synthetic motion")
-    p.add_argument("--input-fps", type=float, help="frame rate of .csv motions")
-    p.add_argument("--policy", choices=["psp", "beyondmimic", "pbhc"], default="psp",
-                   help="psp: BeyondMimic + pressure reward and curriculum; beyondmimic; pbhc: KungfuBot's "
-                        "rewards with adaptive tracking factors (docs/pbhc.md)")
-    p.add_argument("--out", required=True, help="run directory")
-    p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
-    p.add_argument("--export-portable", metavar="FILE",
-                   help="also write the portable training state (no per-world state: a few MB) to FILE at the "
-                        "end and when a stop request ends the run")
-    p.add_argument("--resume-portable", metavar="FILE",
-                   help="start a new run in --out from a portable training state (--export-portable): the "
-                        "learning state exactly, the worlds reset afresh")
-    add_dataclass_args(p, RunSettings, include=RUN_FLAGS)
-    add_dataclass_args(p.add_argument_group("physics (pmx.sim.config.EnvConfig, pmx.sim.physics)"),
-                       env_config.EnvConfig, include=ENV_FLAGS)
-    add_dataclass_args(p.add_argument_group("PPO (pmx.rl.ppo_config.PPOConfig)"), PPOConfig, include=PPO_FLAGS)
-    add_dataclass_args(p.add_argument_group("PSP pressure reward (pmx.sim.config.PressureRewardConfig)"),
-                       env_config.PressureRewardConfig, prefix="pressure", include=PRESSURE_FLAGS)
-    add_dataclass_args(p.add_argument_group("PSP curriculum (pmx.rl.curriculum.CurriculumConfig)"),
-                       cur.CurriculumConfig, include=CURRICULUM_FLAGS)
-    add_dataclass_args(p.add_argument_group("PBHC (pmx.sim.config.AdaptiveTrackingConfig)"),
-                       env_config.AdaptiveTrackingConfig, prefix="tracking", include=TRACKING_FLAGS,
-                       override=f"{env_config.AdaptiveTrackingConfig.alpha:g}",
-                       help={"alpha": "pbhc: EMA rate of the adaptive tracking factors; 0 keeps every factor at "
-                                      "its start value, the ablation of PBHC's adaptive tracking"})
-    return p
+def usage_error(message: str) -> SystemExit:
+    """``error: <message>`` on stderr and the exit status of a usage error (2), as tyro's own errors."""
+    print(f"{PROG}: error: {message}", file=sys.stderr)
+    return SystemExit(2)
 
 
-def parse_args(argv=None):
-    p = parser()
-    args = p.parse_args(argv)
+def parse_args(argv=None) -> TrainPolicyArgs:
+    """The command's options (``--help``: print them and exit 0); a bad value or a rule between flags
+    broken: a message naming the flag on stderr and SystemExit(2)."""
+    args = tyro.cli(TrainPolicyArgs, args=argv, prog=PROG, description=__doc__)
     if args.tracking_alpha is not None and (args.policy != "pbhc" or not 0.0 <= args.tracking_alpha <= 1.0):
-        p.error(f"--tracking-alpha {args.tracking_alpha:g} needs --policy pbhc and a value in [0, 1]")
+        raise usage_error(f"--tracking-alpha {args.tracking_alpha:g} needs --policy pbhc and a value in [0, 1]")
     if args.resume and args.resume_portable:
-        p.error("--resume continues the run in --out, --resume-portable starts a new one: give one of them")
+        raise usage_error("--resume continues the run in --out, --resume-portable starts a new one: give one of them")
     return args
 
 
-def configs(args):
+def configs(args: TrainPolicyArgs):
     """The environment, PPO and curriculum configs of the parsed ``args`` (no motion, no env built)."""
     if args.policy == "psp":
-        pr = dataclass_from_args(env_config.PressureRewardConfig, args, prefix="pressure", include=PRESSURE_FLAGS)
-        env_cfg = env_config.psp(pr.weight, pr.std)
+        env_cfg = env_config.psp(args.pressure_weight, args.pressure_std)
     else:
         env_cfg = {"beyondmimic": env_config.beyondmimic, "pbhc": env_config.pbhc}[args.policy]()
-    env_cfg = dataclasses.replace(env_cfg, tracking=dataclass_from_args(
-        env_config.AdaptiveTrackingConfig, args, prefix="tracking", include=TRACKING_FLAGS, base=env_cfg.tracking))
-    env_cfg = dataclass_from_args(env_config.EnvConfig, args, include=ENV_FLAGS, base=env_cfg)
-    ppo = dataclass_from_args(PPOConfig, args, include=PPO_FLAGS)
-    ccfg = dataclass_from_args(cur.CurriculumConfig, args, include=CURRICULUM_FLAGS, enabled=args.policy == "psp")
-    return env_cfg, ppo, ccfg
+    if args.tracking_alpha is not None:
+        env_cfg = dataclasses.replace(env_cfg, tracking=dataclasses.replace(env_cfg.tracking,
+                                                                            alpha=args.tracking_alpha))
+    env_cfg = dataclasses.replace(env_cfg, impl=args.impl)
+    ccfg = dataclasses.replace(args.curriculum, enabled=args.policy == "psp")
+    return env_cfg, args.ppo, ccfg
 
 
 def build(args):

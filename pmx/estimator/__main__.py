@@ -12,50 +12,108 @@
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 from pathlib import Path
+from typing import Annotated, Union
+
+import tyro
 
 from pmx.body.model import BodyModel
-from pmx.cli import add_dataclass_args, dataclass_from_args
 from pmx.data.motionpro import list_sequences
-from pmx.estimator.config import ABLATIONS, DataConfig, ModelConfig, OptimConfig, get_config
+from pmx.estimator.config import (PRESETS, Config, DataConfig, LossConfig, ModelConfig, OptimConfig, Preset,
+    get_config)
 from pmx.estimator.data import DatasetError
 from pmx.estimator.infer import infer_sequence, load_predictor
 from pmx.estimator.train import summary_line, train_and_evaluate
 from pmx.run.checkpoint import CheckpointError
 from pmx.run.stop import TrainingStopped
 
-
-# the config fields that are `train` flags (pmx.cli; default: the preset's value)
-MODEL_FLAGS = ("image_input", "crop_size", "spe_chunk")
-OPTIM_FLAGS = ("epochs", "batch_size", "lr", "schedule", "decay_start")
-DATA_FLAGS = ("seed",)
+PROG = "python -m pmx.estimator"
+DEFAULT_PRESET: Preset = "cpu"
 
 
-def train_config(args):
-    """The estimator config of ``train``'s parsed ``args``: the preset ``--config`` with ``--ablation``,
-    the given flags replacing its fields. ValueError for an unknown ablation."""
+@dataclasses.dataclass(frozen=True)
+class TrainArgs:
+    """train FRAPPE++ on MotionPRO-layout folders (every config field is a flag; its default: the --config preset's)"""
+    data: str
+    """MotionPRO-layout root (root/<date>/<subject>/<motion>/)"""
+    out: str
+    """run directory"""
+    config: Preset = DEFAULT_PRESET
+    """preset (pmx.estimator.config.PRESETS): the other flags' defaults (``--config paper --help`` shows its)"""
+    max_minutes: float | None = None
+    """stop after the epoch in which this budget runs out (the result then depends on the machine's speed)"""
+    smpl: str | None = None
+    """SMPL model file (.pkl/.npz); default the built-in skeleton"""
+    resume: bool = False
+    """continue the run in --out (its saved config; a new --epochs, a new optimiser)"""
+    model: tyro.conf.OmitArgPrefixes[ModelConfig] = ModelConfig()
+    """model (pmx.estimator.config.ModelConfig)"""
+    optim: tyro.conf.OmitArgPrefixes[OptimConfig] = OptimConfig()
+    """optimiser (pmx.estimator.config.OptimConfig)"""
+    split: tyro.conf.OmitArgPrefixes[DataConfig] = DataConfig()
+    """windows and split (pmx.estimator.config.DataConfig)"""
+    loss: LossConfig = LossConfig()
+    """loss weights (pmx.estimator.config.LossConfig)"""
 
-    cfg = get_config(args.config, args.ablation)
-    return dataclasses.replace(
-        cfg, model=dataclass_from_args(ModelConfig, args, include=MODEL_FLAGS, base=cfg.model),
-        optim=dataclass_from_args(OptimConfig, args, include=OPTIM_FLAGS, base=cfg.optim),
-        data=dataclass_from_args(DataConfig, args, include=DATA_FLAGS, base=cfg.data))
+
+@dataclasses.dataclass(frozen=True)
+class InferArgs:
+    """estimate SMPL motion of a sequence with a trained run"""
+    ckpt: str
+    """training run directory"""
+    seq: str
+    """sequence folder, or a root of sequences"""
+    out: str
+    """output .npz (or a folder for a root)"""
+    smpl: str | None = None
+    """SMPL model file, to also write vertices"""
 
 
-def cmd_train(args) -> int:
+def preset_args(preset: str) -> TrainArgs:
+    """``train``'s defaults for a preset: its config's fields (``--data`` and ``--out`` still required)."""
+    cfg = get_config(preset)
+    return TrainArgs(data=tyro.MISSING, out=tyro.MISSING, config=preset, model=cfg.model, optim=cfg.optim,
+                     split=cfg.data, loss=cfg.loss)
 
-    if args.ablation not in ABLATIONS:
-        print(f"error: unknown ablation {args.ablation!r} ({', '.join(ABLATIONS)})", file=sys.stderr)
-        return 2
+
+def _preset(argv) -> str:
+    """The ``--config`` value among ``argv`` (the last one given, as a parser reads it), else the default;
+    an unknown name is left for tyro to refuse, naming the flag."""
+    preset = DEFAULT_PRESET
+    for i, a in enumerate(argv):
+        if a == "--config" and i + 1 < len(argv):
+            preset = argv[i + 1]
+        elif a.startswith("--config="):
+            preset = a.split("=", 1)[1]
+    return preset if preset in PRESETS else DEFAULT_PRESET
+
+
+def parse(argv=None):
+    """``train`` (a ``TrainArgs``, its defaults those of the ``--config`` preset) or ``infer`` (an
+    ``InferArgs``); a bad value: tyro's message naming the flag, SystemExit(2)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    defaults = preset_args(_preset(argv[1:] if argv[:1] == ["train"] else []))
+    return tyro.cli(Union[Annotated[TrainArgs, tyro.conf.subcommand("train", default=defaults)],   # noqa: UP007
+                          Annotated[InferArgs, tyro.conf.subcommand("infer")]],
+                    args=argv, prog=PROG, description=__doc__)
+
+
+def train_config(args: TrainArgs) -> Config:
+    """The estimator config of ``train``'s parsed ``args``: the preset ``--config`` with the flags' values."""
+    return Config(model=args.model, loss=args.loss, optim=args.optim, data=args.split, preset=args.config)
+
+
+def cmd_train(args: TrainArgs) -> int:
     cfg = train_config(args)
+    # a resume keeps the run's saved optimiser settings unless --epochs asks for others than the preset's
+    epochs = None if cfg.optim.epochs == get_config(args.config).optim.epochs else cfg.optim.epochs
     body = None
     if args.smpl:
         body = BodyModel.from_file(args.smpl)
     try:
-        last = train_and_evaluate(cfg, args.data, args.out, epochs=args.epochs, resume=args.resume, body=body,
+        last = train_and_evaluate(cfg, args.data, args.out, epochs=epochs, resume=args.resume, body=body,
                                   max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes)
     except (DatasetError, CheckpointError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
@@ -69,8 +127,7 @@ def cmd_train(args) -> int:
     return 0
 
 
-def cmd_infer(args) -> int:
-
+def cmd_infer(args: InferArgs) -> int:
     try:
         pr = load_predictor(args.ckpt)
         seq = Path(args.seq)
@@ -90,35 +147,9 @@ def cmd_infer(args) -> int:
     return 0
 
 
-def parser() -> argparse.ArgumentParser:
-
-    p = argparse.ArgumentParser(prog="python -m pmx.estimator", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="command", required=True)
-    t = sub.add_parser("train", help="train FRAPPE++ on MotionPRO-layout folders")
-    t.add_argument("--data", required=True)
-    t.add_argument("--out", required=True)
-    t.add_argument("--config", default="cpu", choices=("cpu", "paper", "tiny"))
-    t.add_argument("--ablation", default="full")
-    add_dataclass_args(t, ModelConfig, include=MODEL_FLAGS, override="the preset's")
-    add_dataclass_args(t, OptimConfig, include=OPTIM_FLAGS, override="the preset's")
-    add_dataclass_args(t, DataConfig, include=DATA_FLAGS, override="the preset's")
-    t.add_argument("--max-minutes", type=float, help="stop after the epoch in which this budget runs out (the result "
-                   "then depends on the machine's speed; with the cosine schedule the run has not annealed)")
-    t.add_argument("--smpl", help="SMPL model file (.pkl/.npz); default the built-in skeleton")
-    t.add_argument("--resume", action="store_true")
-    i = sub.add_parser("infer", help="estimate SMPL motion of a sequence with a trained run")
-    i.add_argument("--ckpt", required=True, help="training run directory")
-    i.add_argument("--seq", required=True, help="sequence folder, or a root of sequences")
-    i.add_argument("--out", required=True, help="output .npz (or a folder for a root)")
-    i.add_argument("--smpl", help="SMPL model file, to also write vertices")
-    return p
-
-
 def main(argv=None) -> int:
-    p = parser()
-    args = p.parse_args(argv)
-    return cmd_train(args) if args.command == "train" else cmd_infer(args)
+    args = parse(argv)
+    return cmd_train(args) if isinstance(args, TrainArgs) else cmd_infer(args)
 
 
 if __name__ == "__main__":

@@ -18,10 +18,10 @@ from __future__ import annotations
 import dataclasses
 import json
 from dataclasses import dataclass, field
+from typing import Literal, get_args
 
-from pmx.cli import option
-
-ABLATIONS: tuple[str, ...] = ("full", "no_pressure", "no_spe", "no_tcam", "frappe_baseline")
+Ablation = Literal["full", "no_pressure", "no_spe", "no_tcam", "frappe_baseline"]
+ABLATIONS: tuple[str, ...] = get_args(Ablation)
 
 
 @dataclass(frozen=True)
@@ -40,11 +40,13 @@ class ModelConfig:
     the attention blind to time, which leaves the fused feature constant within a window.
     """
 
-    ablation: str = "full"
-    image_input: str = option("features", "per-frame features (features.npy) or person crops of color/ around "
-                              "bbox.npy's boxes through the built-in CNN", choices=("features", "crops"))
+    ablation: Ablation = "full"
+    """the paper's ablation: full (SPE + TCAM + FCAM) or one part replaced (docs/estimator.md)"""
+    image_input: Literal["features", "crops"] = "features"
+    """per-frame features (features.npy) or person crops of color/ around bbox.npy's boxes through the built-in CNN"""
     feature_dim: int = 2048          # D of precomputed image features
-    crop_size: tuple[int, int] = option((64, 64), "crop size (H, W) of image_input crops", metavar=("H", "W"))
+    crop_size: tuple[int, int] = (64, 64)
+    """crop size (H, W) of image_input crops"""
     width: int = 512                 # internal feature width of every branch
     heads: int = 8
     window: int = 20                 # L frames per window
@@ -60,10 +62,10 @@ class ModelConfig:
     regressor_iters: int = 3         # iterative refinement steps from the mean parameters
     regressor_hidden: int = 1024
     dropout: float = 0.0
-    spe_chunk: int = option(0, "frames per Sparse Pressure Encoder pass, each pass recomputed in the backward "
-                            "pass (activation checkpointing, pmx.estimator.model): bounds the training step's "
-                            "memory at about one more forward pass of compute; 0 encodes every frame at once "
-                            "(same result either way)")
+    # Each pass is recomputed in the backward pass (activation checkpointing, pmx.estimator.model): bounds
+    # the training step's memory at about one more forward pass of compute; same result either way.
+    spe_chunk: int = 0
+    """frames per Sparse Pressure Encoder pass, which bounds the training step's memory (0: every frame at once)"""
 
     def __post_init__(self):
         if self.ablation not in ABLATIONS:
@@ -129,22 +131,23 @@ class OptimConfig:
             raise ValueError(f"decay_start must be in [0, 1): the fraction of the epochs at the full rate, "
                              f"got {self.decay_start}")
 
-    lr: float = option(5e-5, "peak AdamW learning rate")
+    lr: float = 5e-5
+    """peak AdamW learning rate"""
     weight_decay: float = 1e-3
-    batch_size: int = option(64, "windows per optimiser step")
+    batch_size: int = 64
+    """windows per optimiser step"""
     warmup_steps: int = 500
     plateau_factor: float = 0.5
     plateau_patience: int = 3
     plateau_threshold: float = 1e-3
     min_lr_scale: float = 1.0 / 16.0
-    schedule: str = option("cosine", "learning-rate schedule: cosine (the full rate for decay_start of the epochs, "
-                           "then a cosine to min_lr_scale at the last one; depends on the epoch count only) or "
-                           "plateau (reduce-on-plateau on the training subjects' val split)",
-                           choices=("cosine", "plateau"))
-    decay_start: float = option(0.75, "cosine schedule: the fraction of the run's epochs at the full rate "
-                                "before the decay starts")
+    schedule: Literal["cosine", "plateau"] = "cosine"
+    """learning-rate schedule: cosine (of the epoch count only) or plateau (reduce-on-plateau on the val split)"""
+    decay_start: float = 0.75
+    """cosine schedule: the fraction of the run's epochs at the full rate before the decay starts"""
     grad_clip: float = 1.0
-    epochs: int = option(50, "training epochs")
+    epochs: int = 50
+    """training epochs"""
 
 
 @dataclass(frozen=True)
@@ -165,7 +168,8 @@ class DataConfig:
     features_name: str = "features.npy"
     crop_scale: float = 1.2
     fps: float = 30.0
-    seed: int = option(0, "seed of the initial weights and of the training windows' order")
+    seed: int = 0
+    """seed of the initial weights and of the training windows' order"""
 
 
 @dataclass(frozen=True)
@@ -219,6 +223,7 @@ def tiny_config() -> Config:
     )
 
 
+Preset = Literal["paper", "cpu", "tiny"]
 PRESETS = {"paper": paper_config, "cpu": cpu_config, "tiny": tiny_config}
 
 

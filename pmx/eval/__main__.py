@@ -35,30 +35,36 @@ rollout (``action_agreement``); the command exits with status 1 when they differ
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
+import inspect
 import json
 import os
 import re
 import sys
 from pathlib import Path
+from typing import Annotated, Literal, Union
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")   # evaluation runs on the CPU
+
+import tyro  # noqa: E402
 
 from pmx.control_rate import CONTROL_FPS, CTRL_DT  # noqa: E402
 from pmx.motion import MotionFileError, load_motion  # noqa: E402
 from pmx.eval import table  # noqa: E402
 from pmx.eval.library_eval import AGGREGATE_LABEL, evaluate_library  # noqa: E402
-from pmx.eval.onnx_rollout import AGREEMENT_TOL, OnnxEvaluator, action_agreement  # noqa: E402
+from pmx.eval.onnx_rollout import (AGREEMENT_TOL, AlignMode, BaseVelocityPoint, OnnxEvaluator,  # noqa: E402
+    ResetAction, action_agreement)
 from pmx.eval.rollout import EvalSettings, contact_label_source  # noqa: E402
 from pmx.eval.table import load_result  # noqa: E402
-from pmx.eval.video import check_video_path, render_frames, write_video  # noqa: E402
-from pmx.eval.worst import plot_worst, worst_clips  # noqa: E402
+from pmx.eval.video import Quality, check_video_path, render_frames, write_video  # noqa: E402
+from pmx.eval.worst import Metric, plot_worst, worst_clips  # noqa: E402
 from pmx.motion.kinematics import make_qpos  # noqa: E402
 from pmx.motion.library import load_library  # noqa: E402
 from pmx.rl.bundle import load_bundle  # noqa: E402
 
 COLUMNS = ("SR", "MC", "FCA", "RPE", "RVE", "WMPJPE", "MJAE", "PMPJPE")
 GT_COLUMNS = ("WMPJPE_gt", "FCA_gt")
+ROWS = tyro.conf.create_mutex_group(required=False)   # table: --aggregate or --per-clip (default: the mean)
 
 
 def _fmt(v):
@@ -73,7 +79,7 @@ def _default_json(run: str, label: str) -> Path | None:
     return run / "eval" / f"{slug}.json"
 
 
-def cmd_policy(args) -> int:
+def cmd_policy(args: PolicyArgs) -> int:
     if args.video:
         try:
             check_video_path(args.video)
@@ -88,17 +94,16 @@ def cmd_policy(args) -> int:
     except (FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    settings = EvalSettings(trials=args.trials, seed=args.seed, init_noise=not args.no_init_noise,
-                            obs_noise=not args.no_obs_noise, pushes=args.pushes, fca_labels=args.fca_labels)
+    settings = args.trial
     try:
-        library = load_library(args.motion, input_fps=args.input_fps, progress=not args.quiet)
+        library = load_library(_flat(args.motion), input_fps=args.input_fps, progress=not args.quiet)
     except (MotionFileError, ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     ground_truth = None
     if args.ground_truth:
         try:
-            ground_truth = load_library(args.ground_truth, input_fps=args.input_fps, progress=False)
+            ground_truth = load_library(_flat(args.ground_truth), input_fps=args.input_fps, progress=False)
         except (MotionFileError, ValueError, FileNotFoundError) as e:
             print(f"error: --ground-truth: {e}", file=sys.stderr)
             return 2
@@ -118,7 +123,7 @@ def cmd_policy(args) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     results = {"run": str(args.run), "policy": bundle.meta.get("policy"), "reference": args.reference_label,
-               "settings": {k: v for k, v in vars(args).items() if k != "func"}, **out,
+               "settings": _settings(args), **out,
                "library": library.record()}
     first = next(iter(results["motions"].values()))
     if "rollout" in first:
@@ -155,7 +160,7 @@ def cmd_policy(args) -> int:
     return 0
 
 
-def cmd_table(args) -> int:
+def cmd_table(args: TableArgs) -> int:
     try:
         mode = "aggregate" if args.aggregate else "clips" if args.per_clip else "mean"
         rows = table.build_rows(args.runs, args.motions, args.labels, mode=mode)
@@ -166,7 +171,7 @@ def cmd_table(args) -> int:
     return 0
 
 
-def cmd_worst(args) -> int:
+def cmd_worst(args: WorstArgs) -> int:
     try:
         clips = worst_clips(load_result(args.result), args.n, args.by)
         out = plot_worst(args.result, args.out, args.n, args.by)
@@ -179,9 +184,8 @@ def cmd_worst(args) -> int:
     return 0
 
 
-def cmd_onnx(args) -> int:
-    settings = EvalSettings(trials=args.trials, seed=args.seed, init_noise=not args.no_init_noise,
-                            obs_noise=not args.no_obs_noise, pushes=args.pushes, fca_labels=args.fca_labels)
+def cmd_onnx(args: OnnxArgs) -> int:
+    settings = args.trial
     try:
         motion = load_motion(args.motion, fps=args.input_fps, target_fps=CONTROL_FPS) if args.motion else None
         ev = OnnxEvaluator(args.onnx, motion, settings, align=args.align, base_velocity=args.base_velocity,
@@ -223,7 +227,7 @@ def cmd_onnx(args) -> int:
                    "base_velocity": args.base_velocity, "reset_action": args.reset_action,
                    "action_agreement": agreement,
                    "reference": args.reference_label,
-                   "settings": {k: v for k, v in vars(args).items() if k != "func"},
+                   "settings": _settings(args),
                    "motions": {str(args.motion or args.onnx): out}}
         with open(dest, "w") as f:
             json.dump(results, f, indent=1, default=lambda o: o.item() if hasattr(o, "item") else str(o))
@@ -231,117 +235,177 @@ def cmd_onnx(args) -> int:
     return 1 if agreement is not None and agreement["max_abs"] > AGREEMENT_TOL else 0
 
 
-def make_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m pmx.eval", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="command", required=True)
-    pp = sub.add_parser("policy", help="evaluate a policy bundle in CPU MuJoCo")
-    pp.add_argument("--run", required=True, help="run directory (with policy/) or a policy bundle folder")
-    pp.add_argument("--motion", action="extend", nargs="+", required=True,
-                    help="motion files, folders (searched recursively for .csv/.npz) or globs; repeatable")
-    pp.add_argument("--jobs", type=int, default=1,
-                    help="worker processes over the clips (results identical to --jobs 1)")
-    pp.add_argument("--input-fps", type=float, help="frame rate of .csv motions")
-    _add_trial_args(pp)
-    pp.add_argument("--ground-truth", action="extend", nargs="+", metavar="MOTION",
-                    help="also judge every trial against these motions (files, folders, globs; matched to "
-                         "the --motion clips by clip name, same frame count): WMPJPE_gt to their robot "
-                         "motion and FCA_gt against their contact labels, e.g. the ground-truth retarget "
-                         "of a policy trained on an estimate")
-    pp.add_argument("--reference-label", default="reference",
-                    help="name of the reference source in tables (e.g. 'Optical MoCap', 'FRAPPE++')")
-    pp.add_argument("--json", help="result file (default RUN/eval/<reference-label>.json for a run folder)")
-    pp.add_argument("--video", help="render trial 0 of the first clip, policy beside reference (.mp4 or .gif)")
-    pp.add_argument("--video-width", type=int, default=480)
-    pp.add_argument("--video-height", type=int, default=360)
-    pp.add_argument("--video-stride", type=int, default=2, help="render every k-th control step (2: a 25 fps video)")
-    pp.add_argument("--video-quality", choices=("fast", "high"), default="fast",
-                    help="fast: no shadows/reflections/multisampling (software rendering); high: the scene's own")
-    pp.add_argument("--quiet", action="store_true")
-    pp.set_defaults(func=cmd_policy)
-    pt = sub.add_parser("table", help="the paper's Reference x Control Policy table from saved results")
-    pt.add_argument("--runs", nargs="+", required=True, help="run folders (their eval/*.json) or result JSON files")
-    pt.add_argument("--motions", nargs="*", help="only these motions (path, file name or stem)")
-    pt.add_argument("--labels", nargs="+", help="one Control Policy name per --runs entry (default: the policy of each result)")
-    rows = pt.add_mutually_exclusive_group()
-    rows.add_argument("--aggregate", action="store_true",
-                      help="each result's duration-weighted aggregate over its clips (library evaluation)")
-    rows.add_argument("--per-clip", action="store_true", help="one row per result and clip")
-    pt.add_argument("--format", choices=("text", "markdown", "latex"), default="text")
-    pt.add_argument("--group", choices=("reference", "policy", "none"), default="reference",
-                    help="rows compared within (best/second marks): same reference, same policy, or all")
-    pt.set_defaults(func=cmd_table)
-    pw = sub.add_parser("worst", help="bar chart of the clips with the lowest SR/MC in a library evaluation")
-    pw.add_argument("result", help="a `python -m pmx.eval policy` result JSON")
-    pw.add_argument("--out", default="worst.png", help="image file (png, pdf, svg)")
-    pw.add_argument("--n", type=int, default=10, help="how many clips")
-    pw.add_argument("--by", choices=("SR", "MC"), default="SR", help="rank by this metric (ties by the other)")
-    pw.set_defaults(func=cmd_worst)
-    po = sub.add_parser("onnx", help="drive the robot through a BeyondMimic-layout ONNX file alone (onnxruntime)")
-    po.add_argument("--onnx", required=True, help="policy_beyondmimic.onnx (python -m pmx.rl.onnx_export RUN --format beyondmimic)")
-    po.add_argument("--motion", help="motion file to judge against (default: the clip baked into the file)")
-    po.add_argument("--input-fps", type=float, help="frame rate of a .csv --motion")
-    po.add_argument("--align", choices=("controller", "none"), default="controller",
-                    help="controller: align the clip to the robot by the anchor's position and yaw at reset, "
-                         "as motion_tracking_controller does; none: the clip in its own frame (as pmx.eval policy)")
-    po.add_argument("--base-velocity", choices=("pelvis", "imu"), default="pelvis",
-                    help="where base_lin_vel/base_ang_vel are read: pelvis (the controller's state estimate, "
-                         "BeyondMimic's training) or imu (the pelvis IMU site, pmx's training)")
-    po.add_argument("--reset-action", choices=("controller", "zero"), default="controller",
-                    help="the first step's last action: controller (the reset run's actions output, as "
-                         "motion_tracking_controller) or zero (as in training)")
-    po.add_argument("--bundle", help="the run (or policy folder) the file was exported from: first compare the "
-                                     "file's actions with the bundle's on the same states (exit status 1 "
-                                     "when they disagree)")
-    _add_trial_args(po, fca_note=" (for a file's own clip: labels from its foot geometry)")
-    po.add_argument("--reference-label", default="ONNX file",
-                    help="name of this evaluation in `pmx.eval table` (its reference column)")
-    po.add_argument("--json", help="result file (readable by `pmx.eval table`)")
-    po.add_argument("--quiet", action="store_true")
-    po.set_defaults(func=cmd_onnx)
+def _default(fn, name: str):
+    """The default of ``fn``'s parameter ``name``: a flag that passes a value to it defaults to it, written once."""
+    return inspect.signature(fn).parameters[name].default
+
+
+def _flat(groups) -> list[str]:
+    """A repeatable multi-value flag's values (``--motion a b --motion c``: one tuple per use) in order."""
+    return [m for group in groups for m in group]
+
+
+def _settings(args) -> dict:
+    """The evaluation's options as its result JSON records them (the trial settings inline)."""
+    out = {k: v for k, v in dataclasses.asdict(args).items() if k != "trial"}
+    for k in ("motion", "ground_truth"):
+        if isinstance(args, PolicyArgs):
+            out[k] = _flat(out[k])
+    return {**out, **dataclasses.asdict(args.trial)}
+
+
+Motions = Annotated[tyro.conf.UseAppendAction[tuple[tuple[str, ...], ...]], tyro.conf.arg(metavar="MOTION [MOTION ...]")]
+Trials = tyro.conf.OmitArgPrefixes[EvalSettings]
+
+
+@dataclasses.dataclass(frozen=True)
+class PolicyArgs:
+    """evaluate a policy bundle in CPU MuJoCo"""
+    run: str
+    """run directory (with policy/) or a policy bundle folder"""
+    motion: Motions = ()
+    """motion files, folders (searched recursively for .csv/.npz) or globs; repeatable (required)"""
+    jobs: int = 1
+    """worker processes over the clips (results identical to --jobs 1)"""
+    input_fps: float | None = None
+    """frame rate of .csv motions"""
+    trial: Trials = EvalSettings()
+    """trial settings (pmx.eval.rollout.EvalSettings)"""
+    ground_truth: Motions = ()
+    """also judge every trial against these motions (matched by clip name): WMPJPE_gt and FCA_gt; repeatable"""
+    reference_label: str = "reference"
+    """name of the reference source in tables (e.g. 'Optical MoCap', 'FRAPPE++')"""
+    json: str | None = None
+    """result file (default RUN/eval/<reference-label>.json for a run folder)"""
+    video: str | None = None
+    """render trial 0 of the first clip, policy beside reference (.mp4 or .gif)"""
+    video_width: int = _default(render_frames, "width")
+    """width of each side of the video"""
+    video_height: int = _default(render_frames, "height")
+    """height of the video"""
+    video_stride: int = 2
+    """render every k-th control step (2: a 25 fps video)"""
+    video_quality: Quality = _default(render_frames, "quality")
+    """fast: no shadows/reflections/multisampling (software rendering); high: the scene's own"""
+    quiet: bool = False
+    """no progress bars"""
+
+
+@dataclasses.dataclass(frozen=True)
+class TableArgs:
+    """the paper's Reference x Control Policy table from saved results"""
+    runs: tuple[str, ...]
+    """run folders (their eval/*.json) or result JSON files"""
+    motions: tuple[str, ...] = ()
+    """only these motions (path, file name or stem)"""
+    labels: tuple[str, ...] | None = None
+    """one Control Policy name per --runs entry (default: the policy of each result)"""
+    aggregate: Annotated[bool, ROWS] = False
+    """each result's duration-weighted aggregate over its clips (library evaluation)"""
+    per_clip: Annotated[bool, ROWS] = False
+    """one row per result and clip"""
+    format: table.Format = _default(table.format_table, "fmt")
+    """output format"""
+    group: table.Group = _default(table.format_table, "group")
+    """rows compared within (best/second marks): same reference, same policy, or all"""
+
+
+@dataclasses.dataclass(frozen=True)
+class WorstArgs:
+    """bar chart of the clips with the lowest SR/MC in a library evaluation"""
+    result: Annotated[tyro.conf.Positional[str], tyro.conf.arg(metavar="RESULT")]
+    """a `python -m pmx.eval policy` result JSON"""
+    out: str = "worst.png"
+    """image file (png, pdf, svg)"""
+    n: int = _default(plot_worst, "n")
+    """how many clips"""
+    by: Metric = _default(plot_worst, "by")
+    """rank by this metric (ties by the other)"""
+
+
+@dataclasses.dataclass(frozen=True)
+class OnnxArgs:
+    """drive the robot through a BeyondMimic-layout ONNX file alone (onnxruntime)"""
+    onnx: str
+    """policy_beyondmimic.onnx (python -m pmx.rl.onnx_export RUN --format beyondmimic)"""
+    motion: str | None = None
+    """motion file to judge against (default: the clip baked into the file)"""
+    input_fps: float | None = None
+    """frame rate of a .csv --motion"""
+    align: AlignMode = _default(OnnxEvaluator, "align")
+    """controller: the clip aligned to the robot by the anchor's position and yaw at reset; none: its own frame"""
+    base_velocity: BaseVelocityPoint = _default(OnnxEvaluator, "base_velocity")
+    """where base_lin_vel/base_ang_vel are read: pelvis (the controller's estimate) or imu (pmx's training)"""
+    reset_action: ResetAction = _default(OnnxEvaluator, "reset_action")
+    """the first step's last action: controller (the reset run's output) or zero (as in training)"""
+    bundle: str | None = None
+    """the run the file was exported from: first compare their actions on the same states (status 1 if they differ)"""
+    trial: Trials = EvalSettings()
+    """trial settings (pmx.eval.rollout.EvalSettings)"""
+    reference_label: str = "ONNX file"
+    """name of this evaluation in `pmx.eval table` (its reference column)"""
+    json: str | None = None
+    """result file (readable by `pmx.eval table`)"""
+    quiet: bool = False
+    """no progress bars"""
+
+
+@dataclasses.dataclass(frozen=True)
+class MocapUnavailable:
+    """``mocap`` when ``pmx.eval.mocap`` cannot be imported: listed, and running it fails naming the package."""
+
+
+def _mocap():
+    """``(pmx.eval.mocap, None)``, or ``(None, the ImportError)`` of a broken install."""
     try:
         from pmx.eval import mocap
-    except ImportError as e:   # a broken install: the subcommand stays listed and says what is missing
-        _unavailable_mocap(sub, e)
+    except ImportError as e:
+        return None, e
+    return mocap, None
+
+
+PROG = "python -m pmx.eval"
+
+
+def usage_error(message: str) -> SystemExit:
+    print(f"{PROG}: error: {message}", file=sys.stderr)
+    return SystemExit(2)
+
+
+def parse(argv=None):
+    """The subcommand's options (a ``PolicyArgs``, ``TableArgs``, ``WorstArgs``, ``OnnxArgs`` or
+    ``pmx.eval.mocap.MocapArgs``); a bad value: a message naming the flag, SystemExit(2)."""
+    mocap, error = _mocap()
+    if mocap is None:
+        missing = error.name or str(error)
+        mocap_cmd = Annotated[MocapUnavailable, tyro.conf.subcommand(
+            "mocap", description=f"unavailable: cannot import {missing!r}")]
     else:
-        mocap.add_parser(sub)
-        sub.choices["mocap"].set_defaults(func=mocap.run)
-    return p
-
-
-def _unavailable_mocap(sub, error: ImportError) -> None:
-    """``mocap`` when ``pmx.eval.mocap`` cannot be imported: running it fails naming the package."""
-    missing = error.name or str(error)
-
-    def fail(args) -> int:
-        print(f"error: python -m pmx.eval mocap needs the package {missing!r}, which cannot be imported "
-              f"({error}); install it (pip install -e .) and try again", file=sys.stderr)
-        return 2
-
-    # no option prefix: whatever follows ``mocap`` is taken as is, so the error names the package
-    pm = sub.add_parser("mocap", help=f"unavailable: cannot import {missing!r}", prefix_chars="\0", add_help=False)
-    pm.add_argument("args", nargs="*")
-    pm.set_defaults(func=fail)
-
-
-def _add_trial_args(parser, fca_note: str = "") -> None:
-    """The trial settings shared by ``policy`` and ``onnx`` (``EvalSettings``)."""
-    d = EvalSettings()   # the defaults are EvalSettings' own, written once
-    parser.add_argument("--trials", type=int, default=d.trials, help=f"noisy trials (default {d.trials})")
-    parser.add_argument("--seed", type=int, default=d.seed, help=f"seed of the first trial (default {d.seed})")
-    parser.add_argument("--pushes", action="store_true",
-                        help="kick the robot as training does (pmx.sim.randomize: linear and angular root-velocity "
-                             "kicks at the run's ranges and intervals)")
-    parser.add_argument("--no-obs-noise", action="store_true", help="no observation noise")
-    parser.add_argument("--no-init-noise", action="store_true", help="start exactly at the reference's first frame")
-    parser.add_argument("--fca-labels", choices=("human", "any"), default=d.fca_labels,
-                        help="human: FCA only against labels from the human demonstration (the paper); "
-                             "any: also against labels pmx derived from the reference's foot geometry" + fca_note)
+        mocap_cmd = Annotated[mocap.MocapArgs, tyro.conf.subcommand("mocap")]
+    args = tyro.cli(Union[Annotated[PolicyArgs, tyro.conf.subcommand("policy")],   # noqa: UP007
+                          Annotated[TableArgs, tyro.conf.subcommand("table")],
+                          Annotated[WorstArgs, tyro.conf.subcommand("worst")],
+                          Annotated[OnnxArgs, tyro.conf.subcommand("onnx")],
+                          mocap_cmd],
+                    args=argv, prog=PROG, description=__doc__)
+    if isinstance(args, PolicyArgs) and not args.motion:
+        raise usage_error("policy: the following arguments are required: --motion")
+    if mocap is not None and isinstance(args, mocap.MocapArgs) and not args.pred:
+        raise usage_error("mocap: the following arguments are required: --pred")
+    return args
 
 
 def main(argv=None) -> int:
-    args = make_parser().parse_args(argv)
-    return args.func(args)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    mocap, error = _mocap()
+    if argv[:1] == ["mocap"] and mocap is None:   # whatever follows: the error names the package
+        print(f"error: python -m pmx.eval mocap needs the package {error.name or str(error)!r}, which cannot be "
+              f"imported ({error}); install it (pip install -e .) and try again", file=sys.stderr)
+        return 2
+    args = parse(argv)
+    if mocap is not None and isinstance(args, mocap.MocapArgs):
+        return mocap.run(args)
+    return {PolicyArgs: cmd_policy, TableArgs: cmd_table, WorstArgs: cmd_worst, OnnxArgs: cmd_onnx}[type(args)](args)
 
 
 if __name__ == "__main__":

@@ -37,7 +37,7 @@ imitation metrics compare the robot's ``T_r`` rows with the first ``T_r`` rows o
 from __future__ import annotations
 
 import math
-from typing import Any, Iterable, Mapping
+from typing import Any, Iterable, Literal, Mapping, get_args
 
 import numpy as np
 
@@ -71,8 +71,9 @@ _PEER_FACTORS: dict[str, float] = dict(_PAPER_FACTORS, ACCEL=_MM, JITTER=0.1)
 # have the magnitudes of WHAM's mm/frame^2 and 10 m/s^3, not of the m/frame^2 and dm/s^3 it labels
 # them with (a 1.5 m/frame^2 acceleration error would be 1350 m/s^2 at 30 fps), so only these units
 # make pmx's figures comparable with the paper's and the peers' tables.
-UNIT_CONVENTIONS: tuple[str, ...] = ("peers", "paper")
-DEFAULT_UNIT_CONVENTION = "peers"
+UnitConvention = Literal["peers", "paper"]
+UNIT_CONVENTIONS: tuple[str, ...] = get_args(UnitConvention)
+DEFAULT_UNIT_CONVENTION: UnitConvention = "peers"
 UNIT_LABELS: dict[str, str] = {"paper": "Jitter dm/s^3, Accel m/frame^2",
                                "peers": "Jitter 10 m/s^3, Accel mm/frame^2"}
 

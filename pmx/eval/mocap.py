@@ -25,13 +25,15 @@ frames). Sequences are combined weighted by their frame counts.
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import json
 import math
 import sys
 from pathlib import Path
+from typing import Annotated, Literal
 
 import numpy as np
+import tyro
 
 from pmx.body.model import BodyModel
 from pmx.body.smpl_tree import LEFT_FOOT_JOINTS, LOWER_BODY_JOINTS, RIGHT_FOOT_JOINTS
@@ -223,21 +225,35 @@ def evaluate(pred, gt, body=None) -> dict:
     return agg
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser("mocap", help="motion-capture metrics of estimated motion (MPJPE, WMPJPE, FS, ...)",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--pred", action="append", required=True, help="prediction npz or folder (repeat for rows)")
-    p.add_argument("--label", action="append", help="row label for each --pred, in order")
-    p.add_argument("--gt", required=True, help="ground-truth sequence or root folder")
-    p.add_argument("--table", default="all", choices=("all",) + tuple(TABLES))
-    p.add_argument("--convention", default=M.DEFAULT_UNIT_CONVENTION, choices=M.UNIT_CONVENTIONS,
-                   help="units of Accel/Jitter: peers (default) = WHAM/GVHMR's mm/frame^2 and 10 m/s^3, "
-                        "the magnitudes of the paper's tables; paper = the units the paper's captions name "
-                        "(m/frame^2, dm/s^3)")
-    p.add_argument("--body-model", metavar="FILE", help="SMPL model file (.pkl/.npz) for PVE: both motions' "
-                   "parameters are skinned with it (without one PVE is n/a, and the table says so)")
-    p.add_argument("--json", help="write SI and paper-unit values here")
-    return p
+@dataclasses.dataclass(frozen=True)
+class MocapArgs:
+    """motion-capture metrics of estimated motion against ground truth (MPJPE, WMPJPE, FS, ...)"""
+    pred: Annotated[tyro.conf.UseAppendAction[tuple[str, ...]], tyro.conf.arg(metavar="PRED")]
+    """prediction npz or folder (repeat for rows)"""
+    gt: str
+    """ground-truth sequence or root folder"""
+    label: Annotated[tyro.conf.UseAppendAction[tuple[str, ...]], tyro.conf.arg(metavar="LABEL")] = ()
+    """row label for each --pred, in order (default: the file names)"""
+    table: Literal[("all", *TABLES)] = "all"
+    """which of the paper's tables"""
+    convention: M.UnitConvention = M.DEFAULT_UNIT_CONVENTION
+    """units of Accel/Jitter: peers (WHAM/GVHMR's mm/frame^2, 10 m/s^3, the paper's magnitudes) or paper"""
+    body_model: Annotated[str | None, tyro.conf.arg(metavar="FILE")] = None
+    """SMPL model file (.pkl/.npz) for PVE: both motions' parameters skinned with it (without one PVE is n/a)"""
+    json: str | None = None
+    """write SI and paper-unit values here"""
+
+
+PROG = "python -m pmx.eval mocap"
+
+
+def parse(argv=None) -> MocapArgs:
+    """The options of ``argv``; a bad value or no ``--pred``: a message naming the flag, SystemExit(2)."""
+    args = tyro.cli(MocapArgs, args=argv, prog=PROG, description=__doc__)
+    if not args.pred:
+        print(f"{PROG}: error: the following arguments are required: --pred", file=sys.stderr)
+        raise SystemExit(2)
+    return args
 
 
 def run(args) -> int:
@@ -247,7 +263,7 @@ def run(args) -> int:
         return 2
     labels = labels or [Path(p).stem for p in args.pred]
     body = None
-    if getattr(args, "body_model", None):
+    if args.body_model:
         try:
             body = BodyModel.from_file(args.body_model)
         except (FileNotFoundError, ValueError) as e:
@@ -275,10 +291,7 @@ def run(args) -> int:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m pmx.eval.mocap")
-    sub = ap.add_subparsers(dest="command", required=True)
-    add_parser(sub)
-    return run(ap.parse_args(argv))
+    return run(parse(argv))
 
 
 if __name__ == "__main__":

@@ -57,6 +57,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 from pathlib import Path
+from typing import Literal, get_args
 
 import jax
 import jax.numpy as jnp
@@ -78,9 +79,12 @@ LIST_KEYS = ("joint_names", "joint_stiffness", "joint_damping", "default_joint_p
              "action_scale", "body_names")
 PER_JOINT_KEYS = ("joint_stiffness", "joint_damping", "default_joint_pos", "action_scale")
 REQUIRED_KEYS = LIST_KEYS + ("anchor_body_name",)
-ALIGN_MODES = ("controller", "none")
-BASE_VELOCITY_POINTS = ("pelvis", "imu")
-RESET_ACTIONS = ("controller", "zero")
+AlignMode = Literal["controller", "none"]
+BaseVelocityPoint = Literal["pelvis", "imu"]
+ResetAction = Literal["controller", "zero"]
+ALIGN_MODES = get_args(AlignMode)
+BASE_VELOCITY_POINTS = get_args(BaseVelocityPoint)
+RESET_ACTIONS = get_args(ResetAction)
 # action_agreement of a right file: float32 arithmetic (measured 3.3e-6 to 3.8e-6 on the committed
 # B_HandsUp policies); a layout error gives 0.2 and more
 AGREEMENT_TOL = 1e-3
@@ -477,8 +481,8 @@ class OnnxEvaluator(CpuEvaluator):
     (training's). Each trial also records the gap between the two linear velocities along its
     states (``base_lin_vel_gap_max`` / ``_rms``, m/s)."""
 
-    def __init__(self, onnx_path, motion=None, settings: EvalSettings = EvalSettings(), align: str = "controller",
-                 base_velocity: str = "pelvis", reset_action: str = "controller"):
+    def __init__(self, onnx_path, motion=None, settings: EvalSettings = EvalSettings(), align: AlignMode = "controller",
+                 base_velocity: BaseVelocityPoint = "pelvis", reset_action: ResetAction = "controller"):
         if align not in ALIGN_MODES:
             raise ValueError(f"align must be one of {ALIGN_MODES}, got {align!r}")
         if reset_action not in RESET_ACTIONS:

@@ -33,6 +33,7 @@ import dataclasses
 import functools
 import time
 import warnings
+from typing import Literal
 
 import jax
 import mujoco
@@ -53,18 +54,27 @@ from pmx.sim.reference_state import check_motion, reference_state, soft_joint_ra
 
 @dataclasses.dataclass(frozen=True)
 class EvalSettings:
+    """The trials of an evaluation (``python -m pmx.eval policy|onnx`` expose each field as a flag)."""
     trials: int = 20
+    """noisy trials per clip"""
     seed: int = 0
+    """seed of the first trial"""
     init_noise: bool = True
+    """start from the reference's first frame with training's reset noise (--no-init-noise: exactly at it)"""
     obs_noise: bool = True
-    pushes: bool = False         # training's pushes (pmx.sim.randomize, the run's EnvConfig.randomization)
-    stop_on_fall: bool = True   # False (benchmarks) runs every trial to the end of the motion
+    """training's observation noise"""
+    pushes: bool = False
+    """kick the robot as training does (pmx.sim.randomize: linear and angular kicks at the run's ranges)"""
+    stop_on_fall: bool = True
+    """end a trial when the robot falls (--no-stop-on-fall, benchmarks: every trial runs to the motion's end)"""
     # FCA compares the robot's foot contacts with the reference labels "derived from pressure
     # measurements recorded during human demonstration" (the paper). "human" computes it only for
     # motions whose labels came from the human side (metadata pressure_source "human ...", e.g. a
     # retargeted mat recording) and reports it unavailable otherwise; "any" also accepts labels that
-    # pmx derived from the robot reference's foot geometry (the output names the label source).
-    fca_labels: str = "human"
+    # pmx derived from the robot reference's foot geometry (the output names the label source; for an
+    # ONNX file's own clip, labels from its foot geometry).
+    fca_labels: Literal["human", "any"] = "human"
+    """human: FCA only against labels from the human demonstration (the paper); any: also pmx's geometric ones"""
 
 
 def contact_label_source(motion) -> tuple[str, bool]:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Literal
 
 from pmx.eval.metrics import duration_weighted
 
@@ -178,7 +179,11 @@ def _cell(v, mark: int, fmt: str) -> str:
     return s + ("*" if mark == 1 else "+" if mark == 2 else " ")
 
 
-def format_table(rows: list[dict], fmt: str = "text", group: str = "reference") -> str:
+Format = Literal["text", "markdown", "latex"]
+Group = Literal["reference", "policy", "none"]
+
+
+def format_table(rows: list[dict], fmt: Format = "text", group: Group = "reference") -> str:
     """The table of ``build_rows``' rows; rows of ``mode="clips"`` get a Clip column (marks and
     separators per group and clip)."""
     if fmt not in ("text", "markdown", "latex"):

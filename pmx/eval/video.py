@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -74,9 +75,12 @@ def _label(frame: np.ndarray, text: str) -> np.ndarray:
     return np.asarray(img)
 
 
+Quality = Literal["fast", "high"]   # render_frames: fast (no shadows, reflections, multisampling) or the scene's own
+
+
 def render_frames(qpos: np.ndarray, ref_qpos: np.ndarray | None = None, width: int = 480, height: int = 360,
                   labels: tuple[str, str] = ("policy", "reference"), caption=None, stride: int = 1,
-                  quality: str = "fast", camera: "str | FreeCamera | None" = None) -> np.ndarray:
+                  quality: Quality = "fast", camera: "str | FreeCamera | None" = None) -> np.ndarray:
     """RGB frames (N, height, width or 2*width, 3) uint8 of ``qpos`` (T, nq), beside ``ref_qpos``.
 
     Both sides use the ``track`` camera of the render scene (it follows the centre of mass), or

@@ -4,11 +4,15 @@ worst, as a horizontal bar chart of their SR and MC (matplotlib, Agg)."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pmx.eval.table import load_result
 
 
-def worst_clips(data: dict, n: int = 10, by: str = "SR") -> list[tuple[str, float, float]]:
+Metric = Literal["SR", "MC"]
+
+
+def worst_clips(data: dict, n: int = 10, by: Metric = "SR") -> list[tuple[str, float, float]]:
     """(clip name, SR, MC) of the ``n`` worst clips of a ``pmx.eval policy`` result, worst first:
     sorted by ``by`` ("SR" or "MC") ascending, ties by the other metric, then by name."""
     if by not in ("SR", "MC"):
@@ -23,7 +27,7 @@ def worst_clips(data: dict, n: int = 10, by: str = "SR") -> list[tuple[str, floa
     return clips[:n]
 
 
-def plot_worst(result_path, out, n: int = 10, by: str = "SR") -> Path:
+def plot_worst(result_path, out, n: int = 10, by: Metric = "SR") -> Path:
     """Write the chart of ``worst_clips`` of the result file ``result_path`` to ``out`` (png/pdf/svg)."""
     import matplotlib
     matplotlib.use("Agg")

@@ -66,29 +66,36 @@ from __future__ import annotations
 
 import dataclasses
 from fractions import Fraction
+from typing import Literal, get_args
 
 import jax
 import jax.numpy as jnp
+import tyro
 from flax import struct
 
-from pmx.cli import option
-
-SWITCH_METRICS = ("step_reward", "episode_return")
+SwitchMetric = Literal["step_reward", "episode_return"]
+SWITCH_METRICS = get_args(SwitchMetric)
 
 
 @dataclasses.dataclass(frozen=True)
 class CurriculumConfig:
-    """Static settings of the pressure curriculum (hashable; safe as a jit static argument). Each field
-    carries its help text: ``python -m pmx.train_policy`` generates ``--switch-threshold``,
-    ``--top-percentile`` and ``--kappa`` from them (``pmx.cli``)."""
-    enabled: bool = option(True, "run the curriculum (False for --policy beyondmimic: o_ref stays human, no work done)")
-    switch_metric: str = option("step_reward", "metric of the stage switch (see the module docstring)",
-                                choices=SWITCH_METRICS)
-    switch_threshold: float = option(0.06, "stage 2 starts once the switch metric (by default the mean "
-                                           "per-step reward of completed episodes) is strictly above this")
-    top_percentile: float = option(20.0, "n: keep the best n % of the episodes finished in a call")
-    kappa: float = option(0.01, "EMA factor toward o* per step with finished episodes")
-    min_episodes: int = option(1, "fewer kept episodes than this: no o_ref update in that call")
+    """Static settings of the pressure curriculum (hashable; safe as a jit static argument). Each field's
+    docstring is its help text: ``python -m pmx.train_policy`` exposes the fields as flags
+    (``--switch-threshold``, ``--top-percentile``, ``--kappa``, ...; tyro); ``enabled`` is not a flag,
+    ``--policy`` sets it."""
+    enabled: tyro.conf.Suppress[bool] = True
+    """run the curriculum (False for --policy beyondmimic: o_ref stays human, no work done)"""
+    switch_metric: SwitchMetric = "step_reward"
+    """metric of the stage switch (see the module docstring)"""
+    switch_threshold: float = 0.06
+    """stage 2 starts once the switch metric (by default the mean per-step reward of completed episodes) is
+    strictly above this"""
+    top_percentile: float = 20.0
+    """n: keep the best n % of the episodes finished in a call"""
+    kappa: float = 0.01
+    """EMA factor toward o* per step with finished episodes"""
+    min_episodes: int = 1
+    """fewer kept episodes than this: no o_ref update in that call"""
 
     def __post_init__(self):
         if self.switch_metric not in SWITCH_METRICS:

@@ -1,51 +1,75 @@
 """PPO settings; defaults are BeyondMimic's (rsl_rl) values.
 
-Each field carries its help text (``pmx.cli.option``): ``python -m pmx.train_policy`` generates its
-PPO flags (``--num-envs``, ``--unroll-length``, ...) from these fields, so a default is written here
-only.
+Each field's docstring is its help text: ``python -m pmx.train_policy`` exposes every field as a
+flag (``--num-envs``, ``--unroll-length``, ...; tyro reads the defaults and docstrings here), so a
+default is written here only.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from typing import Literal
 
-from pmx.cli import option
+KernelInit = Literal["torch", "lecun"]
 
 
 @dataclasses.dataclass(frozen=True)
 class PPOConfig:
-    num_envs: int = option(4096, "parallel environments (worlds)")
-    unroll_length: int = option(24, "steps per env per iteration")
-    num_epochs: int = option(5, "passes over an iteration's rollout")
-    num_minibatches: int = option(4, "minibatches per epoch (must divide --num-envs)")
-    discounting: float = option(0.99, "discount factor gamma")
-    gae_lambda: float = option(0.95, "GAE lambda")
-    clipping_epsilon: float = option(0.2, "PPO ratio clip")
-    clipping_epsilon_value: float | None = option(0.2, "value-function clip (None: unclipped)")
-    entropy_cost: float = option(0.005, "entropy bonus weight")
-    vf_coefficient: float = option(1.0, "value loss weight")
-    learning_rate: float = option(1e-3, "initial Adam learning rate")
-    desired_kl: float = option(0.01, "KL target of the KL-adaptive learning rate (rsl_rl's schedule)")
-    lr_bounds: tuple[float, float] = option((1e-5, 1e-2), "bounds of the KL-adaptive learning rate")
-    max_grad_norm: float = option(1.0, "gradient norm clip")
-    normalize_advantage: bool = option(True, "normalise advantages per minibatch")
-    normalize_observations: bool = option(True, "running mean / std observation normaliser")
-    policy_hidden: tuple[int, ...] = option((512, 256, 128), "policy MLP hidden sizes")
-    value_hidden: tuple[int, ...] = option((512, 256, 128), "value MLP hidden sizes")
-    activation: str = option("elu", "hidden-layer activation")
+    num_envs: int = 4096
+    """parallel environments (worlds)"""
+    unroll_length: int = 24
+    """steps per env per iteration"""
+    num_epochs: int = 5
+    """passes over an iteration's rollout"""
+    num_minibatches: int = 4
+    """minibatches per epoch (must divide --num-envs)"""
+    discounting: float = 0.99
+    """discount factor gamma"""
+    gae_lambda: float = 0.95
+    """GAE lambda"""
+    clipping_epsilon: float = 0.2
+    """PPO ratio clip"""
+    clipping_epsilon_value: float | None = 0.2
+    """value-function clip (None: unclipped)"""
+    entropy_cost: float = 0.005
+    """entropy bonus weight"""
+    vf_coefficient: float = 1.0
+    """value loss weight"""
+    learning_rate: float = 1e-3
+    """initial Adam learning rate"""
+    desired_kl: float = 0.01
+    """KL target of the KL-adaptive learning rate (rsl_rl's schedule)"""
+    lr_bounds: tuple[float, float] = (1e-5, 1e-2)
+    """bounds of the KL-adaptive learning rate"""
+    max_grad_norm: float = 1.0
+    """gradient norm clip"""
+    normalize_advantage: bool = True
+    """normalise advantages per minibatch"""
+    normalize_observations: bool = True
+    """running mean / std observation normaliser"""
+    policy_hidden: tuple[int, ...] = (512, 256, 128)
+    """policy MLP hidden sizes"""
+    value_hidden: tuple[int, ...] = (512, 256, 128)
+    """value MLP hidden sizes"""
+    activation: Literal["elu", "relu", "swish", "tanh"] = "elu"
+    """hidden-layer activation (pmx.rl.networks.ACTIVATIONS; the policy bundle's evaluation supports elu only)"""
     # "torch": PyTorch's nn.Linear default, U(+-1/sqrt(fan_in)), which rsl_rl and so BeyondMimic use;
     # "lecun": Brax's default, U(+-sqrt(3/fan_in)). `python -m bench.ppo_init_kl` (B_HandsUp, 128
     # envs, 2-core CPU): after one iteration's 20 minibatch steps at lr 1e-3 the KL is 16.9 with
     # "lecun" and 0.28 with "torch"; the KL-adaptive schedule (target 0.01) then has to cut the rate
     # far further with "lecun" (docs/training.md, "PPO settings").
-    kernel_init: str = option("torch", "initial weights: torch (rsl_rl's) or lecun (Brax's)",
-                              choices=("torch", "lecun"))
-    init_noise_std: float = option(1.0, "initial action noise std")
-    reward_scaling: float = option(1.0, "reward multiplier")
-    seed: int = option(0, "random seed (networks, environments, sampling)")
+    kernel_init: KernelInit = "torch"
+    """initial weights: torch (rsl_rl's) or lecun (Brax's)"""
+    init_noise_std: float = 1.0
+    """initial action noise std"""
+    reward_scaling: float = 1.0
+    """reward multiplier"""
+    seed: int = 0
+    """random seed (networks, environments, sampling)"""
 
     def __post_init__(self):
         if self.kernel_init not in ("torch", "lecun"):
             raise ValueError(f"kernel_init must be 'torch' or 'lecun', got {self.kernel_init!r}")
         if self.num_envs % self.num_minibatches:
-            raise ValueError(f"num_envs {self.num_envs} must be divisible by num_minibatches {self.num_minibatches}")
+            raise ValueError(f"num_envs {self.num_envs} must be divisible by num_minibatches {self.num_minibatches} "
+                             f"(--num-envs, --num-minibatches)")

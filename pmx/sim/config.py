@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import field
+from typing import Literal, get_args
 
-from pmx.cli import option
 from pmx.control_rate import CTRL_DT
 from pmx.g1.scene import SceneConfig
 
@@ -18,8 +18,8 @@ from pmx.g1.scene import SceneConfig
 class PressureRewardConfig:
     """PSP's pressure-offset reward term ``foot_pressure_offset``, r_p = exp(-(o_R - o_ref)^2 / std^2),
     at weight w: the values ``psp()`` sets (``python -m pmx.train_policy --pressure-weight/--pressure-std``)."""
-    weight: float = option(0.5, "PSP reward weight w")
-    std: float = option(0.4, "PSP reward std")
+    weight: float = 0.5
+    std: float = 0.4
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,7 +60,7 @@ class AdaptiveTrackingConfig:
     of its initial value (pmx's addition; the paper gives no floor). ``terms`` lists the adapted
     terms (empty: every active term that has an error function, ``rewards.TRACKING_ERRORS``)."""
     enabled: bool = False
-    alpha: float = option(1e-3, "EMA rate of the adaptive tracking factors")
+    alpha: float = 1e-3   # EMA rate of the adaptive tracking factors (python -m pmx.train_policy --tracking-alpha)
     floor_fraction: float = 0.01
     terms: tuple = ()
 
@@ -125,9 +125,8 @@ class SamplingConfig:
     uniform_ratio: float = 0.1
     kernel_size: int = 1
     kernel_lambda: float = 0.8
-    clip_uniform: float = option(0.1, "motion library: a clip's weight is its duration x (this + its failure "
-                                      "rate); large values sample clips by duration alone")
-    clip_ema_alpha: float = option(0.1, "motion library: EMA rate per iteration of each clip's failure rate")
+    clip_uniform: float = 0.1     # a clip's weight: its duration x (this + its failure rate); large: by duration
+    clip_ema_alpha: float = 0.1   # EMA rate per iteration of each clip's failure rate
 
 
 @dataclasses.dataclass(frozen=True)
@@ -138,7 +137,8 @@ class PressureConfig:
 
 # MJX's physics implementations (pmx.sim.physics): its JAX one, MJX-Warp (NVIDIA Warp kernels, the optional
 # ``warp`` extra), or "auto": the faster of the two on the device by pmx's measurement (docs/environment.md)
-IMPL_CHOICES = ("auto", "jax", "warp")
+Impl = Literal["auto", "jax", "warp"]
+IMPL_CHOICES = get_args(Impl)
 WARP_REQUIREMENT = "warp-lang==1.18.0"   # the Warp that mujoco-mjx[warp] 3.17.0 pins: pyproject's `warp` extra
 
 
@@ -156,9 +156,7 @@ class EnvConfig:
     pressure: PressureConfig = PressureConfig()
     state_estimation: bool = True   # False drops anchor position and base linear velocity (policy)
     extra_critic_terms: tuple = ()  # observation terms appended to the critic's (PBHC's privileged inputs)
-    impl: str = option("auto", f"MJX physics implementation: jax, warp (MJX-Warp: pip install {WARP_REQUIREMENT}, "
-                               "pmx's warp extra) or auto, the faster one on this device by pmx's measurement "
-                               "(jax on the CPU; docs/environment.md)", choices=IMPL_CHOICES)
+    impl: Impl = "auto"   # MJX physics implementation (pmx.sim.physics; python -m pmx.train_policy --impl)
 
     def __post_init__(self):
         if self.impl not in IMPL_CHOICES:
