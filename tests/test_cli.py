@@ -1,92 +1,122 @@
-"""pmx.cli: command-line flags generated from the config dataclasses (each default written once), and
-the one control-rate constant."""
+"""The seven commands' options (tyro over the config dataclasses, each default written once): ``--help``,
+a representative parse, defaults from one place, errors that name the flag; and the one control-rate
+constant. Parsing only: nothing here builds an environment or compiles."""
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
+import importlib.util
 import inspect
 import json
 from pathlib import Path
 from types import SimpleNamespace
-from typing import Literal
 
 import pytest
 
-from pmx.cli import add_dataclass_args, dataclass_from_args, option
 from pmx.control_rate import CONTROL_FPS, CTRL_DT
 from pmx.rl.curriculum import CurriculumConfig
 from pmx.rl.ppo_config import PPOConfig
 from pmx.sim import config as env_config, physics
-from pmx.train_policy import RunSettings, configs, parse_args, parser, resume_mismatch, run_config
+from pmx.train_policy import TrainPolicyArgs, configs, parse_args, resume_mismatch, run_config
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# today's flags of `python -m pmx.train_policy` generated from a config field: flag -> (class, field)
-TRAIN_FLAGS = {
-    "--iterations": (RunSettings, "iterations"),
-    "--checkpoint-every": (RunSettings, "checkpoint_every"),
-    "--num-envs": (PPOConfig, "num_envs"),
-    "--unroll-length": (PPOConfig, "unroll_length"),
-    "--num-minibatches": (PPOConfig, "num_minibatches"),
-    "--num-epochs": (PPOConfig, "num_epochs"),
-    "--seed": (PPOConfig, "seed"),
-    "--pressure-weight": (env_config.PressureRewardConfig, "weight"),
-    "--pressure-std": (env_config.PressureRewardConfig, "std"),
-    "--switch-threshold": (CurriculumConfig, "switch_threshold"),
-    "--top-percentile": (CurriculumConfig, "top_percentile"),
-    "--kappa": (CurriculumConfig, "kappa"),
-    "--tracking-alpha": (env_config.AdaptiveTrackingConfig, "alpha"),
-}
+# the seven commands: module -> its parse function's name (each returns the parsed dataclass)
+COMMANDS = {"pmx.train_policy": "parse_args", "pmx.estimator.__main__": "parse", "pmx.retarget.__main__": "parse",
+            "pmx.g1.__main__": "parse", "pmx.data.__main__": "parse", "pmx.eval.__main__": "parse",
+            "pmx.motion.__main__": "parse"}
+SUBCOMMANDS = {"pmx.estimator.__main__": ("train", "infer"), "pmx.data.__main__": ("synth", "convert", "info"),
+               "pmx.eval.__main__": ("policy", "table", "worst", "onnx", "mocap"),
+               "pmx.motion.__main__": ("info", "convert", "default")}
 
 
-def _default(cls, name):
+def _parser(module: str):
+    return getattr(importlib.import_module(module), COMMANDS[module])
+
+
+def _help(parse, argv, capsys) -> str:
+    with pytest.raises(SystemExit) as e:
+        parse([*argv, "--help"])
+    assert e.value.code == 0
+    return " ".join(capsys.readouterr().out.split())
+
+
+def _error(parse, argv, capsys) -> str:
+    with pytest.raises(SystemExit) as e:
+        parse(argv)
+    assert e.value.code == 2
+    return " ".join(capsys.readouterr().err.split())
+
+
+def _field_default(cls, name):
     return next(f.default for f in dataclasses.fields(cls) if f.name == name)
 
 
-def _options(p: argparse.ArgumentParser) -> dict:
-    return {s: a for a in p._actions for s in a.option_strings}
+@pytest.mark.parametrize("module", sorted(COMMANDS))
+def test_every_command_has_help_and_no_argparse(module, capsys):
+    parse = _parser(module)
+    text = _help(parse, [], capsys)
+    assert text.startswith("usage: python -m " + module.removesuffix(".__main__")), text[:80]
+    for sub in SUBCOMMANDS.get(module, ()):
+        assert sub in text
+        assert _help(parse, [sub], capsys).startswith(f"usage: python -m {module.removesuffix('.__main__')} {sub}")
+    source = Path(importlib.util.find_spec(module).origin).read_text()
+    assert "argparse" not in source and "add_argument" not in source
 
 
-def test_train_policy_flags_are_the_config_fields_with_their_defaults(capsys):
-    opts = _options(parser())
-    assert set(TRAIN_FLAGS) <= set(opts), sorted(set(TRAIN_FLAGS) - set(opts))
+def test_the_home_made_generator_is_gone():
+    assert not (ROOT / "pmx" / "cli.py").exists()
+
+
+# ------------------------------------------------------------------------------ pmx.train_policy
+# flag -> (where its default is written, attribute): the one place
+TRAIN_FLAGS = {
+    "--iterations": (TrainPolicyArgs, "iterations"),
+    "--checkpoint-every": (TrainPolicyArgs, "checkpoint_every"),
+    "--num-envs": (PPOConfig, "num_envs"), "--unroll-length": (PPOConfig, "unroll_length"),
+    "--num-minibatches": (PPOConfig, "num_minibatches"), "--num-epochs": (PPOConfig, "num_epochs"),
+    "--seed": (PPOConfig, "seed"), "--learning-rate": (PPOConfig, "learning_rate"),
+    "--pressure-weight": (env_config.PressureRewardConfig, "weight"),
+    "--pressure-std": (env_config.PressureRewardConfig, "std"),
+    "--switch-threshold": (CurriculumConfig, "switch_threshold"),
+    "--top-percentile": (CurriculumConfig, "top_percentile"), "--kappa": (CurriculumConfig, "kappa"),
+    "--impl": (env_config.EnvConfig, "impl"),
+}
+
+
+def test_train_policy_defaults_are_the_config_fields(capsys):
     args = parse_args(["--out", "unused"])
-    for flag, (cls, name) in TRAIN_FLAGS.items():
-        if flag == "--tracking-alpha":    # pbhc only: unset keeps pbhc()'s value
-            assert opts[flag].default is None and args.tracking_alpha is None
-        else:
-            assert opts[flag].default == _default(cls, name), flag
-            assert getattr(args, opts[flag].dest) == _default(cls, name), flag
+    assert args.ppo == PPOConfig() and args.curriculum == CurriculumConfig()
+    assert (args.pressure_weight, args.pressure_std) == (env_config.PressureRewardConfig.weight,
+                                                         env_config.PressureRewardConfig.std)
+    assert args.impl == env_config.EnvConfig().impl and args.tracking_alpha is None   # None: pbhc()'s own
     # the dataclass defaults are the values psp() and the curriculum use: written once
     assert (env_config.PressureRewardConfig.weight, env_config.PressureRewardConfig.std) == (0.5, 0.4)
     assert env_config.default().rewards.stds["foot_pressure_offset"] == env_config.PressureRewardConfig.std
     env_cfg, ppo, ccfg = configs(args)
     assert ppo == PPOConfig() and ccfg == CurriculumConfig() and env_cfg == env_config.psp()
-    # --help lists every flag with its default
-    with pytest.raises(SystemExit) as e:
-        parse_args(["--help"])
-    assert e.value.code == 0
-    text = " ".join(capsys.readouterr().out.split())
+    # --help lists every flag with the default of its field
+    text = _help(parse_args, [], capsys)
     for flag, (cls, name) in TRAIN_FLAGS.items():
-        assert flag in text, flag
-        shown = _default(cls, name)
-        assert f"(default: {shown:g})" in text or f"(default: {shown})" in text, (flag, shown)
+        shown = _field_default(cls, name)
+        assert f"{flag} " in text, flag
+        assert f"(default: {shown})" in text, (flag, shown)
+    assert "--impl {auto,jax,warp}" in text and "--policy {psp,beyondmimic,pbhc}" in text
+    assert "--enabled" not in text   # CurriculumConfig.enabled: --policy sets it
 
 
 def test_train_policy_flags_reach_the_configs():
     args = parse_args(["--out", "unused", "--num-envs", "12", "--unroll-length", "7", "--num-minibatches", "3",
                        "--num-epochs", "2", "--seed", "9", "--pressure-weight", "0.25", "--pressure-std", "0.8",
                        "--switch-threshold", "0.07", "--top-percentile", "35", "--kappa", "0.5",
-                       "--iterations", "11", "--checkpoint-every", "4"])
+                       "--iterations", "11", "--checkpoint-every", "4", "--policy-hidden", "64", "32",
+                       "--motion", "a.npz", "b.csv", "--input-fps", "60", "--no-normalize-advantage"])
     env_cfg, ppo, ccfg = configs(args)
-    assert ppo == PPOConfig(num_envs=12, unroll_length=7, num_minibatches=3, num_epochs=2, seed=9)
+    assert ppo == PPOConfig(num_envs=12, unroll_length=7, num_minibatches=3, num_epochs=2, seed=9,
+                            policy_hidden=(64, 32), normalize_advantage=False)
     assert ccfg == CurriculumConfig(switch_threshold=0.07, top_percentile=35.0, kappa=0.5)
     assert env_cfg == env_config.psp(0.25, 0.8)
-    assert (args.iterations, args.checkpoint_every) == (11, 4)
-    # the dataclasses' own checks still run on flag values
-    with pytest.raises(ValueError, match="divisible by num_minibatches"):
-        configs(parse_args(["--out", "unused", "--num-envs", "10", "--num-minibatches", "4"]))
+    assert (args.iterations, args.checkpoint_every, args.motion, args.input_fps) == (11, 4, ("a.npz", "b.csv"), 60.0)
     # beyondmimic: no curriculum, no pressure reward (its flags do not apply)
     env_cfg, _, ccfg = configs(parse_args(["--out", "unused", "--policy", "beyondmimic", "--pressure-weight", "3"]))
     assert not ccfg.enabled and env_cfg == env_config.beyondmimic()
@@ -95,6 +125,19 @@ def test_train_policy_flags_reach_the_configs():
     assert env_cfg == dataclasses.replace(env_config.pbhc(), tracking=dataclasses.replace(
         env_config.pbhc().tracking, alpha=0.25))
     assert configs(parse_args(["--out", "unused", "--policy", "pbhc"]))[0] == env_config.pbhc()
+
+
+def test_train_policy_errors_name_the_flag(capsys):
+    assert "--num-envs" in _error(parse_args, ["--out", "x", "--num-envs", "1.5"], capsys)
+    assert "invalid choice 'cuda' for argument '--impl'" in _error(parse_args, ["--out", "x", "--impl", "cuda"], capsys)
+    assert "--out" in _error(parse_args, [], capsys)                                       # required
+    # the dataclasses' own checks run on flag values, and name the flags
+    assert "--num-envs, --num-minibatches" in _error(parse_args, ["--out", "x", "--num-envs", "10"], capsys)
+    assert "kappa must be in [0, 1]" in _error(parse_args, ["--out", "x", "--kappa", "2"], capsys)
+    # pmx's rules between flags
+    assert "--tracking-alpha 0 needs --policy pbhc" in _error(parse_args, ["--out", "x", "--tracking-alpha", "0"],
+                                                              capsys)
+    assert "give one of them" in _error(parse_args, ["--out", "x", "--resume", "--resume-portable", "f"], capsys)
 
 
 @pytest.mark.parametrize("run", sorted(p.parent.name for p in (ROOT / "experiments/results/psp_vs_beyondmimic_gpu")
@@ -126,117 +169,134 @@ def test_committed_run_configs_still_resume(run):
         assert resume_mismatch(old, written(argv + ["--pressure-std", "0.5"])) == "rewards"
 
 
-@dataclasses.dataclass(frozen=True)
-class Sample:
-    count: int = option(3, "how many")
-    rate: float = option(0.125, "a rate in %")            # a % in the help must not break argparse
-    name: str = option("a", "one of a / b", choices=("a", "b"))
-    mode: Literal["x", "y", "z"] = option("x", "a literal")
-    flag: bool = option(True, "on or off")
-    limit: float | None = option(None, "optional bound")
-    sizes: tuple[int, ...] = option((4, 5), "any number of sizes")
-    span: tuple[float, float] = option((0.0, 1.0), "two bounds", metavar=("LO", "HI"))
-    hidden: dict = dataclasses.field(default_factory=dict)   # not a flag (excluded below)
+# ------------------------------------------------------------------------------ pmx.estimator
+def test_estimator_train_flags_default_to_the_preset(capsys):
+    from pmx.estimator.__main__ import InferArgs, parse, train_config
+    from pmx.estimator.config import PRESETS, get_config
 
-
-FLAGGED = tuple(f.name for f in dataclasses.fields(Sample) if f.name != "hidden")
-
-
-def _argv(obj, prefix=""):
-    """Command-line arguments that spell out ``obj``'s flagged fields."""
-    out = []
-    for name in FLAGGED:
-        v = getattr(obj, name)
-        flag = "--" + (f"{prefix}-{name}" if prefix else name).replace("_", "-")
-        if isinstance(v, bool):
-            out.append(flag if v else "--no-" + flag[2:])
-        elif isinstance(v, tuple):
-            out += [flag, *map(repr, v)]
-        elif v is not None:
-            out += [flag, repr(v) if isinstance(v, float) else str(v)]
-    return out
-
-
-@pytest.mark.parametrize("prefix", ["", "sample"])
-def test_round_trip_args_to_dataclass(prefix):
-    p = argparse.ArgumentParser()
-    flags = add_dataclass_args(p, Sample, prefix=prefix, include=FLAGGED)
-    assert flags == ["--" + (f"{prefix}-{n}" if prefix else n).replace("_", "-") for n in FLAGGED]
-    text = " ".join(p.format_help().split())
-    assert "a rate in % (default: 0.125)" in text and "two bounds (default: 0 1)" in text
-    assert dataclass_from_args(Sample, p.parse_args([]), prefix=prefix, include=FLAGGED) == Sample()
-    want = Sample(count=-2, rate=1 / 3, name="b", mode="z", flag=False, limit=2.5, sizes=(7, 8, 9), span=(-0.5, 0.1))
-    got = dataclass_from_args(Sample, p.parse_args(_argv(want, prefix)), prefix=prefix, include=FLAGGED)
-    assert got == want and isinstance(got.sizes, tuple) and isinstance(got.span, tuple)
-    assert dataclass_from_args(Sample, p.parse_args(_argv(want, prefix)), prefix=prefix) == want  # all flags found
-    assert dataclass_from_args(Sample, p.parse_args(_argv(want, prefix)), prefix=prefix, include=FLAGGED,
-                               hidden={"k": 1}) == dataclasses.replace(want, hidden={"k": 1})
-    for bad in (["name", "c"], ["mode", "w"], ["span", "1"], ["count", "1.5"]):
-        with pytest.raises(SystemExit):
-            p.parse_args(["--" + (f"{prefix}-{bad[0]}" if prefix else bad[0]), *bad[1:]])
-
-
-def test_override_mode_keeps_the_base_values():
-    p = argparse.ArgumentParser()
-    add_dataclass_args(p, Sample, include=("count", "sizes", "flag"), override="the preset's")
-    assert all(a.default is None for a in p._actions if a.dest in ("count", "sizes", "flag"))
-    assert "(default: the preset's)" in " ".join(p.format_help().split())
-    base = Sample(count=10, sizes=(1,), flag=False, rate=2.0)
-    assert dataclass_from_args(Sample, p.parse_args([]), include=("count", "sizes", "flag"), base=base) == base
-    got = dataclass_from_args(Sample, p.parse_args(["--count", "0", "--flag"]), include=("count", "sizes", "flag"),
-                              base=base)
-    assert got == dataclasses.replace(base, count=0, flag=True)   # 0 is a value, not "unset"
-
-
-def test_unknown_type_or_field_is_a_clear_error():
-    @dataclasses.dataclass(frozen=True)
-    class Bad:
-        table: dict = dataclasses.field(default_factory=dict)
-        items: list[int] = dataclasses.field(default_factory=list)
-        bare: tuple = ()
-        mixed: tuple[int, str] = (1, "a")
-
-    for name, shown in (("table", "dict"), ("items", "list"), ("bare", "tuple"), ("mixed", "tuple")):
-        with pytest.raises(TypeError, match=rf"Bad\.{name}: no command-line flag for a field of type .*{shown}"):
-            add_dataclass_args(argparse.ArgumentParser(), Bad, include=(name,))
-    with pytest.raises(ValueError, match=r"PPOConfig has no field\(s\) \['num_env'\]"):
-        add_dataclass_args(argparse.ArgumentParser(), PPOConfig, include=("num_env",))
-    with pytest.raises(ValueError, match=r"help for field\(s\) \['seed'\]"):
-        add_dataclass_args(argparse.ArgumentParser(), PPOConfig, include=("num_envs",), help={"seed": "x"})
-    with pytest.raises(TypeError, match="not a dataclass"):
-        add_dataclass_args(argparse.ArgumentParser(), dict)
-    with pytest.raises(ValueError, match=r"no parsed flag --num-envs for PPOConfig\.num_envs"):
-        dataclass_from_args(PPOConfig, argparse.Namespace(), include=("num_envs",))
-    with pytest.raises(ValueError, match=r"\['seed'\] given both as flags and as fixed values"):
-        dataclass_from_args(PPOConfig, argparse.Namespace(seed=1), include=("seed",), seed=2)
-    p = argparse.ArgumentParser()
-    add_dataclass_args(p, PPOConfig, include=("seed",))
-    with pytest.raises(argparse.ArgumentError, match="--seed"):   # a flag generated twice: argparse's conflict
-        add_dataclass_args(p, Sample, include=("count",), prefix="seed")  # --seed-count is fine ...
-        add_dataclass_args(p, PPOConfig, include=("seed",))               # ... --seed again is not
-
-
-def test_estimator_train_flags_override_the_preset():
-    from pmx.estimator.__main__ import parser as est_parser, train_config
-    from pmx.estimator.config import get_config
-
-    p = est_parser()
-    train = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction)).choices["train"]
-    for flag in ("--image-input", "--crop-size", "--epochs", "--batch-size", "--lr", "--schedule", "--seed",
-                 "--config", "--ablation", "--max-minutes", "--smpl", "--resume", "--data", "--out"):
-        assert flag in _options(train), flag
     base = ["train", "--data", "d", "--out", "o"]
-    assert train_config(p.parse_args(base)) == get_config("cpu", "full")
-    args = p.parse_args(base + ["--config", "tiny", "--ablation", "no_spe", "--image-input", "crops", "--crop-size",
-                                "8", "12", "--epochs", "7", "--batch-size", "2", "--lr", "0.5", "--schedule",
-                                "cosine", "--seed", "3"])
+    assert train_config(parse(base)) == get_config("cpu", "full")               # --config cpu, the default
+    for preset in PRESETS:                                                      # every field: the preset's
+        assert train_config(parse(base + ["--config", preset])) == get_config(preset)
+        assert train_config(parse(base + [f"--config={preset}"])) == get_config(preset)
+    args = parse(base + ["--config", "tiny", "--ablation", "no_spe", "--image-input", "crops", "--crop-size", "8",
+                         "12", "--epochs", "7", "--batch-size", "2", "--lr", "0.5", "--schedule", "cosine",
+                         "--seed", "3", "--max-minutes", "1.5", "--resume"])
     tiny = get_config("tiny", "no_spe")
     assert train_config(args) == dataclasses.replace(
         tiny, model=dataclasses.replace(tiny.model, image_input="crops", crop_size=(8, 12)),
         optim=dataclasses.replace(tiny.optim, epochs=7, batch_size=2, lr=0.5, schedule="cosine"),
         data=dataclasses.replace(tiny.data, seed=3))
-    with pytest.raises(SystemExit):
-        p.parse_args(base + ["--schedule", "linear"])
+    assert (args.max_minutes, args.resume, args.smpl) == (1.5, True, None)
+    assert parse(["infer", "--ckpt", "r", "--seq", "s", "--out", "o.npz"]) == InferArgs("r", "s", "o.npz")
+    # --help shows the chosen preset's values
+    assert "--width INT internal feature width of every branch (default: 64)" in _help(parse, base[:1], capsys)
+    assert "(default: 512)" in _help(parse, ["train", "--config", "paper"], capsys)
+    assert "invalid choice 'linear' for argument '--schedule'" in _error(parse, base + ["--schedule", "linear"], capsys)
+    assert "invalid choice 'x' for argument '--ablation'" in _error(parse, base + ["--ablation", "x"], capsys)
+    assert "invalid choice 'big' for argument '--config'" in _error(parse, base + ["--config", "big"], capsys)
+    assert "width 10 is not divisible by heads 8" in _error(parse, base + ["--config", "paper", "--width", "10"], capsys)
+
+
+# ------------------------------------------------------------------------------ pmx.eval
+def test_eval_options(capsys):
+    from pmx.eval import table
+    from pmx.eval.__main__ import OnnxArgs, PolicyArgs, TableArgs, WorstArgs, _settings, parse
+    from pmx.eval.mocap import MocapArgs
+    from pmx.eval.onnx_rollout import OnnxEvaluator
+    from pmx.eval.rollout import EvalSettings
+    from pmx.eval.video import render_frames
+    from pmx.eval.worst import plot_worst
+
+    args = parse(["policy", "--run", "r", "--motion", "a", "b", "--motion", "c"])
+    assert isinstance(args, PolicyArgs) and args.trial == EvalSettings()
+    sig = inspect.signature(render_frames).parameters
+    assert (args.video_width, args.video_height, args.video_quality) == tuple(
+        sig[k].default for k in ("width", "height", "quality"))
+    args = parse(["policy", "--run", "r", "--motion", "a", "--trials", "3", "--seed", "4", "--pushes",
+                  "--no-obs-noise", "--no-init-noise", "--fca-labels", "any", "--jobs", "2"])
+    assert args.trial == EvalSettings(trials=3, seed=4, pushes=True, obs_noise=False, init_noise=False,
+                                      fca_labels="any") and args.jobs == 2
+    assert _settings(parse(["policy", "--run", "r", "--motion", "a", "b", "--motion", "c"]))["motion"] == ["a", "b", "c"]
+    args = parse(["table", "--runs", "a", "b", "--per-clip", "--format", "latex"])
+    assert args == TableArgs(runs=("a", "b"), per_clip=True, format="latex")
+    assert args.group == inspect.signature(table.format_table).parameters["group"].default
+    assert parse(["worst", "r.json", "--by", "MC"]) == WorstArgs("r.json", by="MC", n=inspect.signature(
+        plot_worst).parameters["n"].default)
+    args = parse(["onnx", "--onnx", "f.onnx", "--base-velocity", "imu", "--trials", "2"])
+    sig = inspect.signature(OnnxEvaluator).parameters
+    assert args == OnnxArgs("f.onnx", base_velocity="imu", trial=EvalSettings(trials=2))
+    assert (args.align, args.reset_action) == (sig["align"].default, sig["reset_action"].default)
+    assert parse(["mocap", "--pred", "p1", "--label", "A", "--pred", "p2", "--gt", "g"]) == MocapArgs(
+        pred=("p1", "p2"), gt="g", label=("A",))
+    assert "--motion" in _error(parse, ["policy", "--run", "r"], capsys)
+    assert "--pred" in _error(parse, ["mocap", "--gt", "g"], capsys)
+    assert "--aggregate and --per-clip" in _error(parse, ["table", "--runs", "a", "--aggregate", "--per-clip"], capsys)
+    assert "invalid choice 'x' for argument '--fca-labels'" in _error(
+        parse, ["policy", "--run", "r", "--motion", "a", "--fca-labels", "x"], capsys)
+    assert "--trials" in _error(parse, ["onnx", "--onnx", "f", "--trials", "many"], capsys)
+
+
+# ------------------------------------------------------------------------------ pmx.data, pmx.motion
+def test_data_options(capsys):
+    from pmx.data.__main__ import ConvertArgs, InfoArgs, SynthArgs, _config, parse
+    from pmx.data.human import MatGeometry
+    from pmx.data.synth import SynthConfig
+
+    args = parse(["synth", "--out", "o"])
+    assert args == SynthArgs(out="o") and _config(args, SynthConfig.seed) == SynthConfig()   # defaults: SynthConfig's
+    args = parse(["synth", "--motion", "hop", "--out", "o", "--frames", "6", "--res", "32x24", "--mat",
+                  "motionpro_cropped", "--no-rgb", "--jpg", "--occlusion", "0.3", "--camera-drift", "0.2"])
+    cfg = _config(args, 0)
+    assert (cfg.width, cfg.height, cfg.write_rgb, cfg.image_format, cfg.occlusion, cfg.camera_drift_m) == (
+        32, 24, False, "jpg", 0.3, 0.2)
+    assert cfg.mat == MatGeometry.preset("motionpro_cropped")
+    assert _config(parse(["synth", "--out", "o", "--mat", "20x30"]), 0).mat == MatGeometry.centred(
+        20, 30, MatGeometry().cell_m)
+    assert parse(["convert", "a", "b", "--out", "o", "--bvh-rest", "scaled", "--keep-going"]) == ConvertArgs(
+        inputs=("a", "b"), out="o", bvh_rest="scaled", keep_going=True)
+    assert parse(["info", "p", "--json"]) == InfoArgs("p", json=True)
+    assert "Error parsing --res: expected WxH" in _error(parse, ["synth", "--out", "o", "--res", "160"], capsys)
+    assert "Error parsing --mat" in _error(parse, ["synth", "--out", "o", "--mat", "big"], capsys)
+    assert "'--bvh-rest'" in _error(parse, ["convert", "a", "--out", "o", "--bvh-rest", "x"], capsys)
+
+
+def test_motion_options(capsys):
+    from pmx.motion import library, synthetic
+    from pmx.motion.__main__ import ConvertArgs, DefaultArgs, InfoArgs, parse
+
+    sig = inspect.signature(synthetic.default_motion).parameters
+    assert parse(["default", "--out", "o"]) == DefaultArgs("o", sig["duration"].default, sig["fps"].default)
+    assert parse(["convert", "a", "--out", "o"]).fps == inspect.signature(library.load_clip).parameters[
+        "target_fps"].default == CONTROL_FPS
+    assert parse(["convert", "a", "b", "--out", "o", "--input-fps", "60"]) == ConvertArgs(
+        ("a", "b"), "o", input_fps=60.0)
+    assert parse(["info", "f.csv", "--json", "--input-fps", "30"]) == InfoArgs("f.csv", True, 30.0)
+    assert "--duration" in _error(parse, ["default", "--out", "o", "--duration", "long"], capsys)
+
+
+# ------------------------------------------------------------------------------ pmx.retarget, pmx.g1
+def test_retarget_and_g1_options(capsys):
+    from pmx.data.load import load_human
+    from pmx.g1.__main__ import G1Args, parse as g1_parse
+    from pmx.retarget.__main__ import RetargetArgs, parse
+    from pmx.retarget.config import RetargetConfig
+
+    args = parse(["clip.bvh", "--out", "g1.npz"])
+    cfg = RetargetConfig()
+    assert (args.fps, args.scale_mode, args.velocity_limit, args.smooth) == (
+        cfg.fps, cfg.scale_mode, cfg.velocity_limit, cfg.smooth_window_s)
+    sig = inspect.signature(load_human).parameters
+    assert (args.format, args.bvh_rest, args.amc_fps) == tuple(sig[k].default for k in ("format", "bvh_rest", "amc_fps"))
+    args = parse(["01.asf", "01_01.amc", "--out", "o.npz", "--video-size", "64x48", "--start", "1", "--duration",
+                  "2", "--format", "amc"])
+    assert args == RetargetArgs("01.asf", "01_01.amc", out="o.npz", video_size=(64, 48), start=1.0, duration=2.0,
+                                format="amc")
+    assert "--out" in _error(parse, ["clip.bvh"], capsys)
+    assert "Error parsing --video-size" in _error(parse, ["c.bvh", "--out", "o", "--video-size", "big"], capsys)
+    assert "'--scale-mode'" in _error(parse, ["c.bvh", "--out", "o", "--scale-mode", "fixed"], capsys)
+    assert g1_parse(["build", "--wheel", "w.whl"]) == G1Args("build", "w.whl")
+    assert "invalid choice 'make'" in _error(g1_parse, ["make"], capsys)
 
 
 def test_one_control_rate():

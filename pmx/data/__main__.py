@@ -2,8 +2,8 @@
 
     python -m pmx.data synth --motion squat --out DIR [--frames N] [--fps 30] [--occlusion P]
                              [--camera-drift M] [--seed S] [--res 160x120] [--height 1.70]
-                             [--feature-dim 2048] [--no-rgb] [--jpg] [--mat 160x120|motionpro_cropped]
-                             [--cell-m 0.0125]
+                             [--feature-dim 2048] [--no-rgb] [--jpg]
+                             [--mat motionpro|motionpro_cropped|ROWSxCOLS] [--cell-m 0.0125]
     python -m pmx.data synth --motion path/to/clip.bvh|amass.npz|human.npz --out DIR ...
     python -m pmx.data synth --default --out ROOT     # bundled dataset: 4 subjects x 9 motions, ROOT/<date>/<subject>/<motion>/
     python -m pmx.data info PATH [--json]             # a sequence folder, a dataset root or a motion file
@@ -15,20 +15,25 @@ A file that cannot be read prints ``error: <file>: <problem>`` and exits with st
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
+import inspect
 import json
 import os
 import sys
 import time
 from pathlib import Path
+from typing import Annotated, Literal, Union
 
 import numpy as np
+import tyro
 
 from pmx.data import mat as matmod, simple_motions
 from pmx.data.human import MAT_PRESETS, MatGeometry
+from pmx.data.bvh import BvhRest
 from pmx.data.load import load_human, save_human
 from pmx.data.motionpro import list_sequences, read_sequence
 from pmx.data.synth import SynthConfig, head, synthesize
+from pmx.flag_types import MatSpec, Size
 from pmx.progress import progress
 
 # The bundled dataset: every subject performs every simple motion, so the held-out subject's motions
@@ -44,14 +49,6 @@ DEFAULT_HELD_OUT = "S04"
 DEFAULT_FRAMES = 90
 
 
-def _res(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WxH such as 160x120, got {text!r}") from None
-    return w, h
-
-
 def _motion(args, name_or_path: str, height: float | None, seed: int):
     if name_or_path in simple_motions.MOTIONS:
         return simple_motions.simple_motion(name_or_path, fps=args.fps, num_frames=args.frames,
@@ -64,17 +61,6 @@ def _motion(args, name_or_path: str, height: float | None, seed: int):
     return head(m, args.frames) if args.frames else m
 
 
-def _mat_arg(text: str):
-    """``ROWSxCOLS`` or a preset name of ``pmx.data.human.MAT_PRESETS``."""
-    if text in MAT_PRESETS:
-        return text
-    try:
-        return _res(text)
-    except argparse.ArgumentTypeError:
-        raise argparse.ArgumentTypeError(f"expected ROWSxCOLS such as 160x120 or a preset "
-                                         f"({', '.join(sorted(MAT_PRESETS))}), got {text!r}") from None
-
-
 def _config(args, seed: int):
     w, h = args.res
     if isinstance(args.mat, str):
@@ -83,10 +69,10 @@ def _config(args, seed: int):
             mat = MatGeometry.centred(mat.rows, mat.cols, args.cell_m)
     else:
         rows, cols = args.mat
-        mat = MatGeometry.centred(rows, cols, 0.0125 if args.cell_m is None else args.cell_m)
+        mat = MatGeometry.centred(rows, cols, SynthConfig.mat.cell_m if args.cell_m is None else args.cell_m)
     return SynthConfig(fps=args.fps, width=w, height=h, occlusion=args.occlusion, mat=mat,
                        camera_drift_m=args.camera_drift, seed=seed, feature_dim=args.feature_dim,
-                       write_rgb=not args.no_rgb, image_format="jpg" if args.jpg else "png")
+                       write_rgb=args.rgb, image_format="jpg" if args.jpg else "png")
 
 
 def cmd_synth(args) -> int:
@@ -96,7 +82,7 @@ def cmd_synth(args) -> int:
         if args.motion:
             raise ValueError("give either --default or --motion, not both")
         n = 0
-        args.frames = args.frames or DEFAULT_FRAMES
+        args = dataclasses.replace(args, frames=args.frames or DEFAULT_FRAMES)
         for k, (subject, height) in enumerate(DEFAULT_SUBJECTS):
             for j, name in enumerate(DEFAULT_MOTIONS):
                 seed = args.seed + 10 * k + j
@@ -245,51 +231,92 @@ def cmd_convert(args) -> int:
     return 1 if failed else 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m pmx.data", description=__doc__.split("\n\n")[0])
-    sub = p.add_subparsers(dest="command", required=True)
-    s = sub.add_parser("synth", help="synthesize MotionPRO-style sequences (mat, RGB, keypoints, ...)")
-    s.add_argument("--motion", help="a simple motion name or a motion file (BVH, AMASS npz, pmx human npz)")
-    s.add_argument("--default", action="store_true", help="write the bundled dataset (4 subjects x 9 motions x 90 frames; S04 held out)")
-    s.add_argument("--out", required=True, help="sequence folder (or dataset root with --default)")
-    s.add_argument("--frames", type=int, default=None, help="number of frames (default: the motion's own)")
-    s.add_argument("--fps", type=float, default=30.0)
-    s.add_argument("--occlusion", type=float, default=0.0, help="fraction of frames with an occluder")
-    s.add_argument("--camera-drift", type=float, default=0.0, help="camera height change over the clip (m)")
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--res", type=_res, default=(160, 120), help="image size WxH (default 160x120)")
-    s.add_argument("--height", type=float, default=None, help="subject height (m)")
-    s.add_argument("--mat", type=_mat_arg, default=(160, 120),
-                   help="mat cells ROWSxCOLS (rows along x; default 160x120) or a preset: motionpro (160x120, "
-                        "12.5 mm), motionpro_cropped (37x110, 13.15 mm)")
-    s.add_argument("--cell-m", type=float, default=None,
-                   help="mat cell size (m; default 0.0125, or the preset's)")
-    s.add_argument("--feature-dim", type=int, default=2048)
-    s.add_argument("--no-rgb", action="store_true", help="no color/ frames and no features (mat + labels only)")
-    s.add_argument("--jpg", action="store_true", help="write JPEG frames instead of PNG")
-    s.set_defaults(func=cmd_synth)
-    c = sub.add_parser("convert", help="convert BVH / AMASS / MotionPRO motions to pmx human npz files")
-    c.add_argument("inputs", nargs="+", help="motion files, MotionPRO sequence folders or folders to search")
-    c.add_argument("--out", required=True, help="output folder (inputs' layout mirrored below it)")
-    c.add_argument("--fps", type=float, default=None, help="resample to this rate (default: keep the source's)")
-    c.add_argument("--height", type=float, default=None, help="built-in skeleton height (m) for AMASS / BVH")
-    c.add_argument("--mat", default=None, help="MotionPRO mat preset: motionpro (default) or motionpro_cropped")
-    c.add_argument("--bvh-rest", default="builtin", choices=("builtin", "scaled", "bvh"),
-                   help="BVH skeleton: built-in proportions, built-in directions with the clip's bone lengths, "
-                        "or the clip's own rest pose (default builtin)")
-    c.add_argument("--keep-going", action="store_true", help="report unreadable files at the end instead of stopping")
-    c.set_defaults(func=cmd_convert)
-    i = sub.add_parser("info", help="what a sequence folder, dataset root or motion file holds")
-    i.add_argument("path")
-    i.add_argument("--json", action="store_true")
-    i.set_defaults(func=cmd_info)
-    return p
+def _default(fn, name: str):
+    """The default of ``fn``'s parameter ``name``: a flag that passes a value to it defaults to it, written once."""
+    return inspect.signature(fn).parameters[name].default
+
+
+MatPreset = Literal[tuple(MAT_PRESETS)]
+
+
+@dataclasses.dataclass(frozen=True)
+class SynthArgs:
+    """synthesize MotionPRO-style sequences (mat, RGB, keypoints, ...); defaults: pmx.data.synth.SynthConfig's"""
+    out: str
+    """sequence folder (or dataset root with --default)"""
+    motion: str | None = None
+    """a simple motion name or a motion file (BVH, AMASS npz, pmx human npz)"""
+    default: bool = False
+    """write the bundled dataset (4 subjects x 9 motions x 90 frames; S04 held out)"""
+    frames: int | None = None
+    """number of frames (default: the motion's own; 90 with --default)"""
+    fps: float = SynthConfig.fps
+    """frame rate"""
+    occlusion: float = SynthConfig.occlusion
+    """fraction of frames with an occluder"""
+    camera_drift: float = SynthConfig.camera_drift_m
+    """camera height change over the clip (m)"""
+    seed: int = SynthConfig.seed
+    """seed (with --default: the first sequence's; 10 x subject + motion index added)"""
+    res: Size = (SynthConfig.width, SynthConfig.height)
+    """image size"""
+    height: float | None = None
+    """subject height (m)"""
+    mat: MatSpec = "motionpro"
+    """mat cells ROWSxCOLS (rows along x) or a preset: motionpro (160x120, 12.5 mm), motionpro_cropped (37x110)"""
+    cell_m: float | None = None
+    """mat cell size (m; default the preset's, 0.0125 for ROWSxCOLS)"""
+    feature_dim: int = SynthConfig.feature_dim
+    """dimension of the per-frame image features"""
+    rgb: bool = SynthConfig.write_rgb
+    """color/ frames and features (--no-rgb: mat + labels only)"""
+    jpg: bool = SynthConfig.image_format == "jpg"
+    """write JPEG frames instead of PNG"""
+
+
+@dataclasses.dataclass(frozen=True)
+class ConvertArgs:
+    """convert BVH / AMASS / MotionPRO motions to pmx human npz files"""
+    inputs: Annotated[tyro.conf.Positional[tuple[str, ...]], tyro.conf.arg(metavar="IN [IN ...]")]
+    """motion files, MotionPRO sequence folders or folders to search"""
+    out: str
+    """output folder (inputs' layout mirrored below it)"""
+    fps: float | None = None
+    """resample to this rate (default: keep the source's)"""
+    height: float | None = None
+    """built-in skeleton height (m) for AMASS / BVH"""
+    mat: MatPreset | None = None
+    """MotionPRO mat preset (default: motionpro)"""
+    bvh_rest: BvhRest = _default(load_human, "bvh_rest")
+    """BVH skeleton: built-in proportions, built-in directions with the clip's bone lengths, or the clip's rest pose"""
+    keep_going: bool = False
+    """report unreadable files at the end instead of stopping"""
+
+
+@dataclasses.dataclass(frozen=True)
+class InfoArgs:
+    """what a sequence folder, dataset root or motion file holds"""
+    path: Annotated[tyro.conf.Positional[str], tyro.conf.arg(metavar="PATH")]
+    """a sequence folder, a dataset root or a motion file"""
+    json: bool = False
+    """print JSON"""
+
+
+COMMANDS = {SynthArgs: cmd_synth, ConvertArgs: cmd_convert, InfoArgs: cmd_info}
+
+
+def parse(argv=None):
+    """The subcommand's options; a bad value: tyro's message naming the flag, SystemExit(2)."""
+    return tyro.cli(Union[Annotated[SynthArgs, tyro.conf.subcommand("synth")],   # noqa: UP007
+                          Annotated[ConvertArgs, tyro.conf.subcommand("convert")],
+                          Annotated[InfoArgs, tyro.conf.subcommand("info")]],
+                    args=argv, prog="python -m pmx.data", description=__doc__)
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    args = parse(argv)
     try:
-        return args.func(args)
+        return COMMANDS[type(args)](args)
     except (ValueError, FileNotFoundError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

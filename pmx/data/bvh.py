@@ -26,6 +26,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -230,7 +231,8 @@ LAFAN1_MAP = _sym({
     "left_hand": ["LeftHandMiddle1", "LeftHand_End", None],
 })
 SKELETONS = {"cmu": (CMU_MAP, CMU_OWNERS), "lafan1": (LAFAN1_MAP, {})}
-REST_CHOICES = ("builtin", "scaled", "bvh")
+BvhRest = Literal["builtin", "scaled", "bvh"]   # the SMPL fit's skeleton for a BVH clip (load_human's bvh_rest)
+REST_CHOICES = get_args(BvhRest)
 
 
 def detect_skeleton(clip: BvhClip) -> str:

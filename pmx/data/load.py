@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -33,12 +34,14 @@ from pmx import pressure as pressure_mod
 from pmx.body.model import BodyModel
 from pmx.data import amass, asf_amc, bvh, contacts, mat as matmod, motionpro
 from pmx.data.asf_amc import DEFAULT_AMC_FPS
+from pmx.data.bvh import BvhRest
 from pmx.data.human import HumanMotion, MatGeometry
 from pmx.data.resample import resample_human
 from pmx.data.textio import motion_suffix
 
 FORMAT_TAG = "pmx-human-1"
-FORMATS = ("auto", "smpl", "amass", "bvh", "amc", "motionpro", "estimate")
+Format = Literal["auto", "smpl", "amass", "bvh", "amc", "motionpro", "estimate"]
+FORMATS = get_args(Format)
 
 
 def save_human(motion: HumanMotion, path) -> Path:
@@ -162,9 +165,9 @@ def add_contacts(motion: HumanMotion) -> HumanMotion:
     return m.replace(contact=contact, foot_load=loads, pressure_offset=offset, contact_source=src, metadata=md)
 
 
-def load_human(path, format: str = "auto", fps: float | None = None, height: float | None = None,
+def load_human(path, format: Format = "auto", fps: float | None = None, height: float | None = None,
                body_model=None, mat: MatGeometry | str | None = None, units="auto", skeleton: str = "auto",
-               bvh_rest: str = "builtin", asf=None, amc_fps: float = DEFAULT_AMC_FPS) -> HumanMotion:
+               bvh_rest: BvhRest = "builtin", asf=None, amc_fps: float = DEFAULT_AMC_FPS) -> HumanMotion:
     """Read any supported human motion into a validated ``HumanMotion`` (see the module docstring).
 
     ``height`` sets the built-in skeleton's height for AMASS and BVH (default: 1.70 m for AMASS,

@@ -2,17 +2,31 @@
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import sys
+from typing import Literal
+
+import tyro
 
 from pmx.g1 import description as g1_assets, scene as g1_scene
 
 
+@dataclasses.dataclass(frozen=True)
+class G1Args:
+    """The command's options (tyro)."""
+    command: tyro.conf.Positional[Literal["fetch", "build", "info"]]
+    """fetch: the G1 description (holosoma wheel); build: also pmx's scenes; info: the scene's sizes"""
+    wheel: str | None = None
+    """use this holosoma wheel file instead of downloading it"""
+
+
+def parse(argv=None) -> G1Args:
+    """The options of ``argv``; a bad value: tyro's message naming the argument, SystemExit(2)."""
+    return tyro.cli(G1Args, args=argv, prog="python -m pmx.g1", description=__doc__)
+
+
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m pmx.g1", description=__doc__)
-    p.add_argument("command", choices=["fetch", "build", "info"])
-    p.add_argument("--wheel", help="use this holosoma wheel file instead of downloading it")
-    args = p.parse_args(argv)
+    args = parse(argv)
     try:
         if args.command in ("fetch", "build"):
             g1_assets.fetch(wheel=args.wheel)

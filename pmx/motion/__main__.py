@@ -10,14 +10,15 @@ A file that cannot be read prints ``error: <file>: <problem>`` and exits with st
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import inspect
 import json
 import sys
-
 from pathlib import Path
+from typing import Annotated, Union
 
-from pmx.control_rate import CONTROL_FPS
+import tyro
+
 from pmx.g1 import constants as g1
 from pmx.motion import library, readers, stats, synthetic
 from pmx.motion.format import MotionFileError
@@ -141,39 +142,61 @@ def cmd_default(args) -> int:
     return 0
 
 
-def make_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m pmx.motion", description=__doc__.split("\n")[0])
-    sub = p.add_subparsers(dest="command", required=True)
-    info = sub.add_parser("info", help="summary statistics of a motion file")
-    info.add_argument("file")
-    info.add_argument("--json", action="store_true", help="print JSON")
-    info.add_argument("--input-fps", type=float, default=None, help="frame rate of a .csv input")
-    info.set_defaults(func=cmd_info)
-    conv = sub.add_parser("convert", help="convert (and resample) a .csv / .npz motion, or a whole library "
-                                          "(folders, files, globs), to pmx npz")
-    conv.add_argument("input", nargs="+", help="a motion file, or several files, folders (searched "
-                                               "recursively) and globs")
-    conv.add_argument("--out", required=True,
-                      help="output .npz for one file; for a library an output folder, where each clip is "
-                           "written to <name>.npz keeping the folder structure; missing parent folders are "
-                           "created (written atomically)")
-    conv.add_argument("--fps", type=float, default=CONTROL_FPS, help=f"output frame rate (default {CONTROL_FPS:g})")
-    conv.add_argument("--input-fps", type=float, default=None, help="frame rate of a .csv input")
-    conv.set_defaults(func=cmd_convert)
-    dflt = sub.add_parser("default", help="write pmx's synthetic default motion")
-    dflt.add_argument("--out", required=True, help="output .npz; missing parent folders are created")
-    sig = inspect.signature(synthetic.default_motion).parameters   # its defaults, written once
-    dflt.add_argument("--duration", type=float, default=sig["duration"].default,
-                      help=f"seconds (default {sig['duration'].default:g})")
-    dflt.add_argument("--fps", type=float, default=sig["fps"].default, help=f"frame rate (default {sig['fps'].default:g})")
-    dflt.set_defaults(func=cmd_default)
-    return p
+def _default(fn, name: str):
+    """The default of ``fn``'s parameter ``name``: a flag that passes a value to it defaults to it, written once."""
+    return inspect.signature(fn).parameters[name].default
+
+
+@dataclasses.dataclass(frozen=True)
+class InfoArgs:
+    """summary statistics of a motion file"""
+    file: Annotated[tyro.conf.Positional[str], tyro.conf.arg(metavar="FILE")]
+    """a motion file (.npz, .csv)"""
+    json: bool = False
+    """print JSON"""
+    input_fps: float | None = None
+    """frame rate of a .csv input"""
+
+
+@dataclasses.dataclass(frozen=True)
+class ConvertArgs:
+    """convert (and resample) a .csv / .npz motion, or a whole library (folders, files, globs), to pmx npz"""
+    input: Annotated[tyro.conf.Positional[tuple[str, ...]], tyro.conf.arg(metavar="IN [IN ...]")]
+    """a motion file, or several files, folders (searched recursively) and globs"""
+    out: str
+    """output .npz for one file; for a library an output folder (<name>.npz per clip, the folder structure kept)"""
+    fps: float = _default(library.load_clip, "target_fps")
+    """output frame rate"""
+    input_fps: float | None = None
+    """frame rate of a .csv input"""
+
+
+@dataclasses.dataclass(frozen=True)
+class DefaultArgs:
+    """write pmx's synthetic default motion (pmx.motion.synthetic.default_motion)"""
+    out: str
+    """output .npz; missing parent folders are created"""
+    duration: float = _default(synthetic.default_motion, "duration")
+    """seconds"""
+    fps: float = _default(synthetic.default_motion, "fps")
+    """frame rate"""
+
+
+COMMANDS = {InfoArgs: cmd_info, ConvertArgs: cmd_convert, DefaultArgs: cmd_default}
+
+
+def parse(argv=None):
+    """The subcommand's options; a bad value: tyro's message naming the flag, SystemExit(2)."""
+    return tyro.cli(Union[Annotated[InfoArgs, tyro.conf.subcommand("info")],   # noqa: UP007
+                          Annotated[ConvertArgs, tyro.conf.subcommand("convert")],
+                          Annotated[DefaultArgs, tyro.conf.subcommand("default")]],
+                    args=argv, prog="python -m pmx.motion", description=__doc__)
 
 
 def main(argv=None) -> int:
-    args = make_parser().parse_args(argv)
+    args = parse(argv)
     try:
-        return args.func(args)
+        return COMMANDS[type(args)](args)
     except MotionFileError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -12,58 +12,80 @@ the quality report is printed and stored in its metadata (``retarget_quality``).
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
+import inspect
 import json
 import sys
 import time
 from pathlib import Path
+from typing import Annotated, Literal
 
 import numpy as np
+import tyro
 
-from pmx.data.load import load_human
+from pmx.data.bvh import BvhRest
+from pmx.data.load import Format, load_human
 from pmx.data.textio import motion_suffix
 from pmx.eval.video import check_video_path
+from pmx.flag_types import Size
 from pmx.retarget import quality
 from pmx.retarget.config import RetargetConfig
 from pmx.retarget.pipeline import retarget
 from pmx.retarget.plot import plot_retarget
 from pmx.retarget.video import write_retarget_video
 
-FORMATS = ("auto", "smpl", "amass", "bvh", "amc", "motionpro", "estimate")
+def _default(fn, name: str):
+    """The default of ``fn``'s parameter ``name``: a flag that passes a value to it defaults to it, written once."""
+    return inspect.signature(fn).parameters[name].default
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m pmx.retarget", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("src", help="human motion file or MotionPRO folder (or an ASF skeleton, then its AMC)")
-    p.add_argument("amc", nargs="?", default=None, help="the AMC motion when SRC is an ASF skeleton")
-    p.add_argument("--out", required=True, help="output G1 motion .npz")
-    p.add_argument("--format", default="auto", choices=FORMATS, help="input format (default: from the path)")
-    p.add_argument("--fps", type=float, default=RetargetConfig.fps,
-                   help=f"IK and output frame rate (default {RetargetConfig.fps:g}, the control rate)")
-    p.add_argument("--height", type=float, default=None, help="human height in m (default: the reader's)")
-    p.add_argument("--bvh-rest", default="builtin", choices=("builtin", "scaled", "bvh"),
-                   help="BVH sources: skeleton of the SMPL fit (builtin: pmx's anthropometric one, the "
-                        "default everywhere in pmx; scaled: its directions with the clip's bone lengths, "
-                        "closer to the mocap joints; bvh: the clip's own rest pose)")
-    p.add_argument("--asf", default=None, help="ASF skeleton of an AMC SRC (default: SUBJECT.asf beside it)")
-    p.add_argument("--amc-fps", type=float, default=120.0,
-                   help="frame rate of an AMC motion, which the file does not store (default 120, CMU's)")
-    p.add_argument("--start", type=float, default=0.0, help="first second of the clip to use")
-    p.add_argument("--duration", type=float, default=None, help="seconds to use (default: to the end)")
-    p.add_argument("--scale-mode", default="auto", choices=("auto", "gmr"),
-                   help="auto: robot/human segment lengths; gmr: GMR's 0.9/0.8 x height/1.8")
-    p.add_argument("--velocity-limit", type=float, default=RetargetConfig.velocity_limit, help="rad/s")
-    p.add_argument("--smooth", type=float, default=RetargetConfig.smooth_window_s,
-                   help="Savitzky-Golay window in s (0: off)")
-    p.add_argument("--report-json", default=None, help="also write the quality report here")
-    p.add_argument("--video", default=None, metavar="OUT.mp4|gif",
-                   help="human (capsules) beside the G1, same camera framing, contacts in the caption")
-    p.add_argument("--video-size", default="320x240", help="WxH of each side of the video (default 320x240)")
-    p.add_argument("--video-stride", type=int, default=2, help="render every n-th frame (default 2)")
-    p.add_argument("--plot", default=None, metavar="OUT.png",
-                   help="per-foot sole height and contact labels (human vs robot) and the pressure offset")
-    return p
+@dataclasses.dataclass(frozen=True)
+class RetargetArgs:
+    """The command's options (tyro); the IK settings default to ``RetargetConfig``'s, the reader's to
+    ``load_human``'s, the video's to ``write_retarget_video``'s."""
+    src: Annotated[tyro.conf.Positional[str], tyro.conf.arg(metavar="SRC")]
+    """human motion file or MotionPRO folder (or an ASF skeleton, then its AMC)"""
+    amc: Annotated[tyro.conf.Positional[str | None], tyro.conf.arg(metavar="[AMC]")] = None
+    """the AMC motion when SRC is an ASF skeleton"""
+    out: str = tyro.MISSING
+    """output G1 motion .npz"""
+    format: Format = _default(load_human, "format")
+    """input format (auto: from the path)"""
+    fps: float = RetargetConfig.fps
+    """IK and output frame rate (the control rate)"""
+    height: float | None = None
+    """human height in m (default: the reader's)"""
+    bvh_rest: BvhRest = _default(load_human, "bvh_rest")
+    """BVH sources: skeleton of the SMPL fit (builtin: pmx's; scaled: its directions, the clip's bone lengths; bvh)"""
+    asf: str | None = None
+    """ASF skeleton of an AMC SRC (default: SUBJECT.asf beside it)"""
+    amc_fps: float = _default(load_human, "amc_fps")
+    """frame rate of an AMC motion, which the file does not store (CMU's)"""
+    start: float = 0.0
+    """first second of the clip to use"""
+    duration: float | None = None
+    """seconds to use (default: to the end)"""
+    scale_mode: Literal["auto", "gmr"] = RetargetConfig.scale_mode
+    """auto: robot/human segment lengths; gmr: GMR's 0.9/0.8 x height/1.8"""
+    velocity_limit: float = RetargetConfig.velocity_limit
+    """joint velocity limit, rad/s"""
+    smooth: float = RetargetConfig.smooth_window_s
+    """Savitzky-Golay window in s (0: off)"""
+    report_json: str | None = None
+    """also write the quality report here"""
+    video: Annotated[str | None, tyro.conf.arg(metavar="OUT.mp4|gif")] = None
+    """human (capsules) beside the G1, same camera framing, contacts in the caption"""
+    video_size: Size = (_default(write_retarget_video, "width"), _default(write_retarget_video, "height"))
+    """size of each side of the video"""
+    video_stride: int = 2
+    """render every n-th frame"""
+    plot: Annotated[str | None, tyro.conf.arg(metavar="OUT.png")] = None
+    """per-foot sole height and contact labels (human vs robot) and the pressure offset"""
+
+
+def parse(argv=None) -> RetargetArgs:
+    """The options of ``argv``; a bad value: tyro's message naming the flag, SystemExit(2)."""
+    return tyro.cli(RetargetArgs, args=argv, prog="python -m pmx.retarget", description=__doc__)
 
 
 def slice_human(human, start_s: float, duration_s: float | None):
@@ -83,7 +105,7 @@ def slice_human(human, start_s: float, duration_s: float | None):
 
 
 def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
+    args = parse(argv)
     src, asf = Path(args.src), args.asf
     if motion_suffix(src) == ".asf":
         if args.amc is None:
@@ -102,7 +124,9 @@ def main(argv=None) -> int:
             print(f"error: {path}: no such file or folder", file=sys.stderr)
             return 2
     try:
-        video_size = _size(args.video_size)
+        video_size = args.video_size
+        if min(video_size) < 16:
+            raise ValueError(f"--video-size {video_size[0]}x{video_size[1]}: at least 16x16")
         if args.video:
             check_video_path(args.video)
             if args.video_stride < 1:
@@ -155,16 +179,6 @@ def main(argv=None) -> int:
                                     progress=vprogress)
         print(f"wrote {path} ({n} frames, {time.perf_counter() - t1:.1f} s)")
     return 0
-
-
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise ValueError(f"--video-size {text!r}: expected WxH, e.g. 320x240") from None
-    if w < 16 or h < 16:
-        raise ValueError(f"--video-size {text!r}: at least 16x16")
-    return w, h
 
 
 if __name__ == "__main__":
