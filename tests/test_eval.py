@@ -116,9 +116,7 @@ def test_mocap_subcommand_names_a_missing_package(monkeypatch, capsys):
     monkeypatch.delitem(sys.modules, "pmx.eval.mocap", raising=False)
     monkeypatch.delattr(pmx.eval, "mocap", raising=False)
     monkeypatch.setitem(sys.modules, "pmx.body.smpl_tree", None)   # import of it now raises ImportError
-    parser = cli.make_parser()
-    args = parser.parse_args(["mocap", "--pred", "a.npz", "--gt", "b.npz"])
-    assert args.func(args) == 2
+    assert cli.main(["mocap", "--pred", "a.npz", "--gt", "b.npz"]) == 2
     err = capsys.readouterr().err
     assert "pmx.eval mocap needs the package 'pmx.body.smpl_tree'" in err
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 
 import numpy as np
 import pytest
@@ -111,10 +110,7 @@ def test_cli_table_and_errors(tmp_path, capsys):
     save_human(_human(40), tmp_path / "gt.npz")
     save_human(_human(40, shift=0.02), tmp_path / "pred.npz")
     save_human(_human(30), tmp_path / "short.npz")
-    ap = argparse.ArgumentParser()
-    sub = ap.add_subparsers(dest="command")
-    mocap.add_parser(sub)
-    args = ap.parse_args(["mocap", "--pred", str(tmp_path / "pred.npz"), "--label", "shifted",
+    args = mocap.parse(["--pred", str(tmp_path / "pred.npz"), "--label", "shifted",
                           "--gt", str(tmp_path / "gt.npz"), "--json", str(tmp_path / "m.json")])
     assert mocap.run(args) == 0
     out = capsys.readouterr().out
@@ -125,10 +121,10 @@ def test_cli_table_and_errors(tmp_path, capsys):
     assert m["shifted"]["convention"] == "peers" and "Accel mm/frame^2" in m["shifted"]["units"]
     assert m["shifted"]["notes"]["PVE"] == mocap.PVE_NO_MODEL and m["shifted"]["body_model"] is None
     assert "PVE n/a: no --body-model FILE given" in out                       # the table says why
-    args = ap.parse_args(["mocap", "--pred", str(tmp_path / "short.npz"), "--gt", str(tmp_path / "gt.npz")])
+    args = mocap.parse(["--pred", str(tmp_path / "short.npz"), "--gt", str(tmp_path / "gt.npz")])
     assert mocap.run(args) == 2
     assert "30 frames" in capsys.readouterr().err
-    args = ap.parse_args(["mocap", "--pred", str(tmp_path / "pred.npz"), "--gt", str(tmp_path / "gt.npz"),
+    args = mocap.parse(["--pred", str(tmp_path / "pred.npz"), "--gt", str(tmp_path / "gt.npz"),
                           "--body-model", str(tmp_path / "SMPL_MISSING.pkl")])
     assert mocap.run(args) == 2
     assert "SMPL_MISSING.pkl" in capsys.readouterr().err
@@ -175,9 +171,7 @@ def test_pve_through_the_body_model(tmp_path, capsys):
     # the CLI: the PVE column filled, in mm, no n/a note
     save_human(rest_gt, tmp_path / "gt.npz")
     save_human(rest_pred, tmp_path / "pred.npz")
-    ap = argparse.ArgumentParser()
-    mocap.add_parser(ap.add_subparsers(dest="command"))
-    args = ap.parse_args(["mocap", "--pred", str(tmp_path / "pred.npz"), "--gt", str(tmp_path / "gt.npz"),
+    args = mocap.parse(["--pred", str(tmp_path / "pred.npz"), "--gt", str(tmp_path / "gt.npz"),
                           "--table", "pose", "--body-model", str(tmp_path / "tiny_smpl.npz"),
                           "--json", str(tmp_path / "m.json")])
     assert mocap.run(args) == 0

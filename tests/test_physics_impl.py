@@ -122,7 +122,7 @@ def test_the_impl_flag_parses_and_is_recorded_in_config_json_and_the_bundle(tmp_
         assert tp.configs(tp.parse_args(["--out", "x", "--impl", impl]))[0].impl == impl
     with pytest.raises(SystemExit) as e:
         tp.parse_args(["--out", "x", "--impl", "cuda"])
-    assert e.value.code == 2 and "invalid choice: 'cuda'" in capsys.readouterr().err
+    assert e.value.code == 2 and "invalid choice 'cuda' for argument '--impl'" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         tp.parse_args(["--help"])
     assert "--impl {auto,jax,warp}" in " ".join(capsys.readouterr().out.split())
