@@ -371,4 +371,6 @@ def test_video_plot_and_cli(robot, tmp_path, monkeypatch):
     assert Image.open(tmp_path / "p.png").size[0] > 500
     assert cli.main(args[:3] + ["--video", str(tmp_path / "v.avi")]) == 2
     assert cli.main(args[:3] + ["--plot", str(tmp_path / "p.pdf")]) == 2
-    assert cli.main(args[:3] + ["--video", str(tmp_path / "v.gif"), "--video-size", "64"]) == 2
+    with pytest.raises(SystemExit) as exc:   # tyro: "Error parsing --video-size: expected WxH ..."
+        cli.main(args[:3] + ["--video", str(tmp_path / "v.gif"), "--video-size", "64"])
+    assert exc.value.code == 2
