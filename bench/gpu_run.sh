@@ -69,7 +69,7 @@ if [ -z "${PMX_GPU_READY:-}" ]; then   # once per command (parallel subcommands 
   elif [ -f .devsite/site.tar.xz ]; then   # the same packages, smaller (bench/pack_device_site.sh)
     mkdir -p /tmp/site && tar xJf .devsite/site.tar.xz -C /tmp/site || exit 1
   else
-    echo "carry .whl (../shared/tools/device-wheels.sh) or .devsite (bench/pack_device_site.sh)" >&2; exit 1
+    echo "carry .whl (../shared/tools/device-wheels.sh tyro==1.0.17 docstring-parser==0.18.0 typeguard==4.7.0) or .devsite (bench/pack_device_site.sh)" >&2; exit 1
   fi
   export PMX_GPU_READY=1
 fi

@@ -2,7 +2,7 @@
 # Packs the GPU machine's missing packages (the wheels ../shared/tools/device-wheels.sh put in .whl/) as one
 # unpacked site folder compressed with xz: .devsite/site.tar.xz (6.2 MB instead of the wheels' 34 MB), for
 # commands whose carried tree would pass the 64 MiB limit with the wheels. bench/gpu_run.sh unpacks it into
-# /tmp/site when .whl/ is not carried. A wheel is a zip of its site-packages files; these seven have no
+# /tmp/site when .whl/ is not carried. A wheel is a zip of its site-packages files; these (tyro and its dependencies included, docs/development.md) have no
 # .data folders or entry points that pip would install besides, so unzipping them is their install.
 set -euo pipefail
 top=$(git rev-parse --show-toplevel)
