@@ -36,6 +36,20 @@ if XLA_CACHE is not None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
+# The suite's programs are compiled without XLA's expensive optimisations (jax_disable_most_optimizations,
+# also in the commands tests start, through the environment): compiling dominates the suite (an MJX
+# step of the G1 takes 30-45 s to compile with them on the 2-core box, a training iteration 75-130 s)
+# while the programs then run only a few steps, so this cuts the suite's CPU time by about a quarter
+# (docs/testing.md). What the tests check does not depend on it: they compare runs made under the same
+# setting, or closed forms and recorded values within tolerances. PMX_TEST_XLA_OPT=full compiles as
+# the commands do outside the tests (an explicit JAX_DISABLE_MOST_OPTIMIZATIONS is kept).
+if os.environ.get("PMX_TEST_XLA_OPT", "") != "full":
+    os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
+    import jax  # noqa: E402
+
+    jax.config.update("jax_disable_most_optimizations",
+                      os.environ["JAX_DISABLE_MOST_OPTIMIZATIONS"].lower() in ("1", "true", "yes", "on"))
+
 REPO = Path(__file__).resolve().parents[1]
 TEST_DATA = REPO / "tests" / "data"
 
@@ -56,7 +70,8 @@ def real_data():
 @pytest.fixture(scope="module")
 def fast_compile():
     """For modules of tiny models, where compile time dominates: skip XLA's heavy optimisations
-    while the module runs (use with ``pytestmark = pytest.mark.usefixtures("fast_compile")``)."""
+    while the module runs (use with ``pytestmark = pytest.mark.usefixtures("fast_compile")``), also
+    under PMX_TEST_XLA_OPT=full."""
     import jax
     old = jax.config.read("jax_disable_most_optimizations")
     jax.config.update("jax_disable_most_optimizations", True)
@@ -82,7 +97,9 @@ def run_trainer_script(script: str, *args, devices: int | None = None, timeout: 
     import sys
     env = dict(os.environ)
     if devices is not None:
-        env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
+        env["XLA_FLAGS"] = " ".join(f for f in env.get("XLA_FLAGS", "").split()   # keep the caller's other flags
+                                    if not f.startswith("--xla_force_host_platform_device_count"))
+        env["XLA_FLAGS"] = f"{env['XLA_FLAGS']} --xla_force_host_platform_device_count={devices}".strip()
     return subprocess.run([sys.executable, "-c", script, *map(str, args)], capture_output=True, text=True,
                           timeout=timeout, env=env, cwd=REPO)
 
