@@ -26,6 +26,7 @@ from typing import Annotated, Literal, Union
 
 import numpy as np
 import tyro
+from tyro.constructors import PrimitiveConstructorSpec
 
 from pmx.data import mat as matmod, simple_motions
 from pmx.data.human import MAT_PRESETS, MatGeometry
@@ -33,8 +34,26 @@ from pmx.data.bvh import BvhRest
 from pmx.data.load import load_human, save_human
 from pmx.data.motionpro import list_sequences, read_sequence
 from pmx.data.synth import SynthConfig, head, synthesize
-from pmx.flag_types import MatSpec, Size
+from pmx.flag_types import Size, parse_size
 from pmx.progress import progress
+
+
+def parse_mat(text: str) -> str | tuple[int, int]:
+    """A mat preset name of ``pmx.data.human.MAT_PRESETS`` or ``ROWSxCOLS`` -> ``(rows, cols)``."""
+    if text in MAT_PRESETS:
+        return text
+    try:
+        return parse_size(text)
+    except ValueError:
+        raise ValueError(f"expected ROWSxCOLS such as 160x120 or a preset ({', '.join(sorted(MAT_PRESETS))}), "
+                         f"got {text!r}") from None
+
+
+# a pressure mat flag: a preset name (``MAT_PRESETS``) or ROWSxCOLS cells (tyro's error names the flag)
+MatSpec = Annotated[str | tuple[int, int], PrimitiveConstructorSpec(
+    nargs=1, metavar="ROWSxCOLS|PRESET", instance_from_str=lambda args: parse_mat(args[0]),
+    is_instance=lambda v: isinstance(v, str) or (isinstance(v, tuple) and len(v) == 2),
+    str_from_instance=lambda v: [v if isinstance(v, str) else f"{v[0]}x{v[1]}"])]
 
 # The bundled dataset: every subject performs every simple motion, so the held-out subject's motions
 # all occur in training (by other bodies). Four subjects of different heights (m) x the nine motions
