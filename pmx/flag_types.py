@@ -5,8 +5,9 @@ value is tyro's error naming the flag ("Error parsing --res: ...")."""
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Union
 
+import tyro
 from tyro.constructors import PrimitiveConstructorSpec
 
 
@@ -28,3 +29,18 @@ def _size_spec(metavar: str, what: str) -> PrimitiveConstructorSpec:
 
 # an image or video size "WxH" (width x height)
 Size = Annotated[tuple[int, int], _size_spec("WxH", "WxH such as 160x120")]
+
+
+def subcommand(name: str, options: type, **kw):
+    """``options`` (a dataclass) as the subcommand ``name`` (``kw``: tyro's, e.g. ``default=`` an
+    instance whose values become the flags' defaults, ``description=``)."""
+    return Annotated[options, tyro.conf.subcommand(name, **kw)]
+
+
+def parse_subcommands(commands, argv, prog: str, description: str | None):
+    """The options of the subcommand ``argv`` names: ``commands`` lists ``subcommand(...)`` entries
+    (or ``name -> options dataclass``); a bad value: tyro's message naming the flag, SystemExit(2)."""
+    if isinstance(commands, dict):
+        commands = [subcommand(name, options) for name, options in commands.items()]
+    return tyro.cli(Union[tuple(commands)], args=argv, prog=prog, description=description)   # noqa: UP007
+

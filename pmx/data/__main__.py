@@ -22,7 +22,7 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 import numpy as np
 import tyro
@@ -34,7 +34,7 @@ from pmx.data.bvh import BvhRest
 from pmx.data.load import load_human, save_human
 from pmx.data.motionpro import list_sequences, read_sequence
 from pmx.data.synth import SynthConfig, head, synthesize
-from pmx.flag_types import Size, parse_size
+from pmx.flag_types import Size, parse_size, parse_subcommands
 from pmx.progress import progress
 
 
@@ -326,10 +326,8 @@ COMMANDS = {SynthArgs: cmd_synth, ConvertArgs: cmd_convert, InfoArgs: cmd_info}
 
 def parse(argv=None):
     """The subcommand's options; a bad value: tyro's message naming the flag, SystemExit(2)."""
-    return tyro.cli(Union[Annotated[SynthArgs, tyro.conf.subcommand("synth")],   # noqa: UP007
-                          Annotated[ConvertArgs, tyro.conf.subcommand("convert")],
-                          Annotated[InfoArgs, tyro.conf.subcommand("info")]],
-                    args=argv, prog="python -m pmx.data", description=__doc__)
+    return parse_subcommands({"synth": SynthArgs, "convert": ConvertArgs, "info": InfoArgs}, argv,
+                             "python -m pmx.data", __doc__)
 
 
 def main(argv=None) -> int:

@@ -15,7 +15,6 @@ from __future__ import annotations
 import dataclasses
 import sys
 from pathlib import Path
-from typing import Annotated, Union
 
 import tyro
 
@@ -26,6 +25,7 @@ from pmx.estimator.config import (PRESETS, Config, DataConfig, LossConfig, Model
 from pmx.estimator.data import DatasetError
 from pmx.estimator.infer import infer_sequence, load_predictor
 from pmx.estimator.train import summary_line, train_and_evaluate
+from pmx.flag_types import parse_subcommands, subcommand
 from pmx.run.checkpoint import CheckpointError
 from pmx.run.stop import TrainingStopped
 
@@ -95,9 +95,8 @@ def parse(argv=None):
     ``InferArgs``); a bad value: tyro's message naming the flag, SystemExit(2)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     defaults = preset_args(_preset(argv[1:] if argv[:1] == ["train"] else []))
-    return tyro.cli(Union[Annotated[TrainArgs, tyro.conf.subcommand("train", default=defaults)],   # noqa: UP007
-                          Annotated[InferArgs, tyro.conf.subcommand("infer")]],
-                    args=argv, prog=PROG, description=__doc__)
+    return parse_subcommands([subcommand("train", TrainArgs, default=defaults), subcommand("infer", InferArgs)],
+                             argv, PROG, __doc__)
 
 
 def train_config(args: TrainArgs) -> Config:

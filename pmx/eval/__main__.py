@@ -42,13 +42,14 @@ import os
 import re
 import sys
 from pathlib import Path
-from typing import Annotated, Literal, Union
+from typing import Annotated
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")   # evaluation runs on the CPU
 
 import tyro  # noqa: E402
 
 from pmx.control_rate import CONTROL_FPS, CTRL_DT  # noqa: E402
+from pmx.flag_types import parse_subcommands, subcommand  # noqa: E402
 from pmx.motion import MotionFileError, load_motion  # noqa: E402
 from pmx.eval import table  # noqa: E402
 from pmx.eval.library_eval import AGGREGATE_LABEL, evaluate_library  # noqa: E402
@@ -378,16 +379,12 @@ def parse(argv=None):
     mocap, error = _mocap()
     if mocap is None:
         missing = error.name or str(error)
-        mocap_cmd = Annotated[MocapUnavailable, tyro.conf.subcommand(
-            "mocap", description=f"unavailable: cannot import {missing!r}")]
+        mocap_cmd = subcommand("mocap", MocapUnavailable, description=f"unavailable: cannot import {missing!r}")
     else:
-        mocap_cmd = Annotated[mocap.MocapArgs, tyro.conf.subcommand("mocap")]
-    args = tyro.cli(Union[Annotated[PolicyArgs, tyro.conf.subcommand("policy")],   # noqa: UP007
-                          Annotated[TableArgs, tyro.conf.subcommand("table")],
-                          Annotated[WorstArgs, tyro.conf.subcommand("worst")],
-                          Annotated[OnnxArgs, tyro.conf.subcommand("onnx")],
-                          mocap_cmd],
-                    args=argv, prog=PROG, description=__doc__)
+        mocap_cmd = subcommand("mocap", mocap.MocapArgs)
+    args = parse_subcommands([subcommand("policy", PolicyArgs), subcommand("table", TableArgs),
+                              subcommand("worst", WorstArgs), subcommand("onnx", OnnxArgs), mocap_cmd],
+                             argv, PROG, __doc__)
     if isinstance(args, PolicyArgs) and not args.motion:
         raise usage_error("policy: the following arguments are required: --motion")
     if mocap is not None and isinstance(args, mocap.MocapArgs) and not args.pred:

@@ -15,10 +15,11 @@ import inspect
 import json
 import sys
 from pathlib import Path
-from typing import Annotated, Union
+from typing import Annotated
 
 import tyro
 
+from pmx.flag_types import parse_subcommands
 from pmx.g1 import constants as g1
 from pmx.motion import library, readers, stats, synthetic
 from pmx.motion.format import MotionFileError
@@ -187,10 +188,8 @@ COMMANDS = {InfoArgs: cmd_info, ConvertArgs: cmd_convert, DefaultArgs: cmd_defau
 
 def parse(argv=None):
     """The subcommand's options; a bad value: tyro's message naming the flag, SystemExit(2)."""
-    return tyro.cli(Union[Annotated[InfoArgs, tyro.conf.subcommand("info")],   # noqa: UP007
-                          Annotated[ConvertArgs, tyro.conf.subcommand("convert")],
-                          Annotated[DefaultArgs, tyro.conf.subcommand("default")]],
-                    args=argv, prog="python -m pmx.motion", description=__doc__)
+    return parse_subcommands({"info": InfoArgs, "convert": ConvertArgs, "default": DefaultArgs}, argv,
+                             "python -m pmx.motion", __doc__)
 
 
 def main(argv=None) -> int:
