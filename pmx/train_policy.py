@@ -75,6 +75,10 @@ class TrainPolicyArgs:
     """save a checkpoint every this many iterations (and after the last)"""
     impl: env_config.Impl = env_config.EnvConfig.impl
     """MJX physics implementation: jax, warp (MJX-Warp: pip install -e '.[warp]') or auto (docs/environment.md)"""
+    state_estimation: bool = env_config.EnvConfig.state_estimation
+    """the policy observes the base linear velocity and the anchor position; --no-state-estimation drops both
+    (BeyondMimic's variant for robots without a base-velocity estimate: 154 inputs instead of 160)"""
+    """MJX physics implementation: jax, warp (MJX-Warp: pip install -e '.[warp]') or auto (docs/environment.md)"""
     pressure_weight: float = env_config.PressureRewardConfig.weight
     """psp: weight w of the pressure-offset reward (pmx.sim.config.PressureRewardConfig)"""
     pressure_std: float = env_config.PressureRewardConfig.std
@@ -103,6 +107,9 @@ def parse_args(argv=None) -> TrainPolicyArgs:
     args = tyro.cli(TrainPolicyArgs, args=argv, prog=PROG, description=__doc__)
     if args.tracking_alpha is not None and (args.policy != "pbhc" or not 0.0 <= args.tracking_alpha <= 1.0):
         raise usage_error(f"--tracking-alpha {args.tracking_alpha:g} needs --policy pbhc and a value in [0, 1]")
+    if not args.state_estimation and args.policy == "pbhc":
+        raise usage_error("--no-state-estimation is for psp and beyondmimic: pbhc's actor observes neither the base "
+                          "linear velocity nor the anchor position (docs/pbhc.md)")
     if args.resume and args.resume_portable:
         raise usage_error("--resume continues the run in --out, --resume-portable starts a new one: give one of them")
     return args
@@ -117,7 +124,7 @@ def configs(args: TrainPolicyArgs):
     if args.tracking_alpha is not None:
         env_cfg = dataclasses.replace(env_cfg, tracking=dataclasses.replace(env_cfg.tracking,
                                                                             alpha=args.tracking_alpha))
-    env_cfg = dataclasses.replace(env_cfg, impl=args.impl)
+    env_cfg = dataclasses.replace(env_cfg, impl=args.impl, state_estimation=args.state_estimation)
     ccfg = dataclasses.replace(args.curriculum, enabled=args.policy == "psp")
     return env_cfg, args.ppo, ccfg
 
@@ -143,11 +150,12 @@ def build(args):
 # clip first, pmx.rl.train.check_library); "impl": a checkpoint holds the worlds' physics data of
 # one implementation
 RESUME_KEYS = ("motion", "policy", "num_frames", "ppo", "curriculum", "rewards", "scene", "impl", "actor",
-               "vector_reward")
+               "vector_reward", "state_estimation")
 # what a config.json written before an entry existed stands for: every run before --impl ran MJX-JAX;
 # before PBHC's actor and reward vectorisation (issue 30) every run had BeyondMimic's actor and one
 # value head, so a pbhc run of then cannot continue as today's pbhc
-LEGACY_CONFIG = {"impl": "jax", "actor": dataclasses.asdict(env_config.ProprioObsConfig()), "vector_reward": False}
+LEGACY_CONFIG = {"impl": "jax", "actor": dataclasses.asdict(env_config.ProprioObsConfig()), "vector_reward": False,
+                 "state_estimation": True}   # (before --state-estimation every run observed both terms)
 
 
 # --resume-portable: the same but the motion's paths, which differ between machines (the library
@@ -185,7 +193,8 @@ def run_config(args, motion_src, env, ppo, ccfg) -> dict:
             "rewards": {"weights": env.cfg.rewards.weights, "stds": env.cfg.rewards.stds},
             "adaptive_tracking": dataclasses.asdict(env.cfg.tracking), "critic_terms": list(env.critic_terms),
             "scene": dataclasses.asdict(env.cfg.scene), "friction": list(env.cfg.randomization.friction),
-            "impl": env.impl, "actor": dataclasses.asdict(env.cfg.actor), "vector_reward": env.cfg.vector_reward}
+            "impl": env.impl, "actor": dataclasses.asdict(env.cfg.actor), "vector_reward": env.cfg.vector_reward,
+            "state_estimation": env.cfg.state_estimation}
 
 
 def bundle_metadata(env: TrackingEnv, ppo: PPOConfig, policy: str, motion_src, input_fps: float | None = None) -> dict:
