@@ -7,7 +7,8 @@
 #                                                  /tmp/warp-parts, and the command that completes them checks,
 #                                                  joins and unpacks the wheel's files into /tmp/site
 #                                                  ($OUT/warp_install.txt: the parts still missing, or the install)
-#   bench/gpu_run.sh bench-impl                    env throughput under MJX-JAX and MJX-Warp (after warp-install):
+#   bench/gpu_run.sh bench-impl [ENVS...]          env throughput under MJX-JAX and MJX-Warp (after warp-install;
+#                                                  default 1024 4096 8192 worlds):
 #                                                  what decides --impl auto on the GPU (pmx.sim.physics.AUTO)
 #   bench/gpu_run.sh estimator                     FRAPPE++ train-step time (CPU preset; paper preset in SPE
 #                                                  chunks of 512 and 256 frames) and inference frames/s
@@ -120,7 +121,8 @@ case "${1:-}" in
     ;;
   bench-impl)
     python3 -c "import warp" > /dev/null 2>&1 || { echo "no warp in /tmp/site: run warp-install first" >&2; exit 1; }
-    python3 -m bench.env_throughput --envs 1024 4096 8192 --steps 100 --impl jax warp --json "$OUT/bench_impl.json" \
+    shift; envs=("$@"); [ ${#envs[@]} -gt 0 ] || envs=(1024 4096 8192)
+    python3 -m bench.env_throughput --envs "${envs[@]}" --steps 100 --impl jax warp --json "$OUT/bench_impl.json" \
       > "$OUT/bench_impl.txt" 2>&1
     ;;
   estimator)

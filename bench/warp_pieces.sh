@@ -5,9 +5,10 @@
 # a part and the 27 MiB working tree travel in one command), in .devwarp/ (ignored by git):
 #   .devwarp/parts/warp.tar.xz.NN   the parts, in order
 #   .devwarp/MANIFEST               "sha256  name" of every part, then of the whole warp.tar.xz and of the wheel
-# Measured (2026-12-18): xz -9 of the wheel itself saves 1 % (its members are deflated already); of its files,
-# 32 %: 100,826,976 bytes, 4 parts instead of the wheel's 5. A wheel is a zip of its site-packages files, and
-# this one has no .data folder or entry points, so unpacking it is its install (as bench/pack_device_site.sh).
+# Measured (2026-12-18): xz -9 of the wheel itself saves 1 % (its members are deflated already); of all its files,
+# 32 %: 100,826,976 bytes, 4 parts instead of the wheel's 5. Without what a GPU run never imports (below):
+# 79,316,628 bytes, 3 parts (2026-12-23). A wheel is a zip of its site-packages files, and this one has no .data
+# folder or entry points, so unpacking it is its install (as bench/pack_device_site.sh).
 # One or more parts and MANIFEST travel with each `bench/gpu_run.sh warp-install` on the same warm machine;
 # the command that completes the set checks, joins and unpacks them into /tmp/site. Nothing here is committed.
 #   bench/warp_pieces.sh                          download the wheel (pip), then pack and split it
@@ -29,6 +30,10 @@ if unzip -l "$wheel" | grep -q '\.data/'; then echo "$wheel has a .data folder: 
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 unzip -q "$wheel" -d "$tmp/site"
+# what a GPU run never imports (measured on an H100, 2026-12-23: MJX-Warp trained without them): the CPU
+# kernel compiler warp-clang.so (CUDA kernels go through NVRTC in warp.so), the examples and warp's own tests;
+# 388 MB -> about 250 MB unpacked, 100.8 MB -> about 79 MB packed: 3 parts of 30 MiB instead of 4
+rm -rf "$tmp/site/warp/bin/warp-clang.so" "$tmp/site/warp/examples" "$tmp/site/warp/tests"
 tar cf - -C "$tmp/site" . | xz -T0 -9 > "$tmp/warp.tar.xz"
 rm -rf .devwarp/parts && mkdir -p .devwarp/parts
 split -b "${PART_MIB}M" -d -a 2 "$tmp/warp.tar.xz" .devwarp/parts/warp.tar.xz.

@@ -47,23 +47,28 @@ def no_warp(monkeypatch):
 
 
 # ------------------------------------------------------------------------------ the choice
-def test_auto_is_the_measured_faster_one_and_the_choices_are_checked(monkeypatch):
+def test_auto_is_the_measured_faster_one_and_the_choices_are_checked(monkeypatch, capsys):
     assert physics.IMPLS == ("jax", "warp") and config.IMPL_CHOICES == ("auto", "jax", "warp")
     assert config.EnvConfig().impl == "auto"
     assert physics.resolve("auto", "cpu") == physics.AUTO["cpu"] == "jax"      # warp_cpu_probe: jax 4.7-7.6x faster
-    assert physics.resolve("auto", "gpu") == physics.AUTO_UNMEASURED           # until the GPU benchmark says
+    assert physics.AUTO["gpu"] == "warp"                # bench/gpu_run.sh bench-impl: warp 2.7-3x jax's full env
+    assert physics.resolve("auto", "tpu") == physics.AUTO_UNMEASURED == "jax"  # a backend nobody measured
     assert physics.resolve("auto") == physics.resolve("auto", jax.default_backend())
     assert [physics.resolve(i, "cpu") for i in ("jax", "warp")] == ["jax", "warp"]
     with pytest.raises(physics.PhysicsImplError, match="'cuda': expected one of auto, jax, warp"):
         physics.resolve("cuda")
     with pytest.raises(ValueError, match="EnvConfig.impl 'numpy'"):
         config.EnvConfig(impl="numpy")
-    # a device whose measured default is warp falls back to jax where Warp is missing
-    monkeypatch.setitem(physics.AUTO, "gpu", "warp")
+    # the GPU gets warp where Warp is installed, and jax where it is missing, saying once which extra brings it
     monkeypatch.setattr(physics, "warp_installed", lambda: True)
-    assert physics.resolve("auto", "gpu") == "warp"
+    assert physics.resolve("auto", "gpu") == "warp" and physics.require("auto", "gpu") == "warp"
     monkeypatch.setattr(physics, "warp_installed", lambda: False)
-    assert physics.resolve("auto", "gpu") == "jax" and physics.require("auto", "gpu") == "jax"
+    monkeypatch.setattr(physics, "_fallback_said", set())
+    assert physics.resolve("auto", "gpu") == "jax"
+    said = capsys.readouterr().err
+    assert "MJX-Warp" in said and "pip install -e '.[cuda]'" in said and "warp-lang==1.18.0" in said
+    assert physics.require("auto", "gpu") == "jax" and capsys.readouterr().err == ""     # once per backend
+    assert physics.resolve("auto", "cpu") == "jax" and capsys.readouterr().err == ""     # the CPU: jax, no notice
 
 
 def test_warp_without_warp_is_a_clear_error_naming_the_package(no_warp):
@@ -76,6 +81,8 @@ def test_warp_without_warp_is_a_clear_error_naming_the_package(no_warp):
 def test_the_warp_extra_pins_the_warp_mjx_pins():
     extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
     assert extras["warp"] == [config.WARP_REQUIREMENT] == ["warp-lang==1.18.0"]
+    # a CUDA install gets Warp with jax's CUDA build, since auto picks warp there
+    assert all(config.WARP_REQUIREMENT in extras[e] for e in ("cuda", "cuda13"))
     import importlib.metadata
     assert f'{config.WARP_REQUIREMENT}; extra == "warp"' in importlib.metadata.requires("mujoco-mjx")
     assert "warp" not in " ".join(tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"])

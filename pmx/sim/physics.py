@@ -26,6 +26,7 @@ existed, so its numbers are unchanged bit for bit.
 from __future__ import annotations
 
 import dataclasses
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -38,11 +39,15 @@ from pmx.sim.config import IMPL_CHOICES, WARP_REQUIREMENT
 IMPLS = tuple(c for c in IMPL_CHOICES if c != "auto")   # ("jax", "warp")
 # "auto" by JAX backend: the implementation pmx measured to be faster there. The CPU: MJX-JAX, 4.5-8.4x
 # MJX-Warp's raw physics and 4.7-7.6x its full env at 16 and 64 worlds on the 2-core dev box
-# (experiments/results/warp_cpu_probe/). Any other backend (the GPU) has no measurement yet and gets
-# AUTO_UNMEASURED until `bench/gpu_run.sh bench-impl` has measured both there (docs/environment.md).
-AUTO = {"cpu": "jax"}
+# (experiments/results/warp_cpu_probe/). The GPU (CUDA): MJX-Warp, `bench/gpu_run.sh bench-impl 4096 8192` on one
+# H200 (experiments/results/gpu_bench_impl_h200/): its full env 2.77x MJX-JAX's at 4096 worlds, 2.98x at 8192.
+# A backend without an entry gets AUTO_UNMEASURED.
+AUTO = {"cpu": "jax", "gpu": "warp"}
 AUTO_UNMEASURED = "jax"
 WARP_INSTALL = f"pip install {WARP_REQUIREMENT} (pmx's `warp` extra: pip install -e '.[warp]')"
+# on an NVIDIA GPU the `cuda` extras bring Warp with jax's CUDA build
+WARP_ON_GPU = "pip install -e '.[cuda]' (or '.[cuda13]'), which installs jax's CUDA build and " + WARP_REQUIREMENT
+_fallback_said: set = set()
 
 
 class PhysicsImplError(ValueError):
@@ -57,13 +62,21 @@ def warp_installed() -> bool:
 def resolve(impl: str, backend: str | None = None) -> str:
     """``"jax"`` or ``"warp"`` for the choice ``impl`` on the JAX ``backend`` (default: JAX's default
     backend): ``"auto"`` is ``AUTO``'s entry for the backend, falling back to ``"jax"`` where that
-    entry is ``"warp"`` and Warp is not installed; the others are themselves."""
+    entry is ``"warp"`` and Warp is not installed (saying so once per backend on stderr, with the
+    extra that installs it); the others are themselves."""
     if impl not in IMPL_CHOICES:
         raise PhysicsImplError(f"physics implementation {impl!r}: expected one of {', '.join(IMPL_CHOICES)}")
     if impl != "auto":
         return impl
-    picked = AUTO.get(jax.default_backend() if backend is None else backend, AUTO_UNMEASURED)
-    return "jax" if picked == "warp" and not warp_installed() else picked
+    backend = jax.default_backend() if backend is None else backend
+    picked = AUTO.get(backend, AUTO_UNMEASURED)
+    if picked == "warp" and not warp_installed():
+        if backend not in _fallback_said:
+            _fallback_said.add(backend)
+            print(f"[pmx] physics 'auto' on {backend}: MJX-Warp (measured faster here) needs NVIDIA Warp, which is "
+                  f"not installed; running MJX-JAX. Install it: {WARP_ON_GPU}", file=sys.stderr, flush=True)
+        return "jax"
+    return picked
 
 
 def require(impl: str, backend: str | None = None) -> str:
