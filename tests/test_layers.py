@@ -15,7 +15,7 @@ from pathlib import Path
 
 PMX = Path(__file__).resolve().parents[1] / "pmx"
 FLOORS = {"xp", "rotations", "finite_diff", "pressure", "contact_rule", "resample", "progress", "control_rate",
-          "flag_types", "warp_notice", "run"}
+          "flag_types", "warp_notice", "safe_load", "run"}
 HUMAN = {"body": 1, "data": 2, "estimator": 3}
 ROBOT = {"g1": 1, "motion": 2, "sim": 3, "rl": 4, "train_policy": 5}
 EVAL_LEAVES = {"pmx.eval.metrics", "pmx.eval.mocap", "pmx.eval.video"}

@@ -122,7 +122,7 @@ def test_load_missing_file_and_garbage(tmp_path):
     with pytest.raises(MotionFileError, match="no such file"):
         load(tmp_path / "absent.npz")
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
-    with pytest.raises(MotionFileError, match="junk.npz: not a readable npz"):
+    with pytest.raises(MotionFileError, match=r"junk.npz: not an \.npz archive"):
         load(tmp_path / "junk.npz")
 
 

@@ -345,7 +345,7 @@ def test_load_library_collects_every_bad_clip(tmp_path, csv_rows, hands_up):
     assert msg.startswith(f"motion library {lib}: 4 of 5 clips cannot be used:")
     problems = dict((Path(f).name, p) for f, p in err.errors)
     assert "line 1: 2 columns" in problems["columns.csv"]
-    assert "not a readable npz" in problems["garbage.npz"]
+    assert "not an .npz archive" in problems["garbage.npz"]
     assert "line 5, column 10: non-finite" in problems["nan.csv"]
     assert "1 frame(s), at least 2" in problems["one_frame.csv"]
     for f, p in err.errors:

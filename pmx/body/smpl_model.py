@@ -4,8 +4,10 @@ Two layouts are read:
 
 * the official ``.pkl`` (SMPL_NEUTRAL/MALE/FEMALE, 6890 vertices). It is a Python-2 pickle whose
   arrays are ``chumpy`` objects and whose ``J_regressor`` is a ``scipy.sparse`` matrix. It is read
-  without chumpy: a restricted unpickler maps every ``chumpy`` class to a shim that keeps the pickled
-  state, and the array is taken from the state's ``x`` entry; ``latin1`` decodes the Python-2 strings.
+  without chumpy through ``pmx.safe_load``'s restricted unpickler, which resolves NumPy's arrays,
+  the plain containers and the exact names of ``_model_classes`` only: chumpy's ``Ch`` becomes a
+  shim that keeps the pickled state (the array is its ``x`` entry), any other name is an error
+  naming the file and the name; ``latin1`` decodes the Python-2 strings.
 * an ``.npz`` with the same keys (``v_template``, ``shapedirs``, ``posedirs``, ``J_regressor``,
   ``weights``, ``kintree_table``, ``f``), as written by ``save_npz`` or by common conversion scripts.
 
@@ -16,12 +18,12 @@ Shapes after loading: ``v_template`` (V, 3), ``shapedirs`` (V, 3, B), ``posedirs
 
 from __future__ import annotations
 
-import pickle
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from pmx import safe_load
 from pmx.body.smpl_tree import NUM_JOINTS, PARENTS
 
 REQUIRED_KEYS = ("v_template", "shapedirs", "posedirs", "J_regressor", "weights", "kintree_table", "f")
@@ -48,7 +50,7 @@ class SmplArrays:
 
 
 class _ChumpyShim:
-    """Stands in for any chumpy class while unpickling; keeps the pickled state."""
+    """Stands in for chumpy's ``Ch`` while unpickling; keeps the pickled state."""
 
     def __init__(self, *args, **kwargs):
         self._state = {}
@@ -68,37 +70,34 @@ class _ChumpyShim:
         raise ValueError("a chumpy object in the model file holds no array")
 
 
-class _ModelUnpickler(pickle.Unpickler):
-    _ALLOWED_PREFIXES = ("numpy", "scipy.sparse", "copy_reg", "copyreg", "__builtin__", "builtins", "_codecs",
-                         "collections")
-
-    def find_class(self, module, name):
-        if module.startswith("chumpy"):
-            return _ChumpyShim
-        if module.startswith("scipy.sparse"):
-            import scipy.sparse
-            if hasattr(scipy.sparse, name):
-                return getattr(scipy.sparse, name)
-        if not module.startswith(self._ALLOWED_PREFIXES):
-            raise pickle.UnpicklingError(f"refusing to load {module}.{name} from a model file")
-        return super().find_class(module, name)
+def _model_classes() -> dict:
+    """The names an official SMPL ``.pkl`` needs beyond ``pmx.safe_load.ALLOWED``, exact pairs: chumpy's
+    array class (read as ``_ChumpyShim``: nothing of chumpy is imported) and the scipy sparse matrices
+    of ``J_regressor`` under the module names of old (``scipy.sparse.csc``) and new scipy (``_csc``)."""
+    import scipy.sparse
+    extra = {("chumpy.ch", "Ch"): _ChumpyShim}
+    for fmt in ("csc", "csr", "coo"):
+        cls = getattr(scipy.sparse, f"{fmt}_matrix")
+        extra.update({(f"scipy.sparse.{fmt}", cls.__name__): cls, (f"scipy.sparse._{fmt}", cls.__name__): cls})
+    return extra
 
 
-def _to_array(v):
-    if isinstance(v, _ChumpyShim):
-        return v.array()
-    if hasattr(v, "toarray"):  # scipy sparse
-        return np.asarray(v.toarray())
-    return np.asarray(v)
+def _to_array(v, path: Path, key: str) -> np.ndarray:
+    try:
+        if isinstance(v, _ChumpyShim):
+            return v.array()
+        if type(v).__module__.startswith("scipy.sparse"):
+            return np.asarray(type(v).toarray(v))   # the class's method, not one the file's state set
+        return np.asarray(v)
+    except Exception as e:   # a state that is not what chumpy or scipy pickled
+        raise ValueError(f"{path}: {key} cannot be read as an array ({type(e).__name__}: {e})") from None
 
 
 def _read_raw(path: Path) -> dict:
     if path.suffix == ".npz":
-        with np.load(path, allow_pickle=False) as z:
-            return {k: z[k] for k in z.files}
+        return safe_load.read_npz(path)
     if path.suffix in (".pkl", ".pickle"):
-        with open(path, "rb") as fh:
-            raw = _ModelUnpickler(fh, encoding="latin1").load()
+        raw = safe_load.load_pickle(path, _model_classes())
         if not isinstance(raw, dict):
             raise ValueError(f"{path}: expected a pickled dict of model arrays, got {type(raw).__name__}")
         return raw
@@ -114,7 +113,7 @@ def load_smpl_file(path) -> SmplArrays:
     missing = [k for k in REQUIRED_KEYS if k not in raw]
     if missing:
         raise ValueError(f"{path}: SMPL model file lacks {missing} (has {sorted(raw)})")
-    a = {k: _to_array(raw[k]) for k in REQUIRED_KEYS}
+    a = {k: _to_array(raw[k], path, k) for k in REQUIRED_KEYS}
     v = a["v_template"].astype(np.float64)
     if v.ndim != 2 or v.shape[1] != 3:
         raise ValueError(f"{path}: v_template has shape {v.shape}, expected (V, 3)")

@@ -29,6 +29,7 @@ import tyro
 from tyro.constructors import PrimitiveConstructorSpec
 
 from pmx.data import mat as matmod, simple_motions
+from pmx.data.amass import Gender
 from pmx.data.human import MAT_PRESETS, MatGeometry
 from pmx.data.bvh import BvhRest
 from pmx.data.load import load_human, save_human
@@ -76,7 +77,7 @@ def _motion(args, name_or_path: str, height: float | None, seed: int):
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such file, and not one of the simple motions "
                                 f"({', '.join(simple_motions.MOTIONS)})")
-    m = load_human(path, fps=args.fps, height=height)
+    m = load_human(path, fps=args.fps, height=height, gender=args.gender)
     return head(m, args.frames) if args.frames else m
 
 
@@ -153,8 +154,8 @@ def sequence_summary(folder) -> dict:
     return s
 
 
-def motion_summary(path) -> dict:
-    m = load_human(path)
+def motion_summary(path, gender: Gender | None = None) -> dict:
+    m = load_human(path, gender=gender)
     s = {"source": m.source, "frames": m.num_frames, "fps": m.fps, "duration_s": m.duration,
          "height_m": m.height, "contact_source": m.contact_source,
          "has_pressure": m.pressure is not None}
@@ -183,7 +184,7 @@ def cmd_info(args) -> int:
                       f"features {s['streams']['features']}")
             print(f"{len(seqs)} sequences, {sum(s['frames'] for s in out['sequences'])} frames")
         return 0
-    s = sequence_summary(path) if path.is_dir() else motion_summary(path)
+    s = sequence_summary(path) if path.is_dir() else motion_summary(path, args.gender)
     if args.json:
         print(json.dumps(s, indent=1))
     else:
@@ -235,7 +236,8 @@ def cmd_convert(args) -> int:
     failed, frames = [], 0
     for src, dst in progress(jobs, desc="convert"):
         try:
-            m = load_human(src, fps=args.fps, height=args.height, mat=args.mat, bvh_rest=args.bvh_rest)
+            m = load_human(src, fps=args.fps, height=args.height, mat=args.mat, bvh_rest=args.bvh_rest,
+                           gender=args.gender)
         except (ValueError, FileNotFoundError, OSError) as e:
             if not args.keep_going:
                 raise
@@ -291,6 +293,8 @@ class SynthArgs:
     """color/ frames and features (--no-rgb: mat + labels only)"""
     jpg: bool = SynthConfig.image_format == "jpg"
     """write JPEG frames instead of PNG"""
+    gender: Gender | None = _default(load_human, "gender")
+    """an AMASS --motion's subject gender (needed when the file stores it as a pickled object)"""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -310,6 +314,8 @@ class ConvertArgs:
     """BVH skeleton: built-in proportions, built-in directions with the clip's bone lengths, or the clip's rest pose"""
     keep_going: bool = False
     """report unreadable files at the end instead of stopping"""
+    gender: Gender | None = _default(load_human, "gender")
+    """AMASS inputs' subject gender (needed when a file stores it as a pickled object)"""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -319,6 +325,8 @@ class InfoArgs:
     """a sequence folder, a dataset root or a motion file"""
     json: bool = False
     """print JSON"""
+    gender: Gender | None = _default(load_human, "gender")
+    """an AMASS file's subject gender (needed when the file stores it as a pickled object)"""
 
 
 COMMANDS = {SynthArgs: cmd_synth, ConvertArgs: cmd_convert, InfoArgs: cmd_info}

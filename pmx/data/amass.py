@@ -9,6 +9,9 @@ Keys read, both spellings:
   ``betas``; ``mocap_frame_rate``.
 * plain SMPL: ``poses`` (T, 72) = root 3 + 23 joints x 3.
 
+Nothing is unpickled (``pmx.safe_load``): a file whose ``gender`` is an object array (a pickled
+string) is read from its numeric keys, and the gender then comes from the caller (``--gender``).
+
 SMPL-H and SMPL-X share SMPL's first 22 joints (pelvis ... right_wrist) in the same order, so their
 21 body joints map onto SMPL's ``body_pose`` joints 1-21 directly; SMPL's two hand joints (22, 23:
 left_hand, right_hand) have no counterpart there and are set to zero rotation (the hand articulation
@@ -19,9 +22,11 @@ with the built-in skeleton (no model file) betas are carried in the result but i
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal, get_args
 
 import numpy as np
 
+from pmx import safe_load
 from pmx.body.model import BodyModel
 from pmx.body.smpl_tree import NUM_BODY_JOINTS
 from pmx.data.human import HumanMotion
@@ -30,6 +35,12 @@ from pmx.data.resample import resample_human
 
 class AmassError(ValueError):
     pass
+
+
+Gender = Literal["female", "male", "neutral"]   # an AMASS subject's gender (SMPL's three model files)
+GENDERS = get_args(Gender)
+# every key read as numbers; an object array under one of them is an error, other object keys are ignored
+NUMERIC_KEYS = ("poses", "root_orient", "pose_body", "trans", "betas", "mocap_framerate", "mocap_frame_rate")
 
 
 def _get(z, *names):
@@ -67,15 +78,41 @@ def amass_pose(z: dict, where: str):
     return root, bp, layout
 
 
-def read_amass(path, body_model=None, fps: float | None = None) -> HumanMotion:
-    """Read an AMASS ``.npz``; resample to ``fps`` when given (rotation-correct, ``resample_human``)."""
+def file_gender(path, z: dict, objects, gender: Gender | None) -> str | None:
+    """The subject's gender: ``gender`` when given, else the file's string ``gender`` (None without
+    one). A ``gender`` stored as an object array cannot be read without unpickling it: an error
+    asking for ``gender`` (``--gender``) unless it is given."""
+    if gender is not None:
+        if gender not in GENDERS:
+            raise AmassError(f"{path}: gender {gender!r} not in {GENDERS}")
+        return gender
+    if "gender" in objects:
+        raise AmassError(f"{path}: 'gender' is stored as an object array (a pickled Python object), which pmx does "
+                         f"not unpickle; pass the subject's gender (--gender {'|'.join(GENDERS)})")
+    g = z.get("gender")
+    if g is None:
+        return None
+    g = np.asarray(g)
+    if g.dtype.kind not in "US" or g.size != 1:
+        raise AmassError(f"{path}: 'gender' is {g.dtype} of shape {g.shape}, expected one string")
+    value = g.reshape(()).item()
+    return value.decode("latin1") if isinstance(value, bytes) else str(value)
+
+
+def read_amass(path, body_model=None, fps: float | None = None, gender: Gender | None = None) -> HumanMotion:
+    """Read an AMASS ``.npz`` without unpickling anything (``pmx.safe_load``: object arrays are never
+    read; the pose keys must hold numbers); resample to ``fps`` when given (rotation-correct,
+    ``resample_human``). ``gender`` overrides the file's (``file_gender``)."""
 
     path = Path(path)
     where = str(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such AMASS file")
-    with np.load(path, allow_pickle=True) as zf:
-        z = {k: zf[k] for k in zf.files}
+    z, objects = safe_load.read_npz_without_objects(path)
+    used = [k for k in objects if k in NUMERIC_KEYS]
+    if used:
+        raise AmassError(f"{where}: {used[0]!r} is an object array (pickled Python objects), expected numbers; "
+                         "pmx does not unpickle data files")
     go, bp, layout = amass_pose(z, where)
     trans, _ = _get(z, "trans")
     if trans is None:
@@ -97,9 +134,8 @@ def read_amass(path, body_model=None, fps: float | None = None) -> HumanMotion:
     body = BodyModel.builtin() if body_model is None else body_model
     b = betas[: body.num_betas] if body.has_mesh else betas[:10]
     posed = body.forward(go, bp, trans, b if body.has_mesh else None)
-    gender = z.get("gender")
     md = {"format": "amass", "layout": layout, "frame_rate_key": rate_key,
-          "gender": None if gender is None else str(np.asarray(gender)),
+          "gender": file_gender(where, z, objects, gender), "object_keys_ignored": sorted(set(objects) - {"gender"}),
           "hands": "dropped (SMPL joints 22, 23 set to zero)" if layout != "smpl" else "from poses"}
     md.update(body.describe())
     m = HumanMotion(fps=src_fps, global_orient=go, body_pose=bp, transl=trans, joints=np.asarray(posed.joints),

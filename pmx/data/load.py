@@ -30,7 +30,7 @@ from typing import Literal, get_args
 
 import numpy as np
 
-from pmx import pressure as pressure_mod
+from pmx import pressure as pressure_mod, safe_load
 from pmx.body.model import BodyModel
 from pmx.data import amass, asf_amc, bvh, contacts, mat as matmod, motionpro
 from pmx.data.asf_amc import DEFAULT_AMC_FPS
@@ -84,8 +84,7 @@ def _json_default(o):
 
 def read_pmx_human(path) -> HumanMotion:
     path = Path(path)
-    with np.load(path, allow_pickle=False) as z:
-        d = {k: z[k] for k in z.files}
+    d = safe_load.read_npz(path)
     need = ("fps", "global_orient", "body_pose", "transl", "joints", "joint_rot")
     missing = [k for k in need if k not in d]
     if missing:
@@ -124,8 +123,7 @@ def detect_format(path) -> str:
         raise ValueError(f"{path}: an ASF file holds only the skeleton; read its AMC motion "
                          "(load_human(TRIAL.amc, asf=...) or python -m pmx.retarget SUBJECT.asf TRIAL.amc)")
     if path.suffix.lower() == ".npz":
-        with np.load(path, allow_pickle=True) as z:
-            keys = set(z.files)
+        keys = set(safe_load.npz_keys(path))   # the zip's directory only: no array is read
         if {"global_orient", "joints", "fps"} <= keys:
             return "smpl"
         if "poses" in keys or {"root_orient", "pose_body"} <= keys:
@@ -167,7 +165,8 @@ def add_contacts(motion: HumanMotion) -> HumanMotion:
 
 def load_human(path, format: Format = "auto", fps: float | None = None, height: float | None = None,
                body_model=None, mat: MatGeometry | str | None = None, units="auto", skeleton: str = "auto",
-               bvh_rest: BvhRest = "builtin", asf=None, amc_fps: float = DEFAULT_AMC_FPS) -> HumanMotion:
+               bvh_rest: BvhRest = "builtin", asf=None, amc_fps: float = DEFAULT_AMC_FPS,
+               gender: amass.Gender | None = None) -> HumanMotion:
     """Read any supported human motion into a validated ``HumanMotion`` (see the module docstring).
 
     ``height`` sets the built-in skeleton's height for AMASS and BVH (default: 1.70 m for AMASS,
@@ -176,7 +175,11 @@ def load_human(path, format: Format = "auto", fps: float | None = None, height: 
     ("motionpro", "motionpro_cropped"). ``bvh_rest``: ``pmx.data.bvh.bvh_to_human``'s ``rest``
     ("builtin", "scaled" or "bvh"), also used for ASF/AMC. ``asf``: the skeleton of an AMC (default:
     ``SUBJECT.asf`` beside ``SUBJECT_TRIAL.amc``, see ``asf_amc.find_asf``); ``amc_fps``: its frame
-    rate (AMC files store none; CMU's are 120 fps).
+    rate (AMC files store none; CMU's are 120 fps). ``gender``: an AMASS subject's, instead of the
+    file's (required when the file stores it as a pickled object, ``amass.file_gender``).
+
+    No file is unpickled (``pmx.safe_load``): an npz's object arrays are refused, MotionPRO's
+    ``smpl.npy`` goes through the restricted unpickler.
     """
 
     if format not in FORMATS:
@@ -192,7 +195,7 @@ def load_human(path, format: Format = "auto", fps: float | None = None, height: 
                                  rest=bvh_rest)
     elif fmt == "amass":
         body = body_model if body_model is not None else (BodyModel.builtin(height) if height else None)
-        m = amass.read_amass(path, body_model=body)
+        m = amass.read_amass(path, body_model=body, gender=gender)
     else:
         m = read_pmx_human(path)
         if fmt == "estimate":

@@ -4,7 +4,8 @@
         color/*.png|jpg      RGB frames (sorted by name)
         pressure.npz         key "pressure": (N, rows, cols) 8-bit counts (read as counts / 255)
         smpl.npy             pickled dict: betas (first 10 used), body_pose (N, 69),
-                             global_orient (N, 3), transl (N, 3)
+                             global_orient (N, 3), transl (N, 3); read through
+                             pmx.safe_load's restricted unpickler (arrays and containers only)
         bbox.npy             (N, >=5) person boxes [i, x1, y1, x2, y2, score, ...]   (optional)
         features.npy         (N, D) per-frame image features (D = 2048 in FRAPPE)   (optional)
         keypoints.npy        (N, 24, 3) SMPL joints                                  (optional)
@@ -32,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pmx import safe_load
 from pmx.body import kinematics
 from pmx.body.model import BodyModel
 from pmx.body.smpl_tree import CONTACT_JOINTS, NUM_BODY_JOINTS, NUM_JOINTS, SMPL_TO_ZUP
@@ -66,13 +68,6 @@ class MotionProSequence:
         return int(self.pressure.shape[0])
 
 
-def _load_npy(path: Path, allow_pickle=False):
-    try:
-        return np.load(path, allow_pickle=allow_pickle)
-    except Exception as e:  # corrupt or wrong format
-        raise MotionProError(f"{path}: cannot be read as .npy ({e})") from e
-
-
 def _finite(path, name, a):
     if a.dtype.kind in "fc" and not np.all(np.isfinite(a)):
         bad = np.argwhere(~np.isfinite(a.reshape(a.shape[0], -1)).all(-1))[:5, 0].tolist() if a.ndim else []
@@ -80,11 +75,14 @@ def _finite(path, name, a):
 
 
 def _read_smpl(path: Path) -> dict:
-    raw = _load_npy(path, allow_pickle=True)
-    if raw.dtype == object and raw.shape == ():
+    raw = safe_load.read_npy_pickle(path)   # the release's pickled dict, through the restricted unpickler
+    if isinstance(raw, np.ndarray) and raw.dtype == object and raw.shape == ():
         raw = raw.item()
     if not isinstance(raw, dict):
         raise MotionProError(f"{path}: expected a pickled dict (np.save of a dict), got {type(raw).__name__}")
+    bad = [k for k in SMPL_KEYS if k in raw and np.asarray(raw[k]).dtype.hasobject]
+    if bad:
+        raise MotionProError(f"{path}: {bad[0]} holds Python objects, expected numbers")
     missing = [k for k in SMPL_KEYS if k not in raw]
     if missing:
         raise MotionProError(f"{path}: missing SMPL keys {missing} (has {sorted(raw)})")
@@ -169,10 +167,10 @@ def read_sequence(folder, mat: MatGeometry | str = MatGeometry(), fps: float | N
     ppath = folder / "pressure.npz"
     if not ppath.is_file():
         raise MotionProError(f"{ppath}: missing (a MotionPRO sequence folder holds pressure.npz)")
-    with np.load(ppath) as z:
-        if "pressure" not in z.files:
-            raise MotionProError(f"{ppath}: no key 'pressure' (has {z.files})")
-        counts = z["pressure"]
+    z = safe_load.read_npz(ppath)
+    if "pressure" not in z:
+        raise MotionProError(f"{ppath}: no key 'pressure' (has {sorted(z)})")
+    counts = z["pressure"]
     if counts.ndim != 3:
         raise MotionProError(f"{ppath}: pressure has shape {counts.shape}, expected (N, rows, cols)")
     if counts.shape[1:] != (mat.rows, mat.cols):
@@ -196,11 +194,11 @@ def read_sequence(folder, mat: MatGeometry | str = MatGeometry(), fps: float | N
         raise MotionProError(f"{spath}: missing")
     smpl = _read_smpl(spath)
 
-    def optional(name, allow_pickle=False):
+    def optional(name):
         p = folder / name
         if not p.is_file():
             return None
-        a = np.asarray(_load_npy(p, allow_pickle))
+        a = safe_load.read_npy(p)
         _finite(p, name, a)
         return a
 

@@ -110,11 +110,15 @@ def cmd_train(args: TrainArgs) -> int:
     epochs = None if cfg.optim.epochs == get_config(args.config).optim.epochs else cfg.optim.epochs
     body = None
     if args.smpl:
-        body = BodyModel.from_file(args.smpl)
+        try:
+            body = BodyModel.from_file(args.smpl)
+        except (FileNotFoundError, ValueError) as e:
+            print(f"error: --smpl: {e}", file=sys.stderr)
+            return 2
     try:
         last = train_and_evaluate(cfg, args.data, args.out, epochs=epochs, resume=args.resume, body=body,
                                   max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes)
-    except (DatasetError, CheckpointError, FileNotFoundError) as e:
+    except (CheckpointError, FileNotFoundError, ValueError) as e:   # DatasetError, readers: ValueErrors naming the file
         print(f"error: {e}", file=sys.stderr)
         return 2
     except TrainingStopped as e:   # SIGTERM / Ctrl-C: the message names the final checkpoint

@@ -45,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pmx import safe_load
 from pmx.body.kinematics import pose_to_mats
 from pmx.body.smpl_tree import NUM_JOINTS
 from pmx.data.motionpro import list_sequences, read_sequence, sequence_to_human
@@ -232,9 +233,9 @@ def from_sequence(seq, human, name: str, m: ModelConfig | None = None, crop_scal
     meta = dict(getattr(seq, "metadata", {}) or {})
     cam_file = Path(folder) / "camera.npz"             # pmx synth: per-frame OpenCV extrinsics
     if "camera" not in meta and cam_file.is_file():
-        with np.load(cam_file) as z:
-            if "R" in z.files:
-                meta["camera"] = {"axis": np.asarray(z["R"]).reshape(-1, 3, 3)[:, 2].mean(axis=0)}
+        z = safe_load.read_npz(cam_file)
+        if "R" in z:
+            meta["camera"] = {"axis": np.asarray(z["R"]).reshape(-1, 3, 3)[:, 2].mean(axis=0)}
     out = SequenceArrays(name=name, subject=subject_of(folder), fps=float(seq.fps), image=image,
                          pressure=to_counts(seq.pressure) if seq.pressure is not None else None,
                          cam_axis=camera_axis(meta), folder=folder)
@@ -363,8 +364,7 @@ def load_stats(path) -> dict:
     path = Path(path)
     if not path.is_file():
         raise DatasetError(f"{path}: normalisation statistics missing (written by training next to the checkpoint)")
-    with np.load(path) as z:
-        stats = {k: np.asarray(z[k], np.float32) for k in z.files}
+    stats = {k: np.asarray(v, np.float32) for k, v in safe_load.read_npz(path).items()}
     need = ("feat_mean", "feat_std", "transl_mean", "transl_std", "height_mean", "height_std")
     missing = [k for k in need if k not in stats]
     if missing:

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pmx import safe_load
 from pmx.motion import contacts
 from pmx.g1 import constants as g1
 
@@ -228,19 +229,15 @@ def order_by_name(path, key: str, names: tuple[str, ...], expected: tuple[str, .
 
 
 def read_npz(path) -> dict[str, np.ndarray]:
-    """Every array of the npz at ``path`` (no pickles); ``MotionFileError`` if it cannot be read."""
+    """Every array of the npz at ``path`` (no pickles, ``pmx.safe_load``); ``MotionFileError`` if it
+    cannot be read or holds an object array."""
     path = Path(path)
     if not path.is_file():
         raise MotionFileError(path, "no such file")
     try:
-        npz = np.load(path, allow_pickle=False)
-    except Exception as exc:  # not a zip / not an npz
-        raise MotionFileError(path, f"not a readable npz file ({exc})") from None
-    with npz:
-        try:
-            return {k: npz[k] for k in npz.files}
-        except Exception as exc:  # pickled objects, truncated members
-            raise MotionFileError(path, f"cannot read arrays ({exc})") from None
+        return safe_load.read_npz(path)
+    except safe_load.UntrustedFileError as exc:
+        raise MotionFileError(path, exc.problem) from None
 
 
 def file_fps(path, data: dict) -> float:

@@ -23,6 +23,7 @@ from typing import Annotated, Literal
 import numpy as np
 import tyro
 
+from pmx.data.amass import Gender
 from pmx.data.bvh import BvhRest
 from pmx.data.load import Format, load_human
 from pmx.data.textio import motion_suffix
@@ -61,6 +62,8 @@ class RetargetArgs:
     """ASF skeleton of an AMC SRC (default: SUBJECT.asf beside it)"""
     amc_fps: float = _default(load_human, "amc_fps")
     """frame rate of an AMC motion, which the file does not store (CMU's)"""
+    gender: Gender | None = _default(load_human, "gender")
+    """an AMASS SRC's subject gender (needed when the file stores it as a pickled object)"""
     start: float = 0.0
     """first second of the clip to use"""
     duration: float | None = None
@@ -139,7 +142,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     try:
         human = load_human(src, format=args.format, height=args.height, bvh_rest=args.bvh_rest, asf=asf,
-                           amc_fps=args.amc_fps)
+                           amc_fps=args.amc_fps, gender=args.gender)
         human = slice_human(human, args.start, args.duration)
         cfg = RetargetConfig(fps=args.fps, scale_mode=args.scale_mode, velocity_limit=args.velocity_limit,
                              smooth_window_s=args.smooth).validate()

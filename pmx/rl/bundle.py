@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pmx import safe_load
 from pmx.g1 import constants as g1
 
 BUNDLE_VERSION = 1
@@ -182,13 +183,13 @@ def load_bundle(path: Path) -> PolicyBundle:
             raise FileNotFoundError(f"{f}: policy bundle file missing (expected RUN_DIR/policy/policy.json and policy.npz)")
     try:
         meta = json.loads(meta_file.read_text())
-        arrays = np.load(arr_file)
+        arrays = safe_load.read_npz(arr_file)
         n = int(meta["num_layers"])
         layers = [(arrays[f"layer{i}/kernel"], arrays[f"layer{i}/bias"]) for i in range(n)]
         if meta.get("activation", "elu") != "elu":
             raise ValueError(f"{meta_file}: only ELU bundles are supported, got {meta.get('activation')}")
         reference = None
-        if "reference/joint_pos" in arrays.files:
+        if "reference/joint_pos" in arrays:
             reference = {k: arrays[f"reference/{k}"] for k in REFERENCE_FIELDS}
         return PolicyBundle(layers=layers, action_std=arrays["action_std"], obs_mean=arrays["obs_mean"],
                             obs_std=arrays["obs_std"], o_ref_human=arrays["o_ref_human"], o_ref=arrays["o_ref"],

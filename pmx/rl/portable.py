@@ -31,13 +31,12 @@ from __future__ import annotations
 
 import json
 import os
-import zipfile
-import zlib
 from pathlib import Path
 
 import jax
 import numpy as np
 
+from pmx import safe_load
 from pmx.rl.train import strong_types, task_params
 from pmx.run.checkpoint import Checkpointer, CheckpointError
 from pmx.run.metrics_log import drop_rows_after
@@ -104,11 +103,10 @@ def load(path) -> tuple[dict[str, np.ndarray], dict]:
     if not path.is_file():
         raise PortableError(f"{path}: no such portable training state file")
     try:
-        with np.load(path, allow_pickle=False) as z:
-            stored = {k: np.asarray(z[k]) for k in z.files}   # every member read: a CRC error shows here
-    except (zipfile.BadZipFile, zlib.error, OSError, ValueError, EOFError, KeyError) as e:
+        stored = safe_load.read_npz(path)   # every member read: a CRC error shows here; no pickles
+    except safe_load.UntrustedFileError as e:
         raise PortableError(f"{path}: not a readable portable training state, the file is truncated or "
-                            f"corrupt ({type(e).__name__}: {str(e)[:200]})") from e
+                            f"corrupt ({e.problem[:200]})") from None
     if META_KEY not in stored:
         raise PortableError(f"{path}: an .npz without {META_KEY!r} metadata, not a pmx portable training state "
                             f"(written by python -m pmx.train_policy --export-portable)")
