@@ -1,11 +1,15 @@
-"""Value types of command-line flags that tyro has no parser for: ``WxH`` sizes (a floor module: it
-imports nothing of pmx; ``pmx.data.__main__`` builds its pressure-mat flag on ``parse_size``). Each is an
-``Annotated`` type with a ``tyro.constructors.PrimitiveConstructorSpec``, so a bad
-value is tyro's error naming the flag ("Error parsing --res: ...")."""
+"""Value types of command-line flags that tyro has no parser for: ``WxH`` sizes, and numbers that
+must be positive (frame rates, counts: ``PositiveFloat``, ``PositiveInt`` and their ``Optional...``
+forms, whose ``None`` is the default) (a floor module: it imports nothing of pmx;
+``pmx.data.__main__`` builds its pressure-mat flag on ``parse_size``). Each is an ``Annotated`` type
+with a ``tyro.constructors.PrimitiveConstructorSpec``, so a bad value is tyro's error naming the
+flag ("Error parsing --res: ...", "Error parsing --fps: expected a positive number, got '0'")."""
 
 from __future__ import annotations
 
 from typing import Annotated, Union
+
+import math
 
 import tyro
 from tyro.constructors import PrimitiveConstructorSpec
@@ -29,6 +33,37 @@ def _size_spec(metavar: str, what: str) -> PrimitiveConstructorSpec:
 
 # an image or video size "WxH" (width x height)
 Size = Annotated[tuple[int, int], _size_spec("WxH", "WxH such as 160x120")]
+
+
+def parse_positive(text: str, kind: type = float):
+    """``text`` as a finite ``kind`` (float or int) above 0; ValueError saying so otherwise."""
+    what = "a positive integer" if kind is int else "a positive number"
+    try:
+        value = kind(text)
+    except ValueError:
+        raise ValueError(f"expected {what}, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"expected {what}, got {text!r}")
+    return value
+
+
+def _positive_spec(kind: type, optional: bool) -> PrimitiveConstructorSpec:
+    def instance(args):
+        return None if optional and args[0] == "None" else parse_positive(args[0], kind)
+
+    def is_instance(v):
+        return (optional and v is None) or (isinstance(v, (int, float)) and not isinstance(v, bool))
+
+    metavar = "INT" if kind is int else "FLOAT"
+    return PrimitiveConstructorSpec(nargs=1, metavar=f"{{None}}|{metavar}" if optional else metavar,
+                                    instance_from_str=instance, is_instance=is_instance,
+                                    str_from_instance=lambda v: [str(v)])
+
+
+# a number above 0 (a frame rate, a duration, a count); the Optional forms also take None, the default
+PositiveFloat = Annotated[float, _positive_spec(float, False)]
+PositiveInt = Annotated[int, _positive_spec(int, False)]
+OptionalPositiveFloat = Annotated[float | None, _positive_spec(float, True)]
 
 
 def subcommand(name: str, options: type, **kw):

@@ -30,6 +30,7 @@ import numpy as np
 import tyro
 
 from pmx.control_rate import CONTROL_FPS
+from pmx.flag_types import OptionalPositiveFloat, PositiveInt
 from pmx.g1 import constants as g1
 from pmx.motion import MotionFileError, default_motion
 from pmx.motion.library import MotionLibrary, load_library
@@ -59,7 +60,7 @@ class TrainPolicyArgs:
     motion: Annotated[tuple[str, ...], tyro.conf.arg(metavar="MOTION [MOTION ...]",
                                                      help_behavior_hint="(default: the bundled synthetic motion)")] = ()
     """motion files (.npz pmx/BeyondMimic, Unitree .csv), folders (searched recursively), globs: a clip or a library"""
-    input_fps: float | None = None
+    input_fps: OptionalPositiveFloat = None
     """frame rate of .csv motions"""
     policy: Literal["psp", "beyondmimic", "pbhc"] = "psp"
     """psp: BeyondMimic + pressure reward and curriculum; beyondmimic; pbhc: KungfuBot's (docs/pbhc.md)"""
@@ -69,9 +70,9 @@ class TrainPolicyArgs:
     """also write the portable training state (a few MB) to FILE at the end and when a stop request ends the run"""
     resume_portable: Annotated[str | None, tyro.conf.arg(metavar="FILE")] = None
     """start a new run in --out from a portable training state (--export-portable), the worlds reset afresh"""
-    iterations: int = 1000
+    iterations: PositiveInt = 1000
     """training iterations (a resumed run continues up to this number)"""
-    checkpoint_every: int = 50
+    checkpoint_every: PositiveInt = 50
     """save a checkpoint every this many iterations (and after the last)"""
     impl: env_config.Impl = env_config.EnvConfig.impl
     """MJX physics implementation: jax, warp (MJX-Warp: pip install -e '.[warp]') or auto (docs/environment.md)"""
@@ -250,13 +251,6 @@ def main(argv=None) -> int:
         print(f"error: {run_dir} already holds a run; pass --resume to continue it or choose another --out",
               file=sys.stderr)
         return 2
-    run_dir.mkdir(parents=True, exist_ok=True)
-    written_cfg = dict(cfg_dict)
-    if args.resume_portable:
-        written_cfg["resumed_from_portable"] = {"file": str(Path(args.resume_portable).resolve()),
-                                                "iteration": portable_meta["iteration"]}
-    cfg_file.write_text(json.dumps(written_cfg, indent=1, default=str))
-
     dev = jax.devices()[0]
     n_dev = len(jax.local_devices())
     mem = reference_bytes(env.ref)
@@ -267,7 +261,11 @@ def main(argv=None) -> int:
           f"{ppo.num_envs} envs on {n_dev} x {dev.device_kind} (MJX-{env.impl}); compiling the training iteration ...",
           flush=True)
     t0 = time.perf_counter()
-    trainer = Trainer(env, ppo, ccfg)
+    try:
+        trainer = Trainer(env, ppo, ccfg)
+    except ValueError as e:   # settings this machine cannot train (e.g. MJX-Warp on several devices)
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     start = 0
     if args.resume_portable:
         try:
@@ -280,6 +278,13 @@ def main(argv=None) -> int:
               f"the learning state as exported, every world reset afresh", flush=True)
     else:
         ts = trainer.init()
+    # the run folder is made once every check before training has passed: a refused command leaves none
+    run_dir.mkdir(parents=True, exist_ok=True)
+    written_cfg = dict(cfg_dict)
+    if args.resume_portable:
+        written_cfg["resumed_from_portable"] = {"file": str(Path(args.resume_portable).resolve()),
+                                                "iteration": portable_meta["iteration"]}
+    cfg_file.write_text(json.dumps(written_cfg, indent=1, default=str))
     ckpt = Checkpointer(run_dir / "checkpoints", mismatch_hint="different --num-envs or motion?")
     save_library_record(ckpt.directory, cfg_dict["library"])
     if args.resume:

@@ -246,6 +246,8 @@ def test_library_bundle_pads_o_ref_and_exports_any_clip(tmp_path, capsys):
     assert ox.main([str(tmp_path / "run"), "--format", "beyondmimic", "--clip", "nope",
                     "--out", str(tmp_path / "n.onnx")]) == 2
     assert "'nope' is not a clip of the run's motion library; its 2 clips: long, short" in capsys.readouterr().err
-    save_motion(short.replace(joint_pos=short.joint_pos + 0.01), files[1])   # the source changed since
+    # the source changed since: the clip moved 1 cm (its bodies still the FK of its joints, which
+    # load_motion checks)
+    save_motion(short.replace(body_pos_w=short.body_pos_w + np.array([0.01, 0.0, 0.0])), files[1])
     with pytest.raises(ValueError, match="not the run's clip 'short'"):
         ox.export_onnx(tmp_path / "run", tmp_path / "x.onnx", fmt="beyondmimic", clip="short")

@@ -35,7 +35,7 @@ from pmx.data.bvh import BvhRest
 from pmx.data.load import load_human, save_human
 from pmx.data.motionpro import list_sequences, read_sequence
 from pmx.data.synth import SynthConfig, head, synthesize
-from pmx.flag_types import Size, parse_size, parse_subcommands
+from pmx.flag_types import OptionalPositiveFloat, PositiveFloat, Size, parse_size, parse_subcommands
 from pmx.progress import progress
 
 
@@ -271,7 +271,7 @@ class SynthArgs:
     """write the bundled dataset (4 subjects x 9 motions x 90 frames; S04 held out)"""
     frames: int | None = None
     """number of frames (default: the motion's own; 90 with --default)"""
-    fps: float = SynthConfig.fps
+    fps: PositiveFloat = SynthConfig.fps
     """frame rate"""
     occlusion: float = SynthConfig.occlusion
     """fraction of frames with an occluder"""
@@ -304,7 +304,7 @@ class ConvertArgs:
     """motion files, MotionPRO sequence folders or folders to search"""
     out: str
     """output folder (inputs' layout mirrored below it)"""
-    fps: float | None = None
+    fps: OptionalPositiveFloat = None
     """resample to this rate (default: keep the source's)"""
     height: float | None = None
     """built-in skeleton height (m) for AMASS / BVH"""

@@ -136,6 +136,8 @@ def parse_bvh(text: str, source: str = "<bvh>") -> BvhClip:
         frame_time = float(tokens[i + 5])
     except (AssertionError, IndexError, ValueError) as e:
         raise BvhError(f"{source}: MOTION header must read 'Frames: N' and 'Frame Time: dt'") from e
+    if nframes < 1:
+        raise BvhError(f"{source}: MOTION has {nframes} frames ('Frames: {nframes}'), at least 1 is needed")
     data = tokens[i + 6:]
     nch = sum(len(c) for c in channels)
     if len(data) != nframes * nch:
@@ -245,8 +247,9 @@ def _detect(joint_names, where: str) -> str:
         return "cmu"
     if {"Hips", "LeftUpLeg", "Spine1", "LeftArm", "LeftForeArm"} <= names:
         return "lafan1"
-    raise BvhError(f"{where}: unknown skeleton (joints {sorted(names)[:12]}...); pass skeleton='cmu' or "
-                   "'lafan1' with matching joint names")
+    raise BvhError(f"{where}: not a human skeleton pmx can map to SMPL: its joints {sorted(names)[:12]}"
+                   f"{'...' if len(names) > 12 else ''} are neither CMU's (LHipJoint, LowerBack, ...) nor "
+                   "LAFAN1's (Hips, LeftUpLeg, Spine1, LeftArm, LeftForeArm, ...)")
 
 
 def _strip(name: str) -> str:

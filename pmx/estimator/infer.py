@@ -97,6 +97,9 @@ class Predictor:
         return out
 
 
+ESTIMATOR_CONFIG_KEYS = ("model", "loss", "optim", "data")   # Config.from_dict's sections
+
+
 def load_predictor(run_dir, step: int | None = None) -> Predictor:
     """A ``Predictor`` from a training run directory (config.json, stats.npz, checkpoints/)."""
 
@@ -105,9 +108,19 @@ def load_predictor(run_dir, step: int | None = None) -> Predictor:
     if not cfg_path.is_file():
         raise CheckpointError(f"{run}: not a FRAPPE++ run directory (no config.json)")
     try:
-        cfg = Config.from_dict(json.loads(cfg_path.read_text()))
-    except (json.JSONDecodeError, KeyError, TypeError) as e:
-        raise CheckpointError(f"{cfg_path}: unreadable config ({e})") from e
+        saved = json.loads(cfg_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise CheckpointError(f"{cfg_path}: not JSON ({e})") from None
+    missing = [k for k in ESTIMATOR_CONFIG_KEYS if not isinstance(saved, dict) or k not in saved]
+    if missing:
+        kind = ("a policy run's (python -m pmx.train_policy)" if isinstance(saved, dict) and "ppo" in saved
+                else "no estimator run's")
+        raise CheckpointError(f"{cfg_path}: {kind} config, it lacks {missing}: give --ckpt the folder that "
+                              "python -m pmx.estimator train --out wrote")
+    try:
+        cfg = Config.from_dict(saved)
+    except (KeyError, TypeError, ValueError) as e:
+        raise CheckpointError(f"{cfg_path}: unreadable estimator config ({type(e).__name__}: {e})") from None
     stats = D.load_stats(run / "stats.npz")
     _, template = create_train_state(cfg, cfg.data.seed)
     ckpt = Checkpointer(run / "checkpoints")

@@ -105,12 +105,21 @@ TERMS = {
 TERM_ALIASES = {"motion_ref_pos_b": "motion_anchor_pos_b", "motion_ref_ori_b": "motion_anchor_ori_b"}
 
 
+def _load_model(path, **kw):
+    """``onnx.load`` of ``path``; a file that is no ONNX model (cut short, another format) is a
+    ``ValueError`` naming it."""
+    import onnx
+    try:
+        return onnx.load(str(path), **kw)
+    except Exception as e:   # protobuf's DecodeError, onnx's own errors
+        raise ValueError(f"{path}: not a readable ONNX model ({type(e).__name__}: {e})") from None
+
+
 def read_metadata(path) -> dict:
     """The metadata of a BeyondMimic-layout ONNX file, parsed: the comma-joined lists as lists (of
     floats for the per-joint numbers and ``observation_history_lengths``), other keys as strings.
     Missing keys are an error naming the file."""
-    import onnx
-    model = onnx.load(str(path), load_external_data=False)
+    model = _load_model(path, load_external_data=False)
     raw = {p.key: p.value for p in model.metadata_props}
     missing = [k for k in REQUIRED_KEYS if k not in raw]
     if missing:
@@ -138,8 +147,7 @@ def _num_frames(path, model_meta: dict) -> int:
     if "pmx_num_frames" in model_meta:
         return int(model_meta["pmx_num_frames"])
     # a file from another exporter: the length of the table that feeds the joint_pos output
-    import onnx
-    g = onnx.load(str(path)).graph
+    g = _load_model(path).graph
     inits = {i.name: i for i in g.initializer}
     for node in g.node:
         if "joint_pos" in node.output and node.op_type == "Gather" and node.input[0] in inits:
@@ -159,7 +167,10 @@ class OnnxMotionPolicy:
         if not self.path.is_file():
             raise FileNotFoundError(f"{self.path}: no such ONNX file")
         self.meta = read_metadata(self.path)
-        self.session = ort.InferenceSession(str(self.path), providers=["CPUExecutionProvider"])
+        try:
+            self.session = ort.InferenceSession(str(self.path), providers=["CPUExecutionProvider"])
+        except Exception as e:   # onnxruntime's InvalidProtobuf, Fail, ...: a graph it cannot run
+            raise ValueError(f"{self.path}: onnxruntime cannot load the model ({type(e).__name__}: {e})") from None
         inputs = [i.name for i in self.session.get_inputs()]
         outputs = [o.name for o in self.session.get_outputs()]
         if sorted(inputs) != sorted(INPUTS) or not set(READ_OUTPUTS) <= set(outputs):

@@ -19,10 +19,10 @@ from typing import Annotated
 
 import tyro
 
-from pmx.flag_types import parse_subcommands
+from pmx.flag_types import OptionalPositiveFloat, PositiveFloat, parse_subcommands
 from pmx.g1 import constants as g1
 from pmx.motion import library, readers, stats, synthetic
-from pmx.motion.format import MotionFileError
+from pmx.motion.format import MotionFileError, check_frame_count
 from pmx.progress import progress
 
 
@@ -94,6 +94,7 @@ def cmd_info(args) -> int:
 def cmd_convert(args) -> int:
     if len(args.input) == 1 and Path(args.input[0]).is_file() and args.out.lower().endswith(".npz"):
         motion = readers.load_motion(args.input[0], fps=args.input_fps, target_fps=args.fps)
+        check_frame_count(motion, args.input[0])
         _warn_body_offsets(motion)
         path = motion.save(args.out)
         print(f"wrote {path}: {motion.num_frames} frames at {motion.fps:g} fps "
@@ -120,6 +121,7 @@ def convert_library(specs, out_dir: Path, input_fps, fps) -> int:
             if dst.resolve() == src.resolve():
                 raise MotionFileError(src, f"the output {dst} is the input itself")
             motion = library.load_clip(src, input_fps, fps)
+            check_frame_count(motion, src)
         except MotionFileError as exc:
             errors.append((exc.path, exc.problem))
             continue
@@ -155,7 +157,7 @@ class InfoArgs:
     """a motion file (.npz, .csv)"""
     json: bool = False
     """print JSON"""
-    input_fps: float | None = None
+    input_fps: OptionalPositiveFloat = None
     """frame rate of a .csv input"""
 
 
@@ -166,9 +168,9 @@ class ConvertArgs:
     """a motion file, or several files, folders (searched recursively) and globs"""
     out: str
     """output .npz for one file; for a library an output folder (<name>.npz per clip, the folder structure kept)"""
-    fps: float = _default(library.load_clip, "target_fps")
+    fps: PositiveFloat = _default(library.load_clip, "target_fps")
     """output frame rate"""
-    input_fps: float | None = None
+    input_fps: OptionalPositiveFloat = None
     """frame rate of a .csv input"""
 
 
@@ -177,9 +179,9 @@ class DefaultArgs:
     """write pmx's synthetic default motion (pmx.motion.synthetic.default_motion)"""
     out: str
     """output .npz; missing parent folders are created"""
-    duration: float = _default(synthetic.default_motion, "duration")
+    duration: PositiveFloat = _default(synthetic.default_motion, "duration")
     """seconds"""
-    fps: float = _default(synthetic.default_motion, "fps")
+    fps: PositiveFloat = _default(synthetic.default_motion, "fps")
     """frame rate"""
 
 

@@ -173,6 +173,12 @@ def check_control_rate_motion(motion: Motion, ctrl_dt: float, where=None) -> Non
         raise MotionFileError(where, "motion joints are not the G1 joints in model order (load it with pmx.motion)")
     if tuple(motion.body_names) != g1.BODY_NAMES:
         raise MotionFileError(where, "motion bodies are not the G1 bodies in model order (load it with pmx.motion)")
+    check_frame_count(motion, where)
+
+
+def check_frame_count(motion: Motion, where) -> None:
+    """``MotionFileError`` naming ``where`` for a motion of fewer than two frames, which neither the
+    tracking environment nor an evaluation runs (nor ``pmx.motion convert`` writes)."""
     frames = int(motion.joint_pos.shape[0])
     if frames < 2:
         raise MotionFileError(where, f"motion has {frames} frame(s), at least 2 are needed")

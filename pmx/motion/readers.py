@@ -322,6 +322,20 @@ def motion_from_qpos_npz(path, data: dict, fps: float | None = None, target_fps:
     return motion.replace(metadata={**motion.metadata, **meta})
 
 
+def check_bodies_follow_joints(path, motion: Motion) -> None:
+    """A BeyondMimic / pmx npz stores the joint angles and the bodies both; they must describe one
+    motion: every body's orientation relative to the root is pmx's FK of ``joint_pos`` within
+    ``BODY_ROT_TOL_RAD``, and every body sits within ``BODY_OFFSET_MAX_M`` of it. ``joint_names``
+    that do not name ``joint_pos``'s columns (reversed, shuffled) or another robot's bodies are an
+    error naming the file, the body and the frame."""
+    root = motion.body_index(g1.ROOT_BODY)
+    fk = build.motion_kinematics(motion)
+    file_quat = rotations.quat_normalize(motion.body_quat_w.astype(np.float64))
+    _check_joint_rotations(path, motion.body_names, file_quat[:, root], file_quat, fk.body_quat_w[:, root],
+                           fk.body_quat_w)
+    _check_offset_limit(path, motion.body_names, np.linalg.norm(motion.body_pos_w - fk.body_pos_w, axis=-1))
+
+
 def load_motion(path, fps: float | None = None, target_fps: float | None = None) -> Motion:
     """Load any supported motion file; ``target_fps`` resamples (None keeps the file's rate).
 
@@ -343,6 +357,7 @@ def load_motion(path, fps: float | None = None, target_fps: float | None = None)
                                         f"(BeyondMimic / pmx npz) or (T, {QPOS_COLUMNS}) qpos (root xyz, root "
                                         "quaternion wxyz, 29 joints: the holosoma / mjlab qpos layout)")
         motion = motion_format.motion_from_npz_arrays(path, data)
+        check_bodies_follow_joints(path, motion)
         if fps is not None and float(fps) != motion.fps:
             raise MotionFileError(path, f"the file says fps {motion.fps:g}, the caller says {fps:g}")
         if target_fps is not None:

@@ -174,6 +174,29 @@ class PolicyBundle:
         return mean + self.action_std * rng.standard_normal(mean.shape).astype(np.float32)
 
 
+def check_shapes(where, layers, arrays: dict, num_actions: int | None) -> None:
+    """``ValueError`` naming ``where`` unless the layers chain (each kernel (in, out) with an (out,)
+    bias, each ``in`` the previous ``out``), the observation statistics have the first layer's
+    inputs and ``action_std`` the last layer's outputs, ``num_actions`` when given (the joints)."""
+    def shape(name):
+        return tuple(np.shape(arrays[name]))
+    width = None
+    for i, (kernel, bias) in enumerate(layers):
+        k, b = np.shape(kernel), np.shape(bias)
+        if len(k) != 2 or b != k[1:]:
+            raise ValueError(f"{where}: layer{i}/kernel has shape {k} and layer{i}/bias {b}, expected (in, out) and (out,)")
+        if width is not None and k[0] != width:
+            raise ValueError(f"{where}: layer{i}/kernel has shape {k}, but layer{i - 1} gives {width} outputs")
+        width = k[1]
+    inputs = np.shape(layers[0][0])[0] if layers else None
+    for name in ("obs_mean", "obs_std"):
+        if shape(name) != (inputs,):
+            raise ValueError(f"{where}: {name} has shape {shape(name)}, layer0/kernel takes {inputs} inputs")
+    if shape("action_std") != (width,) or (num_actions is not None and width != num_actions):
+        raise ValueError(f"{where}: the last layer gives {width} outputs and action_std has shape "
+                         f"{shape('action_std')}, expected one per joint ({num_actions} in policy.json)")
+
+
 def load_bundle(path: Path) -> PolicyBundle:
     path = Path(path)
     directory = path / "policy" if (path / "policy" / "policy.json").is_file() else path
@@ -188,6 +211,7 @@ def load_bundle(path: Path) -> PolicyBundle:
         layers = [(arrays[f"layer{i}/kernel"], arrays[f"layer{i}/bias"]) for i in range(n)]
         if meta.get("activation", "elu") != "elu":
             raise ValueError(f"{meta_file}: only ELU bundles are supported, got {meta.get('activation')}")
+        check_shapes(arr_file, layers, arrays, len(meta.get("joint_names") or ()) or None)
         reference = None
         if "reference/joint_pos" in arrays:
             reference = {k: arrays[f"reference/{k}"] for k in REFERENCE_FIELDS}

@@ -68,6 +68,9 @@ class PPOConfig:
     """random seed (networks, environments, sampling)"""
 
     def __post_init__(self):
+        for name in ("num_envs", "unroll_length", "num_epochs", "num_minibatches"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)} (--{name.replace('_', '-')})")
         if self.kernel_init not in ("torch", "lecun"):
             raise ValueError(f"kernel_init must be 'torch' or 'lecun', got {self.kernel_init!r}")
         if self.num_envs % self.num_minibatches:
