@@ -41,7 +41,7 @@ from pmx.rl.compare import load_rows
 from pmx.rl.logging import PolicyLogger, write_plots
 from pmx.rl.onnx_export import export_onnx
 from pmx.rl.ppo_config import PPOConfig
-from pmx.rl.train import (LIBRARY_FILE, Trainer, check_library, env_steps_per_iteration, restore,
+from pmx.rl.train import (LIBRARY_FILE, Trainer, check_library, env_steps_per_iteration, resume,
     save_library_record)
 from pmx.run.checkpoint import Checkpointer, CheckpointError
 from pmx.run.stop import StopRequest
@@ -288,13 +288,15 @@ def main(argv=None) -> int:
     ckpt = Checkpointer(run_dir / "checkpoints", mismatch_hint="different --num-envs or motion?")
     save_library_record(ckpt.directory, cfg_dict["library"])
     if args.resume:
-        try:
-            ts, start = restore(ckpt, ts)   # this or the older layout (pmx.rl.train.migrate_checkpoint)
+        try:   # the newest intact checkpoint, of this or the older layout (pmx.rl.train.migrate_checkpoint)
+            ts, start, damaged = resume(ckpt, ts, report=lambda msg: print(f"warning: {msg}", file=sys.stderr,
+                                                                             flush=True))
             ts = trainer.place(ts)
         except CheckpointError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
-        print(f"[pmx] resumed from iteration {start}", flush=True)
+        print(f"[pmx] resumed from iteration {start}" + (f", the newest intact checkpoint (damaged: "
+              f"{', '.join(map(str, damaged))})" if damaged else ""), flush=True)
         for p in ckpt.remove_unfinished():
             print(f"[pmx] removed {p}: a checkpoint whose save was cut short", flush=True)
     carried_logs = []

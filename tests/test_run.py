@@ -83,3 +83,66 @@ def test_run_logger_rows_scalars_and_resume(tmp_path, monkeypatch, capsys):
     log.progress("hidden")
     log.close()
     assert capsys.readouterr().out == "" and (tmp_path / "metrics.jsonl").read_text() == ""
+
+
+# checkpoints 1, 2, 3 of a small state; 3's array files cut in half (its metadata intact: orbax fails
+# mid-read, which left "Event loop is closed" tracebacks behind), every file of 2 cut in half, and an
+# empty folder 4 (a copy that stopped at once), which orbax counts as the newest step; then
+# the owner's resume, a save of step 2 again, and a reader's restore of a damaged checkpoint
+_DAMAGED_CHECKPOINTS = """
+import json, sys
+from pathlib import Path
+import numpy as np
+from pmx.run.checkpoint import Checkpointer, CheckpointError, DamagedCheckpointError
+d = Path(sys.argv[1])
+def state(v):
+    return {"w": np.full(4000, v, np.float32), "b": {"c": np.full((40, 25), v, np.float32)}}
+ck = Checkpointer(d)
+for step in (1, 2, 3):
+    ck.save(step, state(step))
+ck.close()
+for step, metadata_too in ((3, False), (2, True)):
+    for f in (d / str(step)).rglob("*"):
+        if f.is_file() and (metadata_too or not ("METADATA" in f.name or "commit" in f.name)):
+            f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+(d / "4").mkdir()
+ck = Checkpointer(d)
+restored, step, damaged = ck.resume(state(0), report=lambda m: print("warning:", m, file=sys.stderr))
+out = {"step": step, "damaged": damaged, "w": float(restored["w"][0]), "after": sorted(p.name for p in d.iterdir())}
+ck.save(2, state(2))
+out["saved_again"] = ck.latest_step()
+for f in (d / "1").rglob("*"):
+    if f.is_file() and "METADATA" not in f.name and "commit" not in f.name:
+        f.write_bytes(b"")
+try:
+    Checkpointer(d).restore(state(0), step=1)
+except DamagedCheckpointError as e:
+    out["reader"] = str(e)
+out["left_in_place"] = (d / "1").is_dir()
+(d / "2").rename(d / "x")
+try:
+    Checkpointer(d).resume(state(0))
+except CheckpointError as e:
+    out["none"] = str(e)
+print(json.dumps(out))
+"""
+
+
+def test_resume_sets_damaged_checkpoints_aside_and_continues_from_the_newest_intact(tmp_path):
+    """A damaged newest checkpoint is reported by name, set aside as <step>.damaged, and the run
+    resumes from the newest intact one, quietly: no "Event loop is closed" tracebacks nor orbax log
+    lines from the failed reads. A reader's restore never renames; with none intact the error says so."""
+    d = tmp_path / "checkpoints"
+    proc = subprocess.run([sys.executable, "-c", _DAMAGED_CHECKPOINTS, str(d)], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["step"] == 1 and out["damaged"] == [4, 3, 2] and out["w"] == 1.0
+    assert out["after"] == ["1", "2.damaged", "3.damaged", "4.damaged"] and out["saved_again"] == 2
+    assert out["reader"].startswith(f"{d / '1'}: cannot restore checkpoint") and out["left_in_place"]
+    assert out["none"].startswith(f"{d}: no intact checkpoint to resume from (damaged, set aside: 1)")
+    warnings = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert len(warnings) == 3, proc.stderr[-3000:]
+    for line, step in zip(warnings, (4, 3, 2)):
+        assert line.startswith(f"warning: {d / str(step)}: cannot restore checkpoint (")
+        assert line.endswith(f"; set aside as {d / f'{step}.damaged'}, trying the checkpoint before it")

@@ -9,6 +9,7 @@ suite; ``tests/conftest.py`` starts it first."""
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -78,15 +79,45 @@ def test_sigterm_during_a_checkpoint_save_then_resume_equals_an_uninterrupted_ru
     assert "resumed from iteration 2" in proc.stdout and "removed 1 rows after iteration 2" in proc.stdout
     assert not Checkpointer(ck).unfinished() and Checkpointer(ck).latest_step() == 4
 
-    def rows(r):
-        return [json.dumps({k: v for k, v in json.loads(line).items() if k not in ("wall_time", "env_steps_per_s")},
-                           sort_keys=True) for line in (r / "metrics.jsonl").read_text().splitlines()]   # NaN as text
-    assert [json.loads(r)["iteration"] for r in rows(run)] == [1, 2, 3, 4]
-    assert rows(run) == rows(ref)
+    assert [json.loads(r)["iteration"] for r in _rows(run)] == [1, 2, 3, 4]
+    assert _rows(run) == _rows(ref)
     with np.load(run / "policy" / "policy.npz") as a, np.load(ref / "policy" / "policy.npz") as b:
         assert sorted(a.files) == sorted(b.files)
         for k in a.files:
             np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+@pytest.mark.slow
+def test_resume_over_a_damaged_latest_checkpoint_continues_from_the_intact_one(tmp_path, uninterrupted_training):
+    """A copy of the session's uninterrupted run whose newest checkpoint (4) has its array files cut
+    in half: --resume warns naming it, sets it aside, resumes from checkpoint 2 without "Event loop is
+    closed" noise, and ends where the uninterrupted run ends, bit for bit."""
+    ref, _ = uninterrupted_training
+    run = tmp_path / "run"
+    shutil.copytree(ref, run)
+    ck = run / "checkpoints"
+    assert Checkpointer(ck).latest_step() == 4
+    for f in (ck / "4").rglob("*"):
+        if f.is_file() and "METADATA" not in f.name and "commit" not in f.name:
+            f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+    proc = run_trainer_script("import sys; from pmx.train_policy import main; sys.exit(main(sys.argv[1:]))",
+                              "--out", run, *TRAIN_CLI_ARGS, "--resume", devices=1)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr and "Event loop is closed" not in proc.stderr, proc.stderr[-3000:]
+    assert f"warning: {ck / '4'}: cannot restore checkpoint (" in proc.stderr
+    assert f"set aside as {ck / '4.damaged'}, trying the checkpoint before it" in proc.stderr
+    assert "resumed from iteration 2, the newest intact checkpoint (damaged: 4)" in proc.stdout
+    assert Checkpointer(ck).latest_step() == 4 and (ck / "4.damaged").is_dir()
+    assert _rows(run) == _rows(ref)
+    with np.load(run / "policy" / "policy.npz") as a, np.load(ref / "policy" / "policy.npz") as b:
+        for k in b.files:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def _rows(run):
+    """metrics.jsonl's rows without the timing entries, as sorted JSON (NaN as text)."""
+    return [json.dumps({k: v for k, v in json.loads(line).items() if k not in ("wall_time", "env_steps_per_s")},
+                       sort_keys=True) for line in (run / "metrics.jsonl").read_text().splitlines()]
 
 
 @pytest.mark.slow

@@ -32,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -348,8 +349,10 @@ def train_and_evaluate(cfg: Config, data_root, out, epochs: int | None = None, r
     model, state = create_train_state(cfg, cfg.data.seed)
     ckpt = Checkpointer(out / "checkpoints", max_to_keep=2)
     if resume:
-        state, step = ckpt.restore(state)
-        say(f"resumed from {out / 'checkpoints' / str(step)} (epoch {int(state.epoch)}, step {int(state.step)})")
+        state, step, damaged = ckpt.resume(state, report=lambda msg: print(f"warning: {msg}", file=sys.stderr,
+                                                                                 flush=True))
+        say(f"resumed from {out / 'checkpoints' / str(step)} (epoch {int(state.epoch)}, step {int(state.step)})"
+            + (f", the newest intact checkpoint (damaged: {', '.join(map(str, damaged))})" if damaged else ""))
         for p in ckpt.remove_unfinished():
             say(f"removed {p}: a checkpoint whose save was cut short")
     n_params = sum(int(np.size(x)) for x in jax.tree_util.tree_leaves(state.params))

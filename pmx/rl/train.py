@@ -130,6 +130,12 @@ def restore(ckpt, template: TrainingState, step: int | None = None):
     return ckpt.restore(template, step, migrate=migrate_checkpoint)
 
 
+def resume(ckpt, template: TrainingState, report=None):
+    """``(state, step, damaged)``: the newest intact checkpoint of this or the older layout, the
+    damaged newer ones set aside and reported (``Checkpointer.resume``)."""
+    return ckpt.resume(template, migrate=migrate_checkpoint, report=report)
+
+
 def strong_types(tree):
     """Every leaf with a fixed (non-weak) dtype. The training state must have the same abstract
     types going in and out of the jitted iteration, or the second call compiles it again (measured

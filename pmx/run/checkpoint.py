@@ -4,11 +4,20 @@ estimator's train state), written synchronously and atomically: orbax writes
 step N into ``N.orbax-checkpoint-tmp`` and renames it to ``N`` once complete, so a save cut short
 (a second Ctrl-C, a kill) leaves a temporary folder that is never counted as a checkpoint, every
 finished checkpoint stays, and ``--resume`` continues bit-for-bit from the newest finished one (a
-resumed trainer deletes the temporary folder, ``remove_unfinished``)."""
+resumed trainer deletes the temporary folder, ``remove_unfinished``). A finished checkpoint whose
+files were damaged afterwards (cut short by a full disk or a copy, overwritten) is reported by
+``resume``, which sets it aside (``<step>.damaged``) and continues from the newest intact one.
+
+A failed orbax read leaves tensorstore callbacks aimed at the event loop orbax has closed; their
+"Event loop is closed" errors, and orbax's absl log lines about the unreadable files, are kept off
+stderr (``_quiet_failed_reads``): the ``CheckpointError`` says what happened."""
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import shutil
+import sys
 from pathlib import Path
 
 import jax
@@ -20,6 +29,40 @@ class CheckpointError(RuntimeError):
     pass
 
 
+class DamagedCheckpointError(CheckpointError):
+    """A finished checkpoint whose files cannot be read (another, older one may be intact)."""
+
+
+DAMAGED_SUFFIX = ".damaged"   # a damaged checkpoint set aside by ``resume``; orbax counts no such folder
+_CLOSED_LOOP = "Event loop is closed"
+
+
+def _drop_closed_loop_errors(previous):
+    """An ``sys.unraisablehook`` that drops the closed-loop errors of a failed orbax read (only
+    those) and passes everything else to ``previous``."""
+    def hook(unraisable):
+        exc = unraisable.exc_value
+        if not (isinstance(exc, RuntimeError) and str(exc) == _CLOSED_LOOP):
+            previous(unraisable)
+    hook.pmx_drops_closed_loop = True
+    return hook
+
+
+@contextlib.contextmanager
+def _quiet_failed_reads():
+    """While orbax reads: its absl log lines off stderr; and, for the rest of the process (the
+    callbacks of a failed read arrive late), tensorstore's "Event loop is closed" errors dropped."""
+    if not getattr(sys.unraisablehook, "pmx_drops_closed_loop", False):
+        sys.unraisablehook = _drop_closed_loop_errors(sys.unraisablehook)
+    absl = logging.getLogger("absl")
+    level = absl.level
+    absl.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        absl.setLevel(level)
+
+
 class Checkpointer:
     def __init__(self, directory: Path, max_to_keep: int = 3,
                  mismatch_hint: str = "the run's settings differ from the checkpoint's"):
@@ -27,16 +70,18 @@ class Checkpointer:
         most likely changed (the policy trainer names --num-envs and the motion)."""
         self.directory = Path(directory).absolute()
         self.mismatch_hint = mismatch_hint
-        self.manager = ocp.CheckpointManager(
-            self.directory, item_handlers=ocp.StandardCheckpointHandler(),   # so a new manager reads metadata
-            options=ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True,
-                                                 enable_async_checkpointing=False))
+        with _quiet_failed_reads():   # the manager reads every checkpoint's metadata
+            self.manager = ocp.CheckpointManager(
+                self.directory, item_handlers=ocp.StandardCheckpointHandler(),   # so a new manager reads metadata
+                options=ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True,
+                                                     enable_async_checkpointing=False))
 
     def latest_step(self) -> int | None:
         """The newest finished checkpoint on disk (read again, not orbax's in-memory list, which
         counts a step before its save has finished)."""
-        self.manager.reload()
-        return self.manager.latest_step()
+        with _quiet_failed_reads():
+            self.manager.reload()
+            return self.manager.latest_step()
 
     def unfinished(self) -> list[Path]:
         """Temporary folders of saves that did not finish (ignored by ``latest_step``/``restore``)."""
@@ -86,15 +131,16 @@ class Checkpointer:
         where = self.directory / str(step)
         flat_template = self._flat(template)
         try:
-            stored = self.manager.item_metadata(step)
-            stored = getattr(stored, "tree", stored)   # orbax returns the tree or a TreeMetadata around it
-            if stored is None:
-                raise ValueError("orbax found no readable metadata of the arrays")
-            abstract = {k: np.zeros(m.shape, m.dtype) for k, m in stored.items()}
-            restored = self.manager.restore(step, args=ocp.args.StandardRestore(abstract))
+            with _quiet_failed_reads():
+                stored = self.manager.item_metadata(step)
+                stored = getattr(stored, "tree", stored)   # orbax returns the tree or a TreeMetadata around it
+                if stored is None:
+                    raise ValueError("orbax found no readable metadata of the arrays")
+                abstract = {k: np.zeros(m.shape, m.dtype) for k, m in stored.items()}
+                restored = self.manager.restore(step, args=ocp.args.StandardRestore(abstract))
         except Exception as e:  # orbax raises several types for truncated / foreign files
-            raise CheckpointError(f"{where}: cannot restore checkpoint "
-                                  f"({type(e).__name__}: {str(e)[:300]})") from e
+            raise DamagedCheckpointError(f"{where}: cannot restore checkpoint "
+                                         f"({type(e).__name__}: {str(e)[:300]})") from e
         if migrate is not None:
             restored = migrate(dict(restored), where)
         missing, extra = sorted(set(flat_template) - set(restored)), sorted(set(restored) - set(flat_template))
@@ -115,6 +161,42 @@ class Checkpointer:
             else:
                 out.append(leaf)
         return jax.tree_util.tree_unflatten(treedef, out), step
+
+    def resume(self, template, migrate=None, report=None):
+        """``(state, step, damaged)`` for the process that owns the directory (a resumed trainer):
+        ``restore`` of the newest checkpoint that can be read. Each newer one that cannot
+        (``DamagedCheckpointError``) is set aside as ``<step>.damaged`` (so that the run saves that
+        step again), reported through ``report(message)`` and listed in ``damaged``; a checkpoint
+        that reads but does not fit ``template`` is an error, as in ``restore``. ``CheckpointError``
+        when no checkpoint is intact."""
+        damaged = []
+        while True:
+            step = self.latest_step()
+            if step is None:
+                if damaged:
+                    raise CheckpointError(f"{self.directory}: no intact checkpoint to resume from (damaged, set "
+                                          f"aside: {', '.join(map(str, damaged))})")
+                raise CheckpointError(f"{self.directory}: no checkpoint to resume from")
+            try:
+                state, step = self.restore(template, step, migrate)
+                return state, step, damaged
+            except DamagedCheckpointError as e:
+                aside = self._set_aside(step)
+                damaged.append(step)
+                if report is not None:
+                    report(f"{e}; set aside as {aside}, trying the checkpoint before it")
+
+    def _set_aside(self, step: int) -> Path:
+        """Rename the checkpoint ``step`` to ``<step>.damaged`` (``.damaged2`` ... if taken)."""
+        src = self.directory / str(step)
+        dst, n = src.with_name(src.name + DAMAGED_SUFFIX), 1
+        while dst.exists():
+            n += 1
+            dst = src.with_name(f"{src.name}{DAMAGED_SUFFIX}{n}")
+        src.rename(dst)
+        with _quiet_failed_reads():   # reload reads the other checkpoints' metadata, damaged ones too
+            self.manager.reload()
+        return dst
 
     def close(self):
         self.manager.close()
