@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pmx import safe_load
 from pmx.motion import contacts
 from pmx.g1 import constants as g1
 
@@ -172,6 +173,12 @@ def check_control_rate_motion(motion: Motion, ctrl_dt: float, where=None) -> Non
         raise MotionFileError(where, "motion joints are not the G1 joints in model order (load it with pmx.motion)")
     if tuple(motion.body_names) != g1.BODY_NAMES:
         raise MotionFileError(where, "motion bodies are not the G1 bodies in model order (load it with pmx.motion)")
+    check_frame_count(motion, where)
+
+
+def check_frame_count(motion: Motion, where) -> None:
+    """``MotionFileError`` naming ``where`` for a motion of fewer than two frames, which neither the
+    tracking environment nor an evaluation runs (nor ``pmx.motion convert`` writes)."""
     frames = int(motion.joint_pos.shape[0])
     if frames < 2:
         raise MotionFileError(where, f"motion has {frames} frame(s), at least 2 are needed")
@@ -228,19 +235,15 @@ def order_by_name(path, key: str, names: tuple[str, ...], expected: tuple[str, .
 
 
 def read_npz(path) -> dict[str, np.ndarray]:
-    """Every array of the npz at ``path`` (no pickles); ``MotionFileError`` if it cannot be read."""
+    """Every array of the npz at ``path`` (no pickles, ``pmx.safe_load``); ``MotionFileError`` if it
+    cannot be read or holds an object array."""
     path = Path(path)
     if not path.is_file():
         raise MotionFileError(path, "no such file")
     try:
-        npz = np.load(path, allow_pickle=False)
-    except Exception as exc:  # not a zip / not an npz
-        raise MotionFileError(path, f"not a readable npz file ({exc})") from None
-    with npz:
-        try:
-            return {k: npz[k] for k in npz.files}
-        except Exception as exc:  # pickled objects, truncated members
-            raise MotionFileError(path, f"cannot read arrays ({exc})") from None
+        return safe_load.read_npz(path)
+    except safe_load.UntrustedFileError as exc:
+        raise MotionFileError(path, exc.problem) from None
 
 
 def file_fps(path, data: dict) -> float:

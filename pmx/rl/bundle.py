@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pmx import safe_load
 from pmx.g1 import constants as g1
 
 BUNDLE_VERSION = 1
@@ -173,6 +174,29 @@ class PolicyBundle:
         return mean + self.action_std * rng.standard_normal(mean.shape).astype(np.float32)
 
 
+def check_shapes(where, layers, arrays: dict, num_actions: int | None) -> None:
+    """``ValueError`` naming ``where`` unless the layers chain (each kernel (in, out) with an (out,)
+    bias, each ``in`` the previous ``out``), the observation statistics have the first layer's
+    inputs and ``action_std`` the last layer's outputs, ``num_actions`` when given (the joints)."""
+    def shape(name):
+        return tuple(np.shape(arrays[name]))
+    width = None
+    for i, (kernel, bias) in enumerate(layers):
+        k, b = np.shape(kernel), np.shape(bias)
+        if len(k) != 2 or b != k[1:]:
+            raise ValueError(f"{where}: layer{i}/kernel has shape {k} and layer{i}/bias {b}, expected (in, out) and (out,)")
+        if width is not None and k[0] != width:
+            raise ValueError(f"{where}: layer{i}/kernel has shape {k}, but layer{i - 1} gives {width} outputs")
+        width = k[1]
+    inputs = np.shape(layers[0][0])[0] if layers else None
+    for name in ("obs_mean", "obs_std"):
+        if shape(name) != (inputs,):
+            raise ValueError(f"{where}: {name} has shape {shape(name)}, layer0/kernel takes {inputs} inputs")
+    if shape("action_std") != (width,) or (num_actions is not None and width != num_actions):
+        raise ValueError(f"{where}: the last layer gives {width} outputs and action_std has shape "
+                         f"{shape('action_std')}, expected one per joint ({num_actions} in policy.json)")
+
+
 def load_bundle(path: Path) -> PolicyBundle:
     path = Path(path)
     directory = path / "policy" if (path / "policy" / "policy.json").is_file() else path
@@ -182,13 +206,14 @@ def load_bundle(path: Path) -> PolicyBundle:
             raise FileNotFoundError(f"{f}: policy bundle file missing (expected RUN_DIR/policy/policy.json and policy.npz)")
     try:
         meta = json.loads(meta_file.read_text())
-        arrays = np.load(arr_file)
+        arrays = safe_load.read_npz(arr_file)
         n = int(meta["num_layers"])
         layers = [(arrays[f"layer{i}/kernel"], arrays[f"layer{i}/bias"]) for i in range(n)]
         if meta.get("activation", "elu") != "elu":
             raise ValueError(f"{meta_file}: only ELU bundles are supported, got {meta.get('activation')}")
+        check_shapes(arr_file, layers, arrays, len(meta.get("joint_names") or ()) or None)
         reference = None
-        if "reference/joint_pos" in arrays.files:
+        if "reference/joint_pos" in arrays:
             reference = {k: arrays[f"reference/{k}"] for k in REFERENCE_FIELDS}
         return PolicyBundle(layers=layers, action_std=arrays["action_std"], obs_mean=arrays["obs_mean"],
                             obs_std=arrays["obs_std"], o_ref_human=arrays["o_ref_human"], o_ref=arrays["o_ref"],
