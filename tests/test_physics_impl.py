@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
+import types
 import tomllib
 from pathlib import Path
 
@@ -116,7 +117,9 @@ def _written_config(tmp_path, monkeypatch, argv) -> dict:
     """The config.json ``pmx.train_policy`` writes for ``argv``, stopped before the trainer compiles."""
     def stop(*a, **k):
         raise _Stopped
-    monkeypatch.setattr(tp, "Trainer", stop)
+    # config.json is written once the trainer is built (nothing compiled by this stand-in), then the run stops
+    monkeypatch.setattr(tp, "Trainer", lambda *a, **k: types.SimpleNamespace(init=lambda: None))
+    monkeypatch.setattr(tp, "Checkpointer", stop)
     out = tmp_path / "run"
     with pytest.raises(_Stopped):
         tp.main(["--out", str(out), *argv])

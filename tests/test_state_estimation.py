@@ -5,6 +5,7 @@ evaluators read it. No compilation: the env is built, never stepped."""
 from __future__ import annotations
 
 import json
+import types
 
 import pytest
 
@@ -47,7 +48,9 @@ def test_pbhc_refuses_the_flag_naming_it(capsys):
 def test_config_json_records_it_and_resume_refuses_a_change(tmp_path, monkeypatch):
     def stop(*a, **k):
         raise _Stopped
-    monkeypatch.setattr(tp, "Trainer", stop)
+    # config.json is written once the trainer is built (nothing compiled by this stand-in), then the run stops
+    monkeypatch.setattr(tp, "Trainer", lambda *a, **k: types.SimpleNamespace(init=lambda: None))
+    monkeypatch.setattr(tp, "Checkpointer", stop)
     out = tmp_path / "run"
     with pytest.raises(_Stopped):
         tp.main(["--out", str(out), "--no-state-estimation", "--num-envs", "4", "--num-minibatches", "1"])
