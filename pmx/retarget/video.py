@@ -23,7 +23,8 @@ import numpy as np
 from pmx.data.contacts import foot_contact_from_joints
 from pmx.data.render import BodyRenderer, CameraTrack
 from pmx.data.resample import resample_human
-from pmx.eval.video import FreeCamera, check_video_path, render_frames, write_video
+from pmx.eval.video import (FreeCamera, check_video_path, follow_path, heading_yaw, intrinsics, render_frames,
+                            write_video)
 from pmx.motion import build, kinematics
 from pmx.retarget import ground
 
@@ -31,20 +32,12 @@ FOLLOW_S = 0.5          # s, moving average of the pelvis path the camera follow
 VIEW_ANGLE_DEG = 45.0   # camera placed this far from straight ahead (towards the body's left)
 
 
-def _follow(xy, fps: float) -> np.ndarray:
-    n = max(1, int(round(FOLLOW_S * fps)))
-    h = n // 2
-    pad = np.concatenate([np.repeat(xy[:1], h, 0), xy, np.repeat(xy[-1:], h, 0)])
-    kern = np.ones(2 * h + 1) / (2 * h + 1)
-    return np.stack([np.convolve(pad[:, k], kern, mode="valid") for k in range(xy.shape[1])], -1)
-
-
-def follow_camera(pelvis, heading_yaw: float, fps: float, distance=3.0, elevation_deg=-12.0,
+def follow_camera(pelvis, yaw: float, fps: float, distance=3.0, elevation_deg=-12.0,
                   fovy_deg=45.0) -> FreeCamera:
     """``FreeCamera`` following pelvis positions (T, 3): smoothed horizontal path, median height."""
     p = np.asarray(pelvis, dtype=np.float64)
-    look = np.concatenate([_follow(p[:, :2], fps), np.full((len(p), 1), float(np.median(p[:, 2])))], -1)
-    az = np.degrees(heading_yaw) + 180.0 + VIEW_ANGLE_DEG
+    look = np.concatenate([follow_path(p[:, :2], fps, FOLLOW_S), np.full((len(p), 1), float(np.median(p[:, 2])))], -1)
+    az = np.degrees(yaw) + 180.0 + VIEW_ANGLE_DEG
     return FreeCamera(look, distance=distance, azimuth_deg=float(az), elevation_deg=elevation_deg,
                       fovy_deg=fovy_deg)
 
@@ -52,8 +45,7 @@ def follow_camera(pelvis, heading_yaw: float, fps: float, distance=3.0, elevatio
 def camera_track(cam: FreeCamera, num_frames: int, width: int, height: int):
     """``pmx.data.render.CameraTrack`` of ``cam`` (pinhole, square pixels, centred principal point)."""
 
-    f = 0.5 * height / np.tan(0.5 * np.deg2rad(cam.fovy_deg))
-    K = np.array([[f, 0.0, 0.5 * width], [0.0, f, 0.5 * height], [0.0, 0.0, 1.0]])
+    K = intrinsics(cam.fovy_deg, width, height)
     poses = [cam.pose(t) for t in range(num_frames)]
     pos = np.stack([p for p, _ in poses])
     R = np.stack([r for _, r in poses])
@@ -97,7 +89,7 @@ def render_retarget(human, motion, width: int = 320, height: int = 240, stride: 
     T, fps = motion.num_frames, float(motion.fps)
     rp, rq, jp = build.root_trajectory(motion)
     qpos = kinematics.make_qpos(rp, rq, jp)
-    yaw = float(np.arctan2(2 * (rq[0, 0] * rq[0, 3] + rq[0, 1] * rq[0, 2]), 1 - 2 * (rq[0, 2] ** 2 + rq[0, 3] ** 2)))
+    yaw = heading_yaw(rq[0])
     robot_cam = follow_camera(rp, yaw, fps)
     human_cam = follow_camera(np.asarray(human.joints)[:, 0], yaw, fps)
     bottom = kinematics.sole_bottom_height(build.motion_kinematics(motion).sole_pos_w)     # (T, 2)
