@@ -31,8 +31,8 @@ import tyro
 
 from pmx.control_rate import CONTROL_FPS
 from pmx.g1 import constants as g1
-from pmx.motion import MotionFileError, default_motion
-from pmx.motion.library import MotionLibrary, load_library
+from pmx.motion import MotionFileError
+from pmx.motion.library import DEFAULT_MOTION_SOURCE, MotionLibrary, load_library
 from pmx.rl import curriculum as cur
 from pmx.rl import portable
 from pmx.rl.bundle import save_bundle
@@ -130,8 +130,8 @@ def build(args):
         srcs = [str(Path(m).resolve()) for m in args.motion]
         motion_src = srcs[0] if len(srcs) == 1 else srcs
     else:
-        motion_src = "pmx.motion.default_motion()"
-        library = MotionLibrary.single(default_motion(), "default_motion", motion_src)
+        motion_src = DEFAULT_MOTION_SOURCE
+        library = MotionLibrary.default()
     if abs(library.fps - CONTROL_FPS) > 1e-6:
         raise ValueError(f"motion library at {library.fps:g} fps, the control rate is {CONTROL_FPS:g}")
     env_cfg, ppo, ccfg = configs(args)

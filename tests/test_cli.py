@@ -235,7 +235,10 @@ def test_eval_options(capsys):
     assert (args.align, args.reset_action) == (sig["align"].default, sig["reset_action"].default)
     assert parse(["mocap", "--pred", "p1", "--label", "A", "--pred", "p2", "--gt", "g"]) == MocapArgs(
         pred=("p1", "p2"), gt="g", label=("A",))
-    assert "--motion" in _error(parse, ["policy", "--run", "r"], capsys)
+    args = parse(["policy", "--run", "r"])   # --motion defaults to the run's own (pmx.eval.trained_motion)
+    assert (args.motion, args.allow_other_motion, args.input_fps) == ((), False, None)
+    assert parse(["policy", "--run", "r", "--motion", "a", "--allow-other-motion"]).allow_other_motion
+    assert "--run" in _error(parse, ["policy"], capsys)
     assert "--pred" in _error(parse, ["mocap", "--gt", "g"], capsys)
     assert "--aggregate and --per-clip" in _error(parse, ["table", "--runs", "a", "--aggregate", "--per-clip"], capsys)
     assert "invalid choice 'x' for argument '--fca-labels'" in _error(

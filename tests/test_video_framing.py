@@ -140,3 +140,28 @@ def test_rendered_robot_stays_off_the_image_border(clip, model, qpos_of):
             assert not border.any(), (clip, t)
             rows = np.flatnonzero(robot.any(axis=1))
             assert rows[-1] - rows[0] > 0.5 * h, (clip, t, rows[0], rows[-1])
+
+
+def test_video_still_is_the_videos_frame_where_the_reference_reaches_highest(tmp_path, model, qpos_of, capsys):
+    """``pmx.eval policy --video-still`` writes one PNG, both sides at the requested size, of the
+    instant the reference's meshes reach highest (B_HandsUp's raised hand), and refuses another
+    suffix naming the flag."""
+    from PIL import Image
+
+    from conftest import data_file
+    from pmx.eval.__main__ import main
+    from pmx.eval.reference_bundle import reference_following_bundle
+    reference_following_bundle(tmp_path / "run" / "policy")
+    still = tmp_path / "still.png"
+    args = ["policy", "--run", str(tmp_path / "run"), "--motion", str(data_file("B_HandsUp.csv")), "--input-fps", "60",
+            "--trials", "1", "--quiet", "--no-stop-on-fall", "--json", str(tmp_path / "r.json"),
+            "--video-width", "160", "--video-height", "120"]
+    assert main(args + ["--video-still", str(tmp_path / "still.jpg")]) == 2
+    assert "--video-still must end in .png" in capsys.readouterr().err
+    assert main(args + ["--video-still", str(still)]) == 0
+    t = int(np.argmax(mesh_box_corners(model, qpos_of("B_HandsUp.csv"))[..., 2].max(axis=1)))
+    assert 1.0 < t / CONTROL_FPS < 5.0
+    assert f"at t {t / CONTROL_FPS:.2f} s, where the reference reaches highest -> {still}" in capsys.readouterr().out
+    with Image.open(still) as img:
+        assert img.size == (320, 120) and img.format == "PNG"
+        assert np.asarray(img).std() > 1.0

@@ -1,9 +1,9 @@
 """``python -m pmx.eval``: evaluation on the CPU.
 
-    python -m pmx.eval policy --run runs/clip_psp --motion clip.npz [other.npz DIR 'glob*.csv' ...] \\
-        [--input-fps 60] --trials 20 [--seed 0] [--jobs N] [--pushes] [--no-obs-noise] [--no-init-noise] \\
-        [--reference-label "Optical MoCap"] [--fca-labels human|any] [--ground-truth GT_DIR] [--json out.json] \\
-        [--video trial0.mp4|.gif]
+    python -m pmx.eval policy --run runs/clip_psp [--motion clip.npz other.npz DIR 'glob*.csv' ...] \\
+        [--allow-other-motion] [--input-fps 60] --trials 20 [--seed 0] [--jobs N] [--pushes] [--no-obs-noise] \\
+        [--no-init-noise] [--reference-label "Optical MoCap"] [--fca-labels human|any] [--ground-truth GT_DIR] \\
+        [--json out.json] [--video trial0.mp4|.gif] [--video-still frame.png]
     python -m pmx.eval table --runs runs/a runs/b (or result JSON files) [--motions clip ...] \\
         [--aggregate | --per-clip] [--format text|markdown|latex] [--group reference|policy|none]
     python -m pmx.eval worst RESULT.json [--out worst.png] [--n 10] [--by SR|MC]
@@ -13,7 +13,9 @@
         [--reference-label NAME] [--json out.json]
 
 ``policy`` runs a policy bundle in CPU MuJoCo (the C engine, not MJX) on motions (files, folders,
-globs: a motion library, ``pmx.motion.library.load_library``), each from its frame 0 under the
+globs: a motion library, ``pmx.motion.library.load_library``; by default the run's own, and a clip
+the run did not train on is an error without ``--allow-other-motion``: ``pmx.eval.trained_motion``),
+each from its frame 0 under the
 environment settings the bundle records of its run (``policy.json["env_config"]``: scene, noise,
 pushes, terminations; an older bundle without them warns, naming its file, and gets pmx's defaults),
 and reports the paper's imitation metrics (SR, MC, FCA, RPE, RVE, WMPJPE,
@@ -27,7 +29,8 @@ pmx.rl.onnx_export RUN --format beyondmimic``, BeyondMimic's or mjlab's), in onn
 motion_tracking_controller does (``pmx.eval.onnx_rollout``: its own observation, joints mapped by
 name, the base velocity at the pelvis or with ``--base-velocity imu`` at the IMU site, the first
 step's last action the reset run's output or with ``--reset-action zero`` 0), and reports
-the same metrics; the clip is the file's own reference unless ``--motion`` is given. ``--bundle RUN``
+the same metrics; the clip is the run's own as the bundle beside the file records it, else the
+file's own reference, unless ``--motion`` is given. ``--bundle RUN``
 first compares the file's actions with the run's policy bundle on the states of a noiseless bundle
 rollout (``action_agreement``); the command exits with status 1 when they differ by more than
 ``AGREEMENT_TOL``.
@@ -36,6 +39,7 @@ rollout (``action_agreement``); the command exits with status 1 when they differ
 from __future__ import annotations
 
 import dataclasses
+import functools
 import inspect
 import json
 import os
@@ -54,10 +58,12 @@ from pmx.motion import MotionFileError, load_motion  # noqa: E402
 from pmx.eval import table  # noqa: E402
 from pmx.eval.library_eval import AGGREGATE_LABEL, evaluate_library  # noqa: E402
 from pmx.eval.onnx_rollout import (AGREEMENT_TOL, AlignMode, BaseVelocityPoint, OnnxEvaluator,  # noqa: E402
-    ResetAction, action_agreement)
+    ResetAction, action_agreement, read_metadata)
 from pmx.eval.rollout import EvalSettings, contact_label_source  # noqa: E402
 from pmx.eval.table import load_result  # noqa: E402
-from pmx.eval.video import Quality, check_video_path, render_frames, write_video  # noqa: E402
+from pmx.eval.trained_motion import TrainedMotionError, check_clips, recorded_clips, trained_library  # noqa: E402
+from pmx.eval.video import (Quality, check_video_path, highest_frame, render_frames, write_still,  # noqa: E402
+    write_video)
 from pmx.eval.worst import Metric, plot_worst, worst_clips  # noqa: E402
 from pmx.motion.kinematics import make_qpos  # noqa: E402
 from pmx.motion.library import load_library  # noqa: E402
@@ -81,12 +87,14 @@ def _default_json(run: str, label: str) -> Path | None:
 
 
 def cmd_policy(args: PolicyArgs) -> int:
-    if args.video:
-        try:
+    try:
+        if args.video:
             check_video_path(args.video)
-        except ValueError as e:
-            print(f"error: {e}", file=sys.stderr)
-            return 2
+        if args.video_still:
+            check_video_path(args.video_still, (".png",), "--video-still")
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     if args.jobs < 1:
         print(f"error: --jobs must be at least 1, got {args.jobs}", file=sys.stderr)
         return 2
@@ -96,15 +104,16 @@ def cmd_policy(args: PolicyArgs) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     settings = args.trial
+    input_fps = args.input_fps if args.input_fps is not None else bundle.meta.get("input_fps")
     try:
-        library = load_library(_flat(args.motion), input_fps=args.input_fps, progress=not args.quiet)
+        library, took, notes = _policy_motion(args, bundle, input_fps)
     except (MotionFileError, ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     ground_truth = None
     if args.ground_truth:
         try:
-            ground_truth = load_library(_flat(args.ground_truth), input_fps=args.input_fps, progress=False)
+            ground_truth = load_library(_flat(args.ground_truth), input_fps=input_fps, progress=False)
         except (MotionFileError, ValueError, FileNotFoundError) as e:
             print(f"error: --ground-truth: {e}", file=sys.stderr)
             return 2
@@ -112,19 +121,24 @@ def cmd_policy(args: PolicyArgs) -> int:
           f"{settings.trials} trials per clip, seed {settings.seed}, init noise {settings.init_noise}, obs noise "
           f"{settings.obs_noise}, pushes {settings.pushes}, FCA labels {settings.fca_labels}, {args.jobs} job(s)",
           flush=True)
+    csv = any(str(src).lower().endswith(".csv") for src in library.sources)
+    print(f"[pmx.eval] motion: {took}" + (f"; .csv read at {input_fps:g} fps, the bundle's input_fps"
+                                           if csv and args.input_fps is None else ""), flush=True)
+    for note in notes:
+        print(f"[pmx.eval] note: {note}", flush=True)
     for name, motion in zip(library.names, library.motions):
         src, human = contact_label_source(motion)
         fca = src if (human or settings.fca_labels == "any") else f"unavailable for FCA ({src}-derived; --fca-labels any uses them)"
         print(f"[pmx.eval] {name}: {motion.num_frames} frames; contact labels {fca}", flush=True)
     try:
         out = evaluate_library(bundle, library, settings, jobs=args.jobs,
-                               trial_progress=not args.quiet and args.jobs == 1, keep_first_trial=bool(args.video),
+                               trial_progress=not args.quiet and args.jobs == 1, keep_first_trial=bool(args.video or args.video_still),
                                report=lambda line: print(line, flush=True), ground_truth=ground_truth)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     results = {"run": str(args.run), "policy": bundle.meta.get("policy"), "reference": args.reference_label,
-               "settings": _settings(args), **out,
+               "settings": _settings(args), "motion_taken": took, "motion_notes": notes, **out,
                "library": library.record()}
     first = next(iter(results["motions"].values()))
     if "rollout" in first:
@@ -132,13 +146,21 @@ def cmd_policy(args: PolicyArgs) -> int:
         m0 = library.motions[0]
         ref_qpos = make_qpos(m0.body_pos_w[:, 0], m0.body_quat_w[:, 0], m0.joint_pos)
         contact = roll["foot_contact"]
-        frames = render_frames(roll["qpos"], ref_qpos, width=args.video_width,
-                               height=args.video_height, quality=args.video_quality,
-                               stride=args.video_stride,
-                               caption=lambda t: f"t {t * CTRL_DT:5.2f} s   contact L{int(contact[t][0])} R{int(contact[t][1])}")
-        write_video(frames, args.video, fps=CONTROL_FPS / args.video_stride)
-        print(f"[pmx.eval] video of trial 0 of {first['name']} ({'fell' if roll['fell'] else 'completed'}, "
-              f"{frames.shape[0]} frames) -> {args.video}", flush=True)
+        render = functools.partial(render_frames, roll["qpos"], ref_qpos, width=args.video_width,
+                                   height=args.video_height, quality=args.video_quality,
+                                   caption=lambda t: f"t {t * CTRL_DT:5.2f} s   contact L{int(contact[t][0])} "
+                                                     f"R{int(contact[t][1])}")
+        what = f"trial 0 of {first['name']} ({'fell' if roll['fell'] else 'completed'}"
+        if args.video:
+            frames = render(stride=args.video_stride)
+            write_video(frames, args.video, fps=CONTROL_FPS / args.video_stride)
+            print(f"[pmx.eval] video of {what}, {frames.shape[0]} frames) -> {args.video}", flush=True)
+        if args.video_still:
+            t, last = highest_frame(ref_qpos), roll["qpos"].shape[0] - 1
+            why = "where the reference reaches highest" if t <= last else "its last frame, before the reference's highest"
+            t = min(t, last)
+            write_still(render(frames=[t])[0], args.video_still)
+            print(f"[pmx.eval] still of {what}) at t {t * CTRL_DT:.2f} s, {why} -> {args.video_still}", flush=True)
     print(f"[pmx.eval] environment settings: {out['env_config_source']}", flush=True)
     cols = COLUMNS + (GT_COLUMNS if ground_truth is not None else ())
     print("\n" + f"{'clip':40s} " + " ".join(f"{c:>9s}" for c in cols))
@@ -159,6 +181,18 @@ def cmd_policy(args: PolicyArgs) -> int:
             json.dump(results, f, indent=1, default=lambda o: o.item() if hasattr(o, "item") else str(o))
         print(f"[pmx.eval] results -> {dest}")
     return 0
+
+
+def _policy_motion(args: PolicyArgs, bundle, input_fps):
+    """``(library, what was taken, notes)``: the ``--motion`` clips, checked against the run's
+    (``pmx.eval.trained_motion.check_clips``), or by default the run's own
+    (``trained_motion.trained_library``)."""
+    if not args.motion:
+        library, took = trained_library(bundle, input_fps)
+        return library, took, []
+    library = load_library(_flat(args.motion), input_fps=input_fps, progress=not args.quiet)
+    notes = check_clips(bundle, library, args.allow_other_motion)
+    return library, f"--motion {' '.join(_flat(args.motion))} ({library.num_clips} clip(s))", notes
 
 
 def cmd_table(args: TableArgs) -> int:
@@ -188,7 +222,11 @@ def cmd_worst(args: WorstArgs) -> int:
 def cmd_onnx(args: OnnxArgs) -> int:
     settings = args.trial
     try:
-        motion = load_motion(args.motion, fps=args.input_fps, target_fps=CONTROL_FPS) if args.motion else None
+        if args.motion:
+            motion = load_motion(args.motion, fps=args.input_fps, target_fps=CONTROL_FPS)
+            took = f"--motion {args.motion}"
+        else:
+            motion, took = _onnx_trained_motion(args)
         ev = OnnxEvaluator(args.onnx, motion, settings, align=args.align, base_velocity=args.base_velocity,
                            reset_action=args.reset_action)
         agreement = None
@@ -201,13 +239,13 @@ def cmd_onnx(args: OnnxArgs) -> int:
     except ImportError as e:
         print(f"error: {e} (pmx.eval onnx needs onnx and onnxruntime)", file=sys.stderr)
         return 2
-    clip = args.motion or f"the file's own reference ({ev.policy.num_frames} frames)"
     print(f"[pmx.eval] {args.onnx}: policy {ev.policy.meta.get('pmx_policy', '?')} through onnxruntime only, "
-          f"clip {clip}, alignment {args.align}, base velocity at the {args.base_velocity}, first last action "
+          f"clip {ev.policy.num_frames} frames, alignment {args.align}, base velocity at the {args.base_velocity}, first last action "
           f"{args.reset_action}, {settings.trials} trials, "
           f"seed {settings.seed}, init noise "
           f"{settings.init_noise}, obs noise {settings.obs_noise}, pushes {settings.pushes}, FCA labels "
           f"{settings.fca_labels} ({ev.label_source})", flush=True)
+    print(f"[pmx.eval] motion: {took}", flush=True)
     if agreement is not None:
         print(f"[pmx.eval] actions against the bundle {args.bundle} on {agreement['steps']} states of its noiseless "
               f"rollout (base velocity at the IMU site, as trained): max |difference| {agreement['max_abs']:.3g}, "
@@ -234,6 +272,27 @@ def cmd_onnx(args: OnnxArgs) -> int:
             json.dump(results, f, indent=1, default=lambda o: o.item() if hasattr(o, "item") else str(o))
         print(f"[pmx.eval] results -> {dest}")
     return 1 if agreement is not None and agreement["max_abs"] > AGREEMENT_TOL else 0
+
+
+def _onnx_trained_motion(args: OnnxArgs):
+    """``(motion or None, what was taken)`` for ``onnx`` without ``--motion``: the clip the file was
+    exported with, as its policy bundle (``--bundle`` or the policy.json beside the file) records it
+    (``pmx.eval.trained_motion.trained_library``: the bundled default, or its file when still there
+    with the recorded content hash); else the file's own reference (None), which it carries, saying why."""
+    folder = Path(args.bundle) if args.bundle else Path(args.onnx).parent
+    if not args.bundle and not (folder / "policy.json").is_file():
+        return None, "the file's own reference (no policy bundle beside the file)"
+    bundle = load_bundle(folder)
+    clips = recorded_clips(bundle)
+    exported = read_metadata(args.onnx).get("pmx_motion")
+    chosen = [c for c in clips if c.source == exported] or (clips if len(clips) == 1 else [])
+    if not chosen:
+        return None, f"the file's own reference (its clip {exported!r} is none of the clips {bundle.source} records)"
+    try:
+        library, took = trained_library(bundle, args.input_fps, chosen)
+    except TrainedMotionError as e:
+        return None, f"the file's own reference ({e})"
+    return library.motions[0], took
 
 
 def _default(fn, name: str):
@@ -265,11 +324,13 @@ class PolicyArgs:
     run: str
     """run directory (with policy/) or a policy bundle folder"""
     motion: Motions = ()
-    """motion files, folders (searched recursively for .csv/.npz) or globs; repeatable (required)"""
+    """motion files, folders (searched recursively for .csv/.npz) or globs; repeatable (default: the run's own)"""
+    allow_other_motion: bool = False
+    """evaluate on clips the run was not trained on (without it, such a clip is an error)"""
     jobs: int = 1
     """worker processes over the clips (results identical to --jobs 1)"""
     input_fps: float | None = None
-    """frame rate of .csv motions"""
+    """frame rate of .csv motions (default: the bundle's recorded one)"""
     trial: Trials = EvalSettings()
     """trial settings (pmx.eval.rollout.EvalSettings)"""
     ground_truth: Motions = ()
@@ -280,6 +341,8 @@ class PolicyArgs:
     """result file (default RUN/eval/<reference-label>.json for a run folder)"""
     video: str | None = None
     """render trial 0 of the first clip, policy beside reference (.mp4 or .gif)"""
+    video_still: str | None = None
+    """write one frame of that video as a PNG: the instant the reference reaches highest (or trial 0's last)"""
     video_width: int = _default(render_frames, "width")
     """width of each side of the video"""
     video_height: int = _default(render_frames, "height")
@@ -330,9 +393,9 @@ class OnnxArgs:
     onnx: str
     """policy_beyondmimic.onnx (python -m pmx.rl.onnx_export RUN --format beyondmimic)"""
     motion: str | None = None
-    """motion file to judge against (default: the clip baked into the file)"""
+    """motion file to judge against (default: the run's own clip, from the bundle beside the file, else the file's)"""
     input_fps: float | None = None
-    """frame rate of a .csv --motion"""
+    """frame rate of a .csv motion (default: the bundle's recorded one)"""
     align: AlignMode = _default(OnnxEvaluator, "align")
     """controller: the clip aligned to the robot by the anchor's position and yaw at reset; none: its own frame"""
     base_velocity: BaseVelocityPoint = _default(OnnxEvaluator, "base_velocity")
@@ -385,8 +448,6 @@ def parse(argv=None):
     args = parse_subcommands([subcommand("policy", PolicyArgs), subcommand("table", TableArgs),
                               subcommand("worst", WorstArgs), subcommand("onnx", OnnxArgs), mocap_cmd],
                              argv, PROG, __doc__)
-    if isinstance(args, PolicyArgs) and not args.motion:
-        raise usage_error("policy: the following arguments are required: --motion")
     if mocap is not None and isinstance(args, mocap.MocapArgs) and not args.pred:
         raise usage_error("mocap: the following arguments are required: --pred")
     return args

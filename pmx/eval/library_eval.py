@@ -70,7 +70,7 @@ def evaluate_clip(bundle: PolicyBundle, task: ClipTask, settings: EvalSettings, 
                   progress: bool = False) -> dict:
     """``CpuEvaluator.evaluate`` of one clip under the run's ``cfg`` plus what identifies it (name,
     source, frames, fps, duration, content hash)."""
-    ev = CpuEvaluator(bundle, task.motion, settings, cfg, clip=task.name)
+    ev = CpuEvaluator(bundle, task.motion, settings, cfg, clip=(task.sha256, task.name))
     try:
         out = ev.evaluate(progress=progress, keep_trial=task.keep_trial, ground_truth=task.ground_truth)
     except ValueError as e:

@@ -40,6 +40,7 @@ import mujoco
 import numpy as np
 
 from pmx.eval import metrics as M
+from pmx.motion.library import clip_sha256
 from pmx.rl.bundle import PolicyBundle
 from pmx.sim import config as env_config
 from pmx.g1 import constants as g1
@@ -152,8 +153,9 @@ class CpuEvaluator:
     PBHC's actor (``cfg.actor.enabled``): the observation is a frame of proprioceptive terms and the
     frames before it, kept here from step to step (zeros at a trial's start) exactly as the env keeps
     them (``pmx.sim.observations.proprio_*``), with the motion phase t / T of this motion. A bundle
-    trained on a motion library also sees its clip's one-hot: ``clip`` (the clip's index or name in
-    the bundle's library) or, by default, the clip named like the motion's file."""
+    trained on a motion library also sees its clip's one-hot: ``clip`` (the clip's index, content
+    hash or name in the bundle's library, ``bundle_clip``) or, by default, the clip of the motion's
+    content hash (else named like the motion's file)."""
 
     def __init__(self, bundle: PolicyBundle, motion, settings: EvalSettings = EvalSettings(),
                  cfg: env_config.EnvConfig | None = None, clip: int | str | None = None):
@@ -198,7 +200,7 @@ class CpuEvaluator:
         self.obs_dim = observations.layout(terms)[-1][2]
         self._clip_one_hot = None
         if self.proprio is not None:
-            clips = [c["name"] for c in (bundle.meta.get("library") or {}).get("clips", [])] or ["motion"]
+            clips = (bundle.meta.get("library") or {}).get("clips", []) or [{"name": "motion"}]
             self.obs_dim = observations.proprio_size(self.proprio, len(clips))
             if observations.clip_one_hot_size(self.proprio, len(clips)):
                 self._clip_one_hot = np.eye(len(clips), dtype=np.float32)[bundle_clip(clips, motion, clip,
@@ -396,16 +398,24 @@ def frame_noise_table(key: jax.Array, cfg: env_config.ProprioObsConfig, n: int) 
     return jax.lax.scan(step, key, None, length=n)[1]
 
 
-def bundle_clip(clips: list[str], motion, clip: int | str | None, where) -> int:
-    """The index of the evaluated clip in the bundle's library ``clips`` (names): ``clip`` as an index
-    or a name, by default the name of the motion's file (its ``metadata["source"]`` stem)."""
+def bundle_clip(clips: list[dict], motion, clip: int | str | tuple[str, ...] | None, where) -> int:
+    """The index of the evaluated clip in the bundle's library ``clips`` (its record's entries:
+    ``name``, ``sha256``): ``clip`` as an index, or as a key (or keys, tried in order) that is a
+    clip's content hash or name; by default the motion's own content hash
+    (``pmx.motion.library.clip_sha256``), then the name of its file (its ``metadata["source"]`` stem)."""
     if isinstance(clip, (int, np.integer)):
         if not 0 <= int(clip) < len(clips):
             raise ValueError(f"{where}: clip {clip} of a library of {len(clips)} clips")
         return int(clip)
-    name = clip if clip is not None else str(motion.metadata.get("source", "")).rsplit("/", 1)[-1].rsplit(".", 1)[0]
-    if name not in clips:
-        raise ValueError(f"{where}: a PBHC policy of a {len(clips)}-clip library sees its clip's one-hot; "
-                         f"{name!r} is none of its clips ({', '.join(clips[:6])}{', ...' if len(clips) > 6 else ''}): "
-                         f"pass the clip")
-    return clips.index(name)
+    if clip is None:
+        clip = (clip_sha256(motion), str(motion.metadata.get("source", "")).rsplit("/", 1)[-1].rsplit(".", 1)[0])
+    keys = (clip,) if isinstance(clip, str) else tuple(clip)
+    for key in keys:
+        for field in ("sha256", "name"):
+            hits = [i for i, c in enumerate(clips) if c.get(field) == key]
+            if hits:
+                return hits[0]
+    names = [c["name"] for c in clips]
+    raise ValueError(f"{where}: a PBHC policy of a {len(clips)}-clip library sees its clip's one-hot; the motion "
+                     f"({', '.join(map(repr, keys))}) is none of its clips by content hash or name "
+                     f"({', '.join(names[:6])}{', ...' if len(names) > 6 else ''}): pass the clip")

@@ -148,12 +148,27 @@ def robot_cameras(sequences, width: int, height: int, fps: float, model=None) ->
     return [dataclasses.replace(c, distance=d) for c in cams]
 
 
-def check_video_path(path) -> Path:
+def check_video_path(path, suffixes=VIDEO_SUFFIXES, what: str = "video") -> Path:
     path = Path(path)
-    if path.suffix.lower() not in VIDEO_SUFFIXES:
-        raise ValueError(f"{path}: video must end in .mp4 or .gif")
+    if path.suffix.lower() not in suffixes:
+        raise ValueError(f"{path}: {what} must end in {' or '.join(suffixes)}")
     if not path.parent.exists():
         raise ValueError(f"{path}: folder {path.parent} does not exist")
+    return path
+
+
+def highest_frame(qpos: np.ndarray, model=None) -> int:
+    """The frame of ``qpos`` (T, nq) at which the robot's drawn geoms reach highest (``robot_points``):
+    the still that shows the whole framing, feet to raised hands."""
+    model = g1_scene.load_model("render") if model is None else model
+    return int(np.argmax(robot_points(model, qpos)[..., 2].max(axis=1)))
+
+
+def write_still(frame: np.ndarray, path) -> Path:
+    """Write one frame (H, W, 3) uint8 as a PNG (Pillow, optimised)."""
+    from PIL import Image
+    path = check_video_path(path, (".png",), "a still")
+    Image.fromarray(frame).save(path, optimize=True)
     return path
 
 
@@ -170,8 +185,10 @@ Quality = Literal["fast", "high"]   # render_frames: fast (no shadows, reflectio
 def render_frames(qpos: np.ndarray, ref_qpos: np.ndarray | None = None, width: int = 480, height: int = 360,
                   labels: tuple[str, str] = ("policy", "reference"), caption=None, stride: int = 1,
                   quality: Quality = "fast", camera: "str | FreeCamera | None" = None,
-                  fps: float = CONTROL_FPS) -> np.ndarray:
-    """RGB frames (N, height, width or 2*width, 3) uint8 of ``qpos`` (T, nq), beside ``ref_qpos``.
+                  fps: float = CONTROL_FPS, frames=None) -> np.ndarray:
+    """RGB frames (N, height, width or 2*width, 3) uint8 of ``qpos`` (T, nq), beside ``ref_qpos``:
+    every ``stride``-th frame, or the frame indices ``frames`` (the cameras are the whole sequences'
+    either way, so a still is framed as the video is).
 
     By default each side has its own camera that follows its robot and frames it whole
     (``robot_cameras``; ``fps``: the sequences' frame rate, for the path the camera follows); or
@@ -208,9 +225,9 @@ def render_frames(qpos: np.ndarray, ref_qpos: np.ndarray | None = None, width: i
     if fast:
         model.vis.quality.offsamples = 0
     renderer = mujoco.Renderer(model, height=height, width=width)
-    frames = []
+    out = []
     try:
-        for t in range(0, qpos.shape[0], stride):
+        for t in (range(0, qpos.shape[0], stride) if frames is None else frames):
             sides = []
             for k, (seq, cam) in enumerate(zip(seqs, cams)):
                 data.qpos[:] = seq[min(t, seq.shape[0] - 1)]
@@ -222,10 +239,10 @@ def render_frames(qpos: np.ndarray, ref_qpos: np.ndarray | None = None, width: i
                 img = renderer.render().copy()
                 text = labels[k] + (f"  {caption(t)}" if (caption is not None and k == 0) else "")
                 sides.append(_label(img, text))
-            frames.append(np.concatenate(sides, axis=1))
+            out.append(np.concatenate(sides, axis=1))
     finally:
         renderer.close()
-    return np.stack(frames)
+    return np.stack(out)
 
 
 def write_video(frames: np.ndarray, path, fps: float) -> Path:

@@ -6,7 +6,9 @@
 ``motion_files`` expands what the user typed into ``(path, name)`` pairs; ``load_library`` loads and
 checks every clip (the environment's own check, ``format.check_control_rate_motion``) and raises
 one ``MotionLibraryError`` listing every bad file with its problem, so nothing is skipped silently.
-``clip_sha256`` is the content hash that names a clip in checkpoints and policy bundles.
+``clip_sha256`` is the content hash that names a clip in checkpoints and policy bundles (the one
+definition); ``MotionLibrary.default()`` is the one-clip library of the bundled default motion, which
+runs record as ``DEFAULT_MOTION_SOURCE``.
 """
 
 from __future__ import annotations
@@ -23,9 +25,12 @@ import numpy as np
 from pmx.control_rate import CONTROL_FPS
 from pmx.motion import readers
 from pmx.motion.format import Motion, MotionFileError, check_control_rate_motion
+from pmx.motion.synthetic import default_motion
 from pmx.progress import progress as progress_bar
 
 MOTION_SUFFIXES = (".csv", ".npz")
+DEFAULT_MOTION_NAME = "default_motion"
+DEFAULT_MOTION_SOURCE = "pmx.motion.default_motion()"   # the source runs record for the bundled default motion
 _GLOB_CHARS = "*?["
 
 
@@ -40,7 +45,10 @@ class MotionLibraryError(MotionFileError):
 
 def clip_sha256(motion: Motion) -> str:
     """Hex SHA-256 of a clip's content: its fps (as text) and the float32 bytes of ``joint_pos``,
-    ``body_pos_w`` and ``body_quat_w`` (C order). The same clip loaded twice hashes the same."""
+    ``body_pos_w`` and ``body_quat_w`` (C order, joints and bodies in pmx's order). It depends on
+    nothing else: not the file's name, format or npz zip metadata, nor the derived velocities and
+    contacts. The same clip loaded twice hashes the same, and so does a Unitree CSV loaded at the
+    same ``--input-fps`` (the hash is of the clip as the environment sees it, at the control rate)."""
     h = hashlib.sha256(f"fps={float(motion.fps)!r}".encode())
     for key in ("joint_pos", "body_pos_w", "body_quat_w"):
         h.update(np.ascontiguousarray(getattr(motion, key), dtype=np.float32).tobytes())
@@ -77,6 +85,12 @@ class MotionLibrary:
     def single(cls, motion: Motion, name: str, source: str = "") -> "MotionLibrary":
         """A one-clip library (how a single ``Motion`` enters code written for libraries)."""
         return cls((str(name),), (motion,), (str(source),), (clip_sha256(motion),))
+
+    @classmethod
+    def default(cls) -> "MotionLibrary":
+        """The bundled default motion (``pmx.motion.default_motion()``) as the one-clip library a run
+        without ``--motion`` trains on."""
+        return cls.single(default_motion(), DEFAULT_MOTION_NAME, DEFAULT_MOTION_SOURCE)
 
     @property
     def num_clips(self) -> int:
@@ -259,4 +273,5 @@ def load_library(specs, input_fps: float | None = None, progress: bool = True) -
     return MotionLibrary(tuple(names), tuple(motions), tuple(sources), tuple(clip_sha256(m) for m in motions))
 
 
-__all__ = ["MotionLibrary", "MotionLibraryError", "clip_sha256", "load_clip", "load_library", "motion_files"]
+__all__ = ["DEFAULT_MOTION_NAME", "DEFAULT_MOTION_SOURCE", "MotionLibrary", "MotionLibraryError", "clip_sha256", "load_clip",
+           "load_library", "motion_files"]

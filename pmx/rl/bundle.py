@@ -23,8 +23,10 @@ by ``policy.json``'s ``reference_body_names`` (``pmx.g1.constants.TRACKED_BODIES
 ``reference_fps``. The BeyondMimic-layout ONNX export (``pmx.rl.onnx_export``) bakes it in.
 ``load_bundle`` and ``PolicyBundle.act`` need only numpy.
 
-Motion libraries (bundles of runs since libraries): ``policy.json["library"]`` is the training
-library's ``MotionLibrary.record()`` (clip names, frame counts, content hashes, sources), ``o_ref_human``
+Motion libraries (bundles of runs since libraries, one clip or many): ``policy.json["library"]`` is the
+training library's ``MotionLibrary.record()`` (clip names, frame counts, content hashes
+``pmx.motion.library.clip_sha256``, sources: what ``pmx.eval.trained_motion`` matches an evaluation's
+clips by; ``motion_sha256`` is of the file's bytes, which another save of the same clip changes), ``o_ref_human``
 and ``o_ref`` are (C, T_max) float32, one row per clip in library order, each row padded past its
 clip's frames by repeating the clip's last value; ``reference/*`` holds the library's first clip
 (``policy.json["reference_clip"]``). A bundle without "library" is of one clip with (T,) arrays.
