@@ -132,7 +132,8 @@ def cmd_policy(args: PolicyArgs) -> int:
         print(f"[pmx.eval] {name}: {motion.num_frames} frames; contact labels {fca}", flush=True)
     try:
         out = evaluate_library(bundle, library, settings, jobs=args.jobs,
-                               trial_progress=not args.quiet and args.jobs == 1, keep_first_trial=bool(args.video or args.video_still),
+                               trial_progress=not args.quiet and args.jobs == 1,
+                               keep_first_trial=bool(args.video or args.video_still),
                                report=lambda line: print(line, flush=True), ground_truth=ground_truth)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
