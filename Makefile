@@ -7,7 +7,7 @@ EXTRAS  ?= dev
 # (EXTRAS=dev,cuda on an NVIDIA box: jax's CUDA build; docs/installation.md)
 export PYTHONUNBUFFERED := 1
 
-.PHONY: setup test test-fast test-warp bench train-policy train-estimator assets clean-venv
+.PHONY: setup test test-fast test-warp bench bench-first-hour train-policy eval see-policy train-estimator assets clean-venv
 
 $(STAMP): pyproject.toml
 	@test -x $(PYTHON) || $(PY) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -43,9 +43,35 @@ bench: $(STAMP)
 	$(PYTHON) -m bench.estimator_speed --preset cpu
 	$(PYTHON) -m bench.estimator_speed --memory --preset paper --spe-chunk 0 512
 
+# The timings the README quotes for these targets: python -m bench.first_hour (experiments/results/cpu_bench/).
+bench-first-hour: $(STAMP)
+	$(PYTHON) -m bench.first_hour
+
+# 64 worlds x 20 iterations of 24 steps = 30,720 env steps: a check that the pipeline runs on a CPU, not a
+# policy that tracks (the committed one: 83 M env steps, one 10-minute command on one H200; make see-policy).
 train-policy: $(STAMP)
 	$(PYTHON) -m pmx.train_policy --policy psp --num-envs 64 --iterations 20 --checkpoint-every 10 \
 		--out runs/default_psp_$$(date +%Y%m%d_%H%M%S)
+	@echo "[make] this CPU-sized run (30,720 env steps) checks that the pipeline runs; expect its policy to fall in every trial."
+	@echo "[make] A policy that tracks took 83 M env steps, one 10-minute command on one H200"
+	@echo "[make] (experiments/results/psp_vs_beyondmimic_gpu/README.md): make see-policy evaluates and renders it here."
+
+# make eval: the newest run under runs/ (or EVAL_RUN=DIR) in CPU MuJoCo, on the motion it was trained on.
+EVAL_RUN    ?= $(shell ls -td runs/*/policy 2>/dev/null | head -n 1 | xargs -r dirname)
+EVAL_TRIALS ?= 4
+eval: $(STAMP)
+	@test -n "$(EVAL_RUN)" || { echo "make eval: no run with a policy bundle under runs/: make train-policy first, or make eval EVAL_RUN=DIR" >&2; exit 2; }
+	$(PYTHON) -m pmx.eval policy --run $(EVAL_RUN) --trials $(EVAL_TRIALS)
+
+# make see-policy: the PSP policy trained on one H200 (committed; experiments/results/psp_vs_beyondmimic_gpu/) on
+# tests/data's copy of the clip it was trained on: 2 trials, a video and a still (SEE_STILL) of trial 0.
+SEE_RUN   ?= experiments/results/psp_vs_beyondmimic_gpu/psp
+SEE_OUT   ?= runs/see_policy
+SEE_STILL ?= $(SEE_OUT)/handsup.png
+see-policy: $(STAMP)
+	@mkdir -p $(SEE_OUT)
+	$(PYTHON) -m pmx.eval policy --run $(SEE_RUN) --motion tests/data/B_HandsUp.csv --input-fps 60 --trials 2 \
+		--fca-labels any --quiet --json $(SEE_OUT)/result.json --video $(SEE_OUT)/handsup.mp4 --video-still $(SEE_STILL)
 
 # The bundled synthetic MotionPRO-style dataset (4 subjects x 9 motions x 90 frames; S04 is held out as
 # the test subject): made by pmx's own generator (35-80 s on the 2-core dev box), remade when the

@@ -353,8 +353,29 @@ def main(argv=None) -> int:
         print(f"\n[pmx] {stop.name}: stopped after iteration {it}; {final}; policy bundle of iteration {it} in "
               f"{run_dir / 'policy'}{', plots ' + ', '.join(p.name for p in plots) if plots else ''}", file=sys.stderr)
         return 130
-    print(f"[pmx] done: {it} iterations, policy bundle {run_dir / 'policy'}, plots {', '.join(p.name for p in plots)}")
+    print(f"[pmx] done: {it} iterations, {it * per_iter:,} env steps")
+    for line in next_steps(run_dir):
+        print(line)
     return 0
+
+
+def _python() -> str:
+    """This interpreter as a user would type it here: relative to the current folder when inside it."""
+    exe = Path(sys.executable)
+    return str(exe.relative_to(Path.cwd())) if exe.is_relative_to(Path.cwd()) else str(exe)
+
+
+def next_steps(run_dir: Path) -> list[str]:
+    """The end of a finished run's output: what the run folder holds, and the commands that
+    evaluate the policy on its own motion and render a video of it."""
+    made = sorted(p.name + ("/" if p.is_dir() else "") for p in run_dir.iterdir())
+    bundle = sorted(p.name for p in (run_dir / "policy").iterdir())
+    py = _python()
+    return [f"[pmx] made {run_dir}: {', '.join(made)} (policy/: {', '.join(bundle)})",
+            "[pmx] next, evaluate it in CPU MuJoCo on the motion it was trained on, then render trial 0 beside "
+            "its reference:",
+            f"    {py} -m pmx.eval policy --run {run_dir} --trials 4",
+            f"    {py} -m pmx.eval policy --run {run_dir} --trials 1 --video {run_dir / 'trial0.mp4'}"]
 
 
 def export(run_dir: Path, ts, env, ppo, policy: str, motion_src, input_fps: float | None = None) -> list[Path]:

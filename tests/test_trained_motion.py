@@ -195,3 +195,21 @@ def test_the_committed_library_policy_tracks_handsup_found_by_content(tmp_path, 
     res = _result(tmp_path)
     assert res["aggregate"]["summary"]["SR"] == 1.0
     assert np.isclose(next(iter(res["motions"].values()))["fps"], CONTROL_FPS)
+
+
+def test_a_finished_run_prints_commands_that_evaluate_it(tmp_path, capsys, monkeypatch):
+    """The trainer's last lines (``pmx.train_policy.next_steps``) list the run folder and give the two
+    next commands; run as printed (from the folder they were printed in), the first evaluates the
+    run on its own motion with no --motion."""
+    import shlex
+
+    from pmx.train_policy import next_steps
+    monkeypatch.chdir(tmp_path)
+    run = _run(tmp_path, "runs/default_psp", MotionLibrary.default(), DEFAULT_MOTION_SOURCE).relative_to(tmp_path)
+    lines = next_steps(run)
+    assert lines[0] == f"[pmx] made {run}: policy/ (policy/: policy.json, policy.npz)"
+    evaluate, video = (shlex.split(x) for x in lines[2:])
+    assert evaluate[1:4] == ["-m", "pmx.eval", "policy"] and "--motion" not in evaluate
+    assert video[-2:] == ["--video", str(run / "trial0.mp4")]
+    assert main(evaluate[3:] + ["--quiet", "--json", "r.json"]) == 0
+    assert "motion: the run's own motion, default_motion" in capsys.readouterr().out

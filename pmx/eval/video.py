@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import warnings
 from pathlib import Path
 from typing import Literal
 
@@ -257,7 +258,9 @@ def write_video(frames: np.ndarray, path, fps: float) -> Path:
         h, w = frames.shape[1:3]
         writer = imageio_ffmpeg.write_frames(str(path), (w, h), fps=fps, codec="libx264",
                                              pix_fmt_out="yuv420p", macro_block_size=8, quality=7)
-        writer.send(None)
+        with warnings.catch_warnings():   # jax's warning about forking a threaded process: ffmpeg is exec'd at once
+            warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called", category=RuntimeWarning)
+            writer.send(None)
         for f in frames:
             writer.send(np.ascontiguousarray(f))
         writer.close()
