@@ -84,8 +84,8 @@ $(SYNTH_STAMP): $(STAMP) $(wildcard pmx/data/*.py pmx/body/*.py)
 	@touch $@
 
 # A fixed number of epochs and the fixed (cosine) schedule, no wall-clock cap: the result does not depend
-# on the machine's speed or load (20 epochs take 5-6 min on the idle 2-core box). The last line prints the
-# epochs trained and the held-out subject's metrics (docs/estimator.md). EST_SEED picks the seed.
+# on the machine's speed or load (synthesis and 20 epochs take about 7 min on the idle 2-core box). The last
+# line prints the epochs trained and the held-out subject's metrics (docs/estimator.md). EST_SEED picks the seed.
 EST_EPOCHS  ?= 20
 EST_SEED    ?= 0
 train-estimator: $(SYNTH_STAMP)

@@ -8,8 +8,9 @@ Each target runs as ``make TARGET`` in the repository root with this interpreter
 (``VENV`` = ``sys.prefix``), which is taken as set up: ``make -o STAMP`` keeps make from remaking it,
 so no figure includes ``make setup``. ``train-estimator`` synthesises its dataset afresh in a
 temporary folder (``SYNTH_DATA``), as on a fresh clone. First the machine is printed (CPU model,
-cores, memory), then per target its wall time and the 1-minute load average before and after it
-(on a shared box a figure taken at a load above the core count is inflated), and the target's last
+cores, memory), then per target its wall time, its CPU time (user + system, of the make process and
+everything it ran) and the 1-minute load average before and after it (on a shared box a wall time
+taken at a load above the core count is inflated; the CPU time much less), and the target's last
 report line (``[pmx...]`` / ``[make]``). ``--json`` also writes them.
 """
 
@@ -19,6 +20,7 @@ import argparse
 import json
 import os
 import platform
+import resource
 import subprocess
 import sys
 import tempfile
@@ -48,11 +50,15 @@ def time_target(target: str, extra: list[str]) -> dict:
     venv = Path(sys.prefix)
     cmd = ["make", "-o", str(venv / ".pmx-installed"), f"VENV={venv}", target, *extra]
     load0 = os.getloadavg()[0]
+    cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
     wall = time.perf_counter() - t0
+    cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime)
     out = [x for x in proc.stdout.splitlines() if x.startswith("[")]   # the commands' own report lines
     return {"target": target, "command": " ".join(cmd), "returncode": proc.returncode, "wall_s": round(wall, 1),
+            "cpu_s": round(cpu, 1),
             "load_before": round(load0, 2), "load_after": round(os.getloadavg()[0], 2),
             "last_line": out[-1] if out else "", "output_tail": (proc.stdout + proc.stderr).splitlines()[-12:]}
 
@@ -72,8 +78,8 @@ def main(argv=None) -> int:
             row = time_target(target, extra)
             rows.append(row)
             m, s = divmod(row["wall_s"], 60)
-            print(f"make {target}: {int(m)} min {s:04.1f} s (exit {row['returncode']}; load {row['load_before']:.1f} "
-                  f"-> {row['load_after']:.1f})\n    {row['last_line']}", flush=True)
+            print(f"make {target}: {int(m)} min {s:04.1f} s (exit {row['returncode']}; {row['cpu_s']:.0f} CPU-s; load "
+                  f"{row['load_before']:.1f} -> {row['load_after']:.1f})\n    {row['last_line']}", flush=True)
             if row["returncode"] != 0:
                 print("\n".join("    " + x for x in row["output_tail"]), flush=True)
     if args.json:
