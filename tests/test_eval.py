@@ -158,7 +158,7 @@ def test_video_of_a_trial_is_written(bundle_and_motion, evaluator, tmp_path):
 
 def test_free_camera_pose_matches_mujoco_and_renders():
     """``FreeCamera.pose`` (OpenCV axes) is where MuJoCo puts its free camera; ``render_frames``
-    takes it (and still defaults to the scene's ``track`` camera)."""
+    takes it (and by default frames each side with its own following camera, test_video_framing.py)."""
     import mujoco
 
     from pmx.eval.video import FreeCamera, render_frames
