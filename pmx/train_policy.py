@@ -32,8 +32,8 @@ import tyro
 from pmx.control_rate import CONTROL_FPS
 from pmx.flag_types import OptionalPositiveFloat, PositiveInt
 from pmx.g1 import constants as g1
-from pmx.motion import MotionFileError, default_motion
-from pmx.motion.library import MotionLibrary, load_library
+from pmx.motion import MotionFileError
+from pmx.motion.library import DEFAULT_MOTION_SOURCE, MotionLibrary, load_library
 from pmx.rl import curriculum as cur
 from pmx.rl import portable
 from pmx.rl.bundle import save_bundle
@@ -138,8 +138,8 @@ def build(args):
         srcs = [str(Path(m).resolve()) for m in args.motion]
         motion_src = srcs[0] if len(srcs) == 1 else srcs
     else:
-        motion_src = "pmx.motion.default_motion()"
-        library = MotionLibrary.single(default_motion(), "default_motion", motion_src)
+        motion_src = DEFAULT_MOTION_SOURCE
+        library = MotionLibrary.default()
     if abs(library.fps - CONTROL_FPS) > 1e-6:
         raise ValueError(f"motion library at {library.fps:g} fps, the control rate is {CONTROL_FPS:g}")
     env_cfg, ppo, ccfg = configs(args)
@@ -369,8 +369,29 @@ def main(argv=None) -> int:
         print(f"\n[pmx] {stop.name}: stopped after iteration {it}; {final}; policy bundle of iteration {it} in "
               f"{run_dir / 'policy'}{', plots ' + ', '.join(p.name for p in plots) if plots else ''}", file=sys.stderr)
         return 130
-    print(f"[pmx] done: {it} iterations, policy bundle {run_dir / 'policy'}, plots {', '.join(p.name for p in plots)}")
+    print(f"[pmx] done: {it} iterations, {it * per_iter:,} env steps")
+    for line in next_steps(run_dir):
+        print(line)
     return 0
+
+
+def _python() -> str:
+    """This interpreter as a user would type it here: relative to the current folder when inside it."""
+    exe = Path(sys.executable)
+    return str(exe.relative_to(Path.cwd())) if exe.is_relative_to(Path.cwd()) else str(exe)
+
+
+def next_steps(run_dir: Path) -> list[str]:
+    """The end of a finished run's output: what the run folder holds, and the commands that
+    evaluate the policy on its own motion and render a video of it."""
+    made = sorted(p.name + ("/" if p.is_dir() else "") for p in run_dir.iterdir())
+    bundle = sorted(p.name for p in (run_dir / "policy").iterdir())
+    py = _python()
+    return [f"[pmx] made {run_dir}: {', '.join(made)} (policy/: {', '.join(bundle)})",
+            "[pmx] next, evaluate it in CPU MuJoCo on the motion it was trained on, then render trial 0 beside "
+            "its reference:",
+            f"    {py} -m pmx.eval policy --run {run_dir} --trials 4",
+            f"    {py} -m pmx.eval policy --run {run_dir} --trials 1 --video {run_dir / 'trial0.mp4'}"]
 
 
 def export(run_dir: Path, ts, env, ppo, policy: str, motion_src, input_fps: float | None = None) -> list[Path]:
