@@ -4,6 +4,8 @@
     python -m bench.env_throughput --envs 4096 --skip-raw --motion CLIP.csv --input-fps 30 \
         --compare-library ../shared/data/g1_moves          # one clip vs a motion library, one process
     python -m bench.env_throughput --envs 1024 4096 --impl jax warp   # MJX-JAX and MJX-Warp, one process
+    python -m bench.env_throughput --envs 4096 8192 --impl warp --steps 200 --warmup 50 --actions zero \
+        --motion CLIP.npz                                 # mjlab's protocol (bench.mjlab_throughput)
 
 For each environment count it measures, in one process on one device:
   * raw physics: ``vmap`` of 4 ``mjx.step`` substeps (one 50 Hz control step) inside ``scan``, PD
@@ -18,6 +20,11 @@ and prints its env-steps/s relative to ``--motion``'s, with the device memory of
 ``--impl`` takes one or more physics implementations (``pmx.sim.physics``: jax, warp, auto; default
 auto, the faster one on this device); with two, each environment count is measured under both and a
 line gives their ratio (the second's env-steps/s over the first's, raw and full env).
+``--warmup N`` first runs N control steps (raw physics from the default pose, the env from its reset)
+and times both programs from that state (each as calls of one program of gcd(steps, N) steps, so the
+compile column holds compile + warm-up); ``--actions zero`` steps the env with zero actions (the
+default pose's PD targets) instead of small random ones. With ``--steps 200 --warmup 50 --actions
+zero`` this is mjlab's throughput protocol, which ``bench.mjlab_throughput`` compares against.
 """
 
 from __future__ import annotations
@@ -25,6 +32,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import platform
 import time
 
@@ -50,7 +58,38 @@ def _time(fn, *args):
     return time.perf_counter() - t0, out
 
 
-def bench_raw(env: TrackingEnv, n: int, steps: int):
+def _rollouts(run_for, carry_of, keep, steps: int, warmup: int, state: tuple):
+    """Compiles and times ``steps`` steps of ``run_for(length)``, a jitted rollout of ``length`` steps
+    from ``*state``: (compile_s, run_s, the timed calls' outputs through ``keep``, the last output).
+
+    Without a warm-up, its first call (compile + run) and a second, timed one run from ``state``. With
+    ``warmup`` steps, one program of ``gcd(steps, warmup)`` steps (50 for mjlab's 50 + 200) is called
+    for the warm-up (compile + run, "compile_s") and then for the timed steps from the state the warm-up
+    left (``carry_of(output)`` is the next call's arguments): one compile, as without."""
+    if warmup <= 0:
+        run = run_for(steps)
+        compile_s, _ = _time(run, *state)
+        run_s, out = _time(run, *state)
+        return compile_s, run_s, [keep(out)], out
+    chunk = math.gcd(steps, warmup)
+    run = run_for(chunk)
+
+    def calls(state, count):
+        t0 = time.perf_counter()
+        kept = []
+        for _ in range(count):
+            out = run(*state)
+            kept.append(keep(out))
+            state = carry_of(out)
+        jax.block_until_ready((state, kept))
+        return time.perf_counter() - t0, state, kept, out
+
+    compile_s, state, _, _ = calls(state, warmup // chunk)
+    run_s, _, kept, out = calls(state, steps // chunk)
+    return compile_s, run_s, kept, out
+
+
+def bench_raw(env: TrackingEnv, n: int, steps: int, warmup: int = 0):
     m = env.mj_model
     model = env.mjx_model
     data = env.physics.worlds(model, n, m.key_qpos[0], ctrl=m.key_ctrl[0])
@@ -59,14 +98,15 @@ def bench_raw(env: TrackingEnv, n: int, steps: int):
         d = jax.vmap(lambda x: jax.lax.fori_loop(0, env.n_substeps, lambda _, y: mjx.step(model, y), x))(d)
         return d, None
 
-    run = jax.jit(lambda d: jax.lax.scan(control_step, d, None, length=steps)[0])
-    compile_s, out = _time(run, data)
-    run_s, out = _time(run, data)
+    def run_for(length):
+        return jax.jit(lambda d: jax.lax.scan(control_step, d, None, length=length)[0])
+
+    compile_s, run_s, _, out = _rollouts(run_for, lambda d: (d,), lambda d: None, steps, warmup, (data,))
     finite = bool(jnp.isfinite(out.qpos).all())
     return compile_s, run_s, finite
 
 
-def bench_env(env: TrackingEnv, n: int, steps: int):
+def bench_env(env: TrackingEnv, n: int, steps: int, warmup: int = 0, zero_actions: bool = False):
     venv = VecTrackingEnv(env, n, jax.random.PRNGKey(1))
     params = env.initial_params()
     state = jax.jit(venv.reset)(jax.random.PRNGKey(0), params)
@@ -74,13 +114,19 @@ def bench_env(env: TrackingEnv, n: int, steps: int):
     def body(carry, _):
         s, key = carry
         key, k = jax.random.split(key)
-        a = 0.1 * jax.random.normal(k, (n, env.action_size))
+        a = (jnp.zeros((n, env.action_size)) if zero_actions
+             else 0.1 * jax.random.normal(k, (n, env.action_size)))
         s = venv.step(s, a, params)
         return (s, key), (s.done, s.info["nan_reset"])
 
-    run = jax.jit(lambda s, k: jax.lax.scan(body, (s, k), None, length=steps))
-    compile_s, _ = _time(run, state, jax.random.PRNGKey(2))
-    run_s, (carry, (done, nan)) = _time(run, state, jax.random.PRNGKey(3))
+    def run_for(length):
+        return jax.jit(lambda s, k: jax.lax.scan(body, (s, k), None, length=length))
+
+    key = jax.random.PRNGKey(2 if warmup <= 0 else 4)
+    compile_s, run_s, kept, _ = _rollouts(run_for, lambda out: out[0], lambda out: out[1], steps, warmup,
+                                          (state, key))
+    done = jnp.concatenate([d for d, _ in kept])
+    nan = jnp.concatenate([x for _, x in kept])
     return compile_s, run_s, float(jnp.mean(done)), float(jnp.sum(nan))
 
 
@@ -105,6 +151,10 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--envs", type=int, nargs="+", default=[1024, 4096, 8192])
     p.add_argument("--steps", type=int, default=100, help="control steps per timed rollout")
+    p.add_argument("--warmup", type=int, default=0,
+                   help="control steps run before the timed rollouts, which start from their state (mjlab: 50)")
+    p.add_argument("--actions", choices=["random", "zero"], default="random",
+                   help="the env's actions: small random ones, or zero (the default pose's targets; mjlab's)")
     p.add_argument("--motion", nargs="+", help="motion files, folders or globs (default: pmx's bundled synthetic motion)")
     p.add_argument("--input-fps", type=float, help="frame rate of .csv motions")
     p.add_argument("--compare-library", nargs="+", metavar="SPEC",
@@ -162,9 +212,9 @@ def main(argv=None):
             env, lib_env = envs[impl], lib_envs[impl]
             row = {"envs": n, "impl": impl, "steps": args.steps}
             if not args.skip_raw:
-                c, t, finite = bench_raw(env, n, args.steps)
+                c, t, finite = bench_raw(env, n, args.steps, args.warmup)
                 row.update(raw_compile_s=c, raw_env_steps_per_s=n * args.steps / t, raw_finite=finite)
-            c, t, done_frac, nans = bench_env(env, n, args.steps)
+            c, t, done_frac, nans = bench_env(env, n, args.steps, args.warmup, args.actions == "zero")
             row.update(env_compile_s=c, env_steps_per_s=n * args.steps / t, done_fraction=done_frac, nan_resets=nans)
             raw = row.get("raw_env_steps_per_s", float("nan"))
             row["ratio"] = row["env_steps_per_s"] / raw if raw == raw else None
@@ -186,11 +236,16 @@ def main(argv=None):
                 raw_ratio = f"{r['raw_env_steps_per_s']:.3f}" if r["raw_env_steps_per_s"] is not None else "n/a"
                 print(f"{'':>6}   {impls[1]} / {impls[0]} at {n} worlds: env {r['env_steps_per_s']:.3f}, "
                       f"raw {raw_ratio}", flush=True)
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump({"device": dev.device_kind, "jax": jax.__version__, "impls": impls,
-                       "reference_bytes": reference_bytes(env.ref), "rows": rows,
-                       "impl_ratios": impl_ratios(rows, impls) if len(impls) == 2 else []}, f, indent=1)
+        if args.json:   # after each env count, so that a run cut short keeps the counts it measured
+            m = env.mj_model
+            with open(args.json, "w") as f:
+                json.dump({"device": dev.device_kind, "jax": jax.__version__, "impls": impls,
+                           "reference_bytes": reference_bytes(env.ref), "rows": rows,
+                           "impl_ratios": impl_ratios(rows, impls) if len(impls) == 2 else [],
+                           "protocol": {"steps": args.steps, "warmup": args.warmup, "actions": args.actions},
+                           "substeps": env.n_substeps, "motion": args.motion,
+                           "sim": {"timestep": m.opt.timestep, "iterations": m.opt.iterations,
+                                   "ls_iterations": m.opt.ls_iterations}}, f, indent=1)
 
 
 if __name__ == "__main__":
