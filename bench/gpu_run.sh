@@ -10,6 +10,13 @@
 #   bench/gpu_run.sh bench-impl [ENVS...]          env throughput under MJX-JAX and MJX-Warp (after warp-install;
 #                                                  default 1024 4096 8192 worlds):
 #                                                  what decides --impl auto on the GPU (pmx.sim.physics.AUTO)
+#   bench/gpu_run.sh bench-mjlab [ENVS...]         pmx's env under MJX-Warp and mjlab 1.6.0's G1 tracking env by
+#                                                  mjlab's protocol (zero actions, 50 warm-up + 200 timed steps),
+#                                                  the same clip (tests/data/B_HandsUp.csv as pmx's npz), one
+#                                                  process each (default 4096 8192 worlds; after warp-install;
+#                                                  carry .devmjlab/site.tar.xz, bench/pack_mjlab_site.sh, with
+#                                                  .devsite): $OUT/bench_mjlab.txt, .json (both stacks' table) and
+#                                                  each stack's own bench_mjlab_{pmx,mjlab}.{txt,json}
 #   bench/gpu_run.sh estimator                     FRAPPE++ train-step time (CPU preset; paper preset in SPE
 #                                                  chunks of 512 and 256 frames) and inference frames/s
 #   bench/gpu_run.sh train POLICY SECONDS MOTION [NAME [FLAGS...]]
@@ -125,6 +132,29 @@ case "${1:-}" in
     python3 -m bench.env_throughput --envs "${envs[@]}" --steps 100 --impl jax warp --json "$OUT/bench_impl.json" \
       > "$OUT/bench_impl.txt" 2>&1
     ;;
+  bench-mjlab)
+    python3 -c "import warp" > /dev/null 2>&1 || { echo "no warp in /tmp/site: run warp-install first" >&2; exit 1; }
+    shift; envs=("$@"); [ ${#envs[@]} -gt 0 ] || envs=(4096 8192)
+    # mjlab's packages in a folder of their own: its mujoco 3.11 never on pmx's path, nor pmx's 3.17 on its;
+    # warp-lang 1.18.0 (both stacks') linked in from /tmp/site
+    ms=/tmp/mjlab_site log="$OUT/bench_mjlab.txt" clip=/tmp/bench_mjlab_B_HandsUp.npz
+    if [ ! -f "$ms/MJLAB_SITE.txt" ]; then
+      [ -f .devmjlab/site.tar.xz ] \
+        || { echo "carry .devmjlab/site.tar.xz (bench/pack_mjlab_site.sh)" | tee "$log" >&2; exit 1; }
+      mkdir -p "$ms" && tar xJf .devmjlab/site.tar.xz -C "$ms" || exit 1
+    fi
+    for f in /tmp/site/warp /tmp/site/warp_lang-*.dist-info; do ln -sfn "$f" "$ms/"; done
+    python3 -m pmx.motion convert tests/data/B_HandsUp.csv --input-fps 60 --out "$clip" > "$log" 2>&1 || exit 1
+    # each stack bounded, so that one slow stack leaves the other its time (10 minutes a command)
+    timeout 290 python3 -m bench.env_throughput --impl warp --envs "${envs[@]}" --steps 200 --warmup 50 \
+      --actions zero --motion "$clip" --json "$OUT/bench_mjlab_pmx.json" > "$OUT/bench_mjlab_pmx.txt" 2>&1
+    echo "[gpu_run] pmx (bench.env_throughput) exited with status $?" >> "$log"
+    MUJOCO_GL=disable MJLAB_WARP_QUIET=1 PYTHONPATH="$ms:$PWD" timeout 250 python3 -m bench.mjlab_throughput run \
+      --envs "${envs[@]}" --motion "$clip" --json "$OUT/bench_mjlab_mjlab.json" > "$OUT/bench_mjlab_mjlab.txt" 2>&1
+    echo "[gpu_run] mjlab (bench.mjlab_throughput) exited with status $?" >> "$log"
+    python3 -m bench.mjlab_throughput compare "$OUT/bench_mjlab_pmx.json" "$OUT/bench_mjlab_mjlab.json" \
+      --json "$OUT/bench_mjlab.json" >> "$log" 2>&1
+    ;;
   estimator)
     # cheapest first, each bounded, so one slow row does not cost the others
     timeout 120 python3 -m bench.estimator_speed --train-step --preset cpu --ablation full no_pressure \
@@ -155,6 +185,6 @@ case "${1:-}" in
     tar czf "$OUT/${name}_run.tgz" -C runs "gpu_${name}/policy" "gpu_${name}/config.json" \
       $(cd runs && ls gpu_${name}/*.png 2>/dev/null) 2>/dev/null
     ;;
-  *) echo "usage: bench/gpu_run.sh bench | bench-impl | warp-install | estimator | train POLICY SECONDS MOTION | eval RUN MOTION TRIALS JOBS NAME | experiment MODULE CONFIG SECONDS JOBS [GLOBS] | parallel SUB..." >&2; exit 2;;
+  *) echo "usage: bench/gpu_run.sh bench | bench-impl | bench-mjlab | warp-install | estimator | train POLICY SECONDS MOTION | eval RUN MOTION TRIALS JOBS NAME | experiment MODULE CONFIG SECONDS JOBS [GLOBS] | parallel SUB..." >&2; exit 2;;
 esac
 tail -n 5 "$OUT"/*.txt "$OUT"/*.log 2>/dev/null
