@@ -378,9 +378,11 @@ def export(run_dir: Path, ts, env, ppo, policy: str, motion_src, input_fps: floa
         export_onnx(run_dir)
         if env.proprio is None:   # PBHC's actor observation is not BeyondMimic's: no controller-layout file
             export_onnx(run_dir, fmt="beyondmimic")   # policy_beyondmimic.onnx: motion_tracking_controller's layout
+            if not env.cfg.state_estimation:   # what holosoma-inference's client can feed (docs/deployment.md)
+                export_onnx(run_dir, fmt="holosoma")   # policy_holosoma.onnx
     except ImportError:
         print("[pmx] the onnx package is not installed: no policy.onnx / policy_beyondmimic.onnx "
-              "(python -m pmx.rl.onnx_export RUN [--format beyondmimic] later)")
+              "(python -m pmx.rl.onnx_export RUN [--format beyondmimic|holosoma] later)")
     return write_plots(run_dir, np.asarray(cur_state.o_human), np.asarray(cur_state.o_ref), env.fps,
                        env.library.names, env.clip_frames)
 

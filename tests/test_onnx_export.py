@@ -249,3 +249,73 @@ def test_library_bundle_pads_o_ref_and_exports_any_clip(tmp_path, capsys):
     save_motion(short.replace(joint_pos=short.joint_pos + 0.01), files[1])   # the source changed since
     with pytest.raises(ValueError, match="not the run's clip 'short'"):
         ox.export_onnx(tmp_path / "run", tmp_path / "x.onnx", fmt="beyondmimic", clip="short")
+
+
+# ------------------------------------------------------------------------ the holosoma layout
+NOSE_RUN = RESULTS.parent / "handsup_psp_nose_gpu"   # B_HandsUp PSP without state estimation (154 inputs)
+HOLOSOMA_TERMS = ["actions", "base_ang_vel", "dof_pos", "dof_vel", "motion_command", "motion_ref_ori_b"]
+
+
+def test_the_holosoma_file_has_what_holosomas_loader_reads(tmp_path):
+    """``--format holosoma``: inputs ``obs`` [1, 154] and ``time_step``; the BeyondMimic outputs plus
+    ``ref_quat_xyzw`` (the anchor's reference orientation, x y z w); every metadata value JSON, with the
+    pinned G1 URDF's text, ``kp`` / ``kd`` and ``action_scale`` at full precision."""
+    import hashlib
+    import json
+
+    from pmx.g1 import description
+    assert ox.main([str(NOSE_RUN), "--format", "holosoma", "--out", str(tmp_path / "h.onnx")]) == 0
+    path = tmp_path / "h.onnx"
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    assert [(i.name, i.shape) for i in sess.get_inputs()] == [("obs", [1, 154]), ("time_step", [1, 1])]
+    assert [o.name for o in sess.get_outputs()] == list(ox.BEYONDMIMIC_OUTPUTS) + ["ref_quat_xyzw"]
+    assert set(ox.HOLOSOMA_OUTPUTS) <= {o.name for o in sess.get_outputs()}
+    meta = {p.key: json.loads(p.value) for p in onnx.load(str(path)).metadata_props}   # as holosoma reads it
+    assert list(meta)[:len(ox.HOLOSOMA_METADATA_KEYS)] == list(ox.HOLOSOMA_METADATA_KEYS)
+    bundle = load_bundle(NOSE_RUN)
+    for key, exact in (("kp", "kp"), ("kd", "kd"), ("action_scale", "action_scale"),
+                       ("default_joint_pos", "default_joint_pos"), ("joint_names", "joint_names")):
+        assert meta[key] == list(bundle.meta[exact]), key
+    urdf = description.upstream_urdf().read_text()
+    assert meta["robot_urdf"] == urdf and meta["pmx_robot_urdf_sha256"] == hashlib.sha256(urdf.encode()).hexdigest()
+    assert meta["observation_names"] == HOLOSOMA_TERMS and meta["pmx_format"] == "holosoma"
+    assert meta["anchor_body_name"] == "torso_link" and meta["pmx_num_frames"] == 368
+    ref = bundle.reference
+    anchor = g1.TRACKED_BODIES.index("torso_link")
+    for t in (0, 100, 367, 500):
+        out = _run(sess, np.zeros((1, 154), np.float32), t)
+        q = ref["body_quat_w"][min(t, 367), anchor]
+        np.testing.assert_array_equal(out["ref_quat_xyzw"][0], [q[1], q[2], q[3], q[0]])
+        np.testing.assert_array_equal(out["joint_pos"][0], ref["joint_pos"][min(t, 367)])
+
+
+def test_the_holosoma_file_is_the_policy_on_holosomas_term_order(tmp_path):
+    """Its ``obs``: the terms sorted by holosoma's names, ``motion_ref_ori_b`` row by row; the graph maps
+    them to the network's (pmx's) layout, so its actions are the bundle's on the same numbers."""
+    bundle = load_bundle(NOSE_RUN)
+    sess = ort.InferenceSession(str(ox.export_onnx(NOSE_RUN, tmp_path / "h.onnx", fmt="holosoma")),
+                                providers=["CPUExecutionProvider"])
+    rng = np.random.default_rng(1)
+    pmx_obs = rng.normal(size=(1, 154)).astype(np.float32)
+    terms = {n: pmx_obs[:, a:b] for n, a, b in bundle.meta["observation_layout"]}
+    rel = rng.normal(size=(3, 2)).astype(np.float32)
+    pmx_obs[:, slice(*[(a, b) for n, a, b in bundle.meta["observation_layout"] if n == "motion_anchor_ori_b"][0])] = \
+        rel.T.reshape(1, 6)                                                     # pmx: column by column
+    holo = {"actions": terms["actions"], "base_ang_vel": terms["base_ang_vel"], "dof_pos": terms["joint_pos_rel"],
+            "dof_vel": terms["joint_vel_rel"], "motion_command": terms["command"],
+            "motion_ref_ori_b": rel.reshape(1, 6)}                              # holosoma: row by row
+    obs = np.concatenate([holo[n] for n in sorted(holo)], axis=1)
+    np.testing.assert_allclose(_run(sess, obs, 3)["actions"], bundle.act(pmx_obs), rtol=1e-5, atol=1e-5)
+
+
+def test_a_policy_holosoma_cannot_feed_is_refused_naming_the_terms(tmp_path, capsys):
+    """holosoma builds no anchor position and no base linear velocity: the default (160-input) policy is
+    refused with a one-line error naming both, the file and the training flag; --joint-order too."""
+    out = tmp_path / "x.onnx"
+    assert ox.main([str(RESULTS / "psp"), "--format", "holosoma", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and not out.exists()
+    assert all(w in err for w in ("motion_anchor_pos_b", "base_lin_vel", str(RESULTS / "psp"),
+                                  "--no-state-estimation"))
+    assert ox.main([str(NOSE_RUN), "--format", "holosoma", "--joint-order", ",".join(g1.JOINT_NAMES)]) == 2
+    assert "--joint-order belongs to --format beyondmimic" in capsys.readouterr().err

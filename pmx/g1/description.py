@@ -28,6 +28,7 @@ SHA256 = "1c007c27dbf130c04533af6052649d88da32eaa9b54e69c6d39009e979a2312f"
 SUBDIR = "holosoma/data/robots/g1/"
 LICENSE = "Apache-2.0"
 MJCF_NAME = "g1_29dof.xml"
+URDF_NAME = "g1_29dof.urdf"   # the same robot as a URDF (the deployment files carry its text: pmx.rl.onnx_export)
 
 
 class AssetError(RuntimeError):
@@ -56,6 +57,15 @@ def upstream_dir() -> Path:
 
 def upstream_mjcf() -> Path:
     return upstream_dir() / MJCF_NAME
+
+
+def upstream_urdf() -> Path:
+    """The pinned description's URDF (its 29 revolute joints are the MJCF's); raises AssetError when absent."""
+    path = upstream_dir() / URDF_NAME
+    if not path.is_file():
+        raise AssetError(f"{path.parent} has no {URDF_NAME}: not the pinned G1 description "
+                         f"({PACKAGE}=={VERSION}'s {SUBDIR})")
+    return path
 
 
 def _sha256(path: Path) -> str:

@@ -1,4 +1,4 @@
-"""``python -m pmx.rl.onnx_export RUN_DIR [--format pmx|beyondmimic] [--out FILE] [--joint-order NAMES]``:
+"""``python -m pmx.rl.onnx_export RUN_DIR [--format pmx|beyondmimic|holosoma] [--out FILE] [--joint-order NAMES]``:
 the policy bundle as an ONNX model for deployment.
 
 ``--format pmx`` (default, ``RUN/policy/policy.onnx``): ``obs`` (batch, obs_dim) float32 (the raw
@@ -30,6 +30,12 @@ BeyondMimic's layout; what the graph cannot absorb is written to ``pmx_observati
 ``--joint-order NAMES`` writes the joints in another order (BeyondMimic's Isaac Lab policies use
 another order than MuJoCo's); the same Gather and the last layer's columns absorb it.
 
+``--format holosoma`` (``RUN/policy/policy_holosoma.onnx``): the same graph for holosoma-inference's
+robot-side client (``WholeBodyTrackingPolicy``, ``docs/deployment.md``): ``obs`` in its term order
+(sorted by its names; only a policy trained without state estimation, whose terms it can build, is
+exported), the output ``ref_quat_xyzw`` added, every metadata value JSON, with the pinned G1 URDF's
+text (``robot_urdf``) and the gains as ``kp`` / ``kd`` (``HOLOSOMA_METADATA_KEYS``).
+
 The clip comes from the bundle: bundles written by ``pmx.train_policy`` record it (``policy.npz``'s
 ``reference/*``, see ``pmx.rl.bundle``). Older bundles need ``--motion FILE`` (``--input-fps`` for a
 .csv), which is checked against the bundle's ``motion_sha256`` when present and against its frame count.
@@ -39,6 +45,8 @@ Built with the ``onnx`` package from numpy arrays; checked with ``onnx.checker``
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 import sys
 from pathlib import Path
 
@@ -47,11 +55,14 @@ import numpy as np
 from pmx import rotations as R
 from pmx.control_rate import CONTROL_FPS
 from pmx.g1 import constants as g1
+from pmx.g1 import description as g1_assets
 from pmx.motion import MotionFileError, load_motion
 from pmx.motion.library import clip_sha256
 from pmx.rl.bundle import PolicyBundle, file_sha256, load_bundle, tracked_reference
 from pmx.sim import observations
 
+FORMATS = ("pmx", "beyondmimic", "holosoma")
+FILE_NAMES = {"pmx": "policy.onnx", "beyondmimic": "policy_beyondmimic.onnx", "holosoma": "policy_holosoma.onnx"}
 OPSET = 17
 BEYONDMIMIC_OPSET = 11          # what BeyondMimic's exporter writes; every node used here exists in it
 BEYONDMIMIC_IR_VERSION = 7      # readable by every onnxruntime since 1.6
@@ -65,6 +76,17 @@ PMX_METADATA_KEYS = ("pmx_format", "pmx_policy", "pmx_motion", "pmx_motion_sha25
                      "pmx_ctrl_dt", "pmx_observation_notes", "pmx_bundle_version")
 # BeyondMimic's names of pmx's policy observation terms (the others are the same)
 BEYONDMIMIC_TERM_NAMES = {"joint_pos_rel": "joint_pos", "joint_vel_rel": "joint_vel"}
+# holosoma-inference 0.1.3's whole-body-tracking client (policies/wbt.py, WholeBodyTrackingPolicy): the
+# outputs it runs by name, the metadata it reads (every value json.loads-ed; robot_urdf for Pinocchio
+# kinematics of the anchor; kp / kd, action_scale), and its names of the policy terms it builds
+# (get_current_obs_buffer_dict; concatenated sorted by name). It builds no anchor position and no base
+# linear velocity: a policy for it is trained without state estimation.
+HOLOSOMA_OUTPUTS = ("actions", "joint_pos", "joint_vel", "ref_quat_xyzw")
+HOLOSOMA_METADATA_KEYS = ("robot_urdf", "kp", "kd", "action_scale", "joint_names", "default_joint_pos",
+                          "observation_names", "anchor_body_name", "body_names", "run_path")
+HOLOSOMA_TERM_NAMES = {"command": "motion_command", "motion_anchor_ori_b": "motion_ref_ori_b",
+                       "base_ang_vel": "base_ang_vel", "joint_pos_rel": "dof_pos", "joint_vel_rel": "dof_vel",
+                       "actions": "actions"}
 
 OBSERVATION_NOTES = (
     "observation = BeyondMimic's policy observation (names, order, frames, no history, no clipping); "
@@ -76,11 +98,25 @@ OBSERVATION_NOTES = (
     "joint targets = default_joint_pos + action_scale * actions with Kp = joint_stiffness, Kd = joint_damping; "
     f"{CONTROL_FPS:g} Hz; time_step counts control steps from the clip's first frame; align the clip to the robot by the "
     "anchor's position and yaw at the start (as motion_tracking_controller does)")
+HOLOSOMA_NOTES = (
+    "observation = holosoma-inference's WholeBodyTrackingPolicy actor_obs: the terms of observation_names, "
+    "sorted by name, one step each; motion_ref_ori_b = the rotation from the robot's torso_link (Pinocchio "
+    "kinematics of robot_urdf) to the reference's, yaw offsets at the start removed, as [r00,r01,r10,r11,r20,r21]; "
+    "joints in joint_names order (the G1 SDK's, holosoma's g1-29dof dof_names); dof_pos relative to "
+    "default_joint_pos (holosoma's g1-29dof default_dof_angles); base_ang_vel the pelvis IMU gyro; actions = the "
+    "previous actions output (0 at the start); joint targets = default_joint_pos + action_scale * actions with "
+    f"kp, kd; {CONTROL_FPS:g} Hz; time_step counts control steps from the clip's first frame; ref_quat_xyzw = the "
+    "reference torso_link orientation (x y z w) at time_step. holosoma feeds the reference of the previous run "
+    "(frame k-1 at step k): its effect is measured in docs/deployment.md")
 
 
 # ----------------------------------------------------------------------------------- metadata
+def _text(value) -> str:
+    return f"{value:.9g}" if isinstance(value, float) else str(value)
+
+
 def _csv(values) -> str:
-    return ",".join(f"{v:.9g}" if isinstance(v, float) else str(v) for v in values)
+    return ",".join(_text(v) for v in values)
 
 
 def beyondmimic_value(value) -> str:
@@ -130,13 +166,55 @@ def beyondmimic_metadata(bundle: PolicyBundle, run_path: str, num_frames: int, m
         "body_names": list(g1.TRACKED_BODIES),
     }
     out = {k: beyondmimic_value(values[k]) for k in BEYONDMIMIC_METADATA_KEYS}
-    out.update({
-        "pmx_format": "beyondmimic", "pmx_policy": str(m.get("policy", "")), "pmx_motion": motion,
-        "pmx_motion_sha256": motion_sha256, "pmx_num_frames": str(int(num_frames)),
-        "pmx_fps": f"{1.0 / float(m['ctrl_dt']):.9g}", "pmx_ctrl_dt": f"{float(m['ctrl_dt']):.9g}",
-        "pmx_observation_notes": OBSERVATION_NOTES, "pmx_bundle_version": str(m.get("bundle_version", "")),
-    })
+    out.update({k: _text(v) for k, v in pmx_keys(bundle, "beyondmimic", num_frames, motion, motion_sha256,
+                                                   OBSERVATION_NOTES).items()})
     return out
+
+
+def pmx_keys(bundle: PolicyBundle, fmt: str, num_frames: int, motion: str, motion_sha256: str,
+             notes: str) -> dict:
+    """pmx's own keys of a deployment file (``PMX_METADATA_KEYS``), as values (each layout encodes them)."""
+    m = bundle.meta
+    return {"pmx_format": fmt, "pmx_policy": str(m.get("policy", "")), "pmx_motion": motion,
+            "pmx_motion_sha256": motion_sha256, "pmx_num_frames": int(num_frames),
+            "pmx_fps": 1.0 / float(m["ctrl_dt"]), "pmx_ctrl_dt": float(m["ctrl_dt"]),
+            "pmx_observation_notes": notes, "pmx_bundle_version": str(m.get("bundle_version", ""))}
+
+
+def holosoma_term_order(pmx_terms) -> list[str]:
+    """The policy terms in the order holosoma-inference's ``WholeBodyTrackingPolicy`` concatenates
+    them (its names sorted, ``HOLOSOMA_TERM_NAMES``). A term it does not build is an error naming it."""
+    missing = [t for t in pmx_terms if t not in HOLOSOMA_TERM_NAMES]
+    if missing:
+        raise ValueError(
+            f"holosoma-inference's WholeBodyTrackingPolicy cannot supply the policy's observation terms "
+            f"{', '.join(missing)} (it builds only {', '.join(sorted(HOLOSOMA_TERM_NAMES.values()))}): a policy "
+            f"for it is trained with `python -m pmx.train_policy --no-state-estimation`")
+    return sorted(pmx_terms, key=HOLOSOMA_TERM_NAMES.__getitem__)
+
+
+def holosoma_metadata(bundle: PolicyBundle, run_path: str, num_frames: int, motion: str,
+                      motion_sha256: str) -> dict[str, str]:
+    """The metadata_props of the holosoma-layout file, every value JSON (``HOLOSOMA_METADATA_KEYS``,
+    then pmx's keys and the URDF's provenance)."""
+    m = bundle.meta
+    urdf = g1_assets.upstream_urdf().read_text()
+    values = {
+        "robot_urdf": urdf,
+        "kp": [float(x) for x in m["kp"]],
+        "kd": [float(x) for x in m["kd"]],
+        "action_scale": [float(x) for x in m["action_scale"]],
+        "joint_names": list(m["joint_names"]),
+        "default_joint_pos": [float(x) for x in m["default_joint_pos"]],
+        "observation_names": [HOLOSOMA_TERM_NAMES[t] for t in holosoma_term_order(m["observation_terms"])],
+        "anchor_body_name": g1.ANCHOR_BODY,
+        "body_names": list(g1.TRACKED_BODIES),
+        "run_path": run_path,
+        **pmx_keys(bundle, "holosoma", num_frames, motion, motion_sha256, HOLOSOMA_NOTES),
+        "pmx_robot_urdf": f"{g1_assets.PACKAGE}=={g1_assets.VERSION}:{g1_assets.SUBDIR}{g1_assets.URDF_NAME}",
+        "pmx_robot_urdf_sha256": hashlib.sha256(urdf.encode()).hexdigest(),
+    }
+    return {k: json.dumps(v) for k, v in values.items()}
 
 
 # ------------------------------------------------------------------------------ observation layout
@@ -172,21 +250,29 @@ def joint_permutation(bundle_joints, joint_order=None) -> np.ndarray:
 _PER_JOINT_TERMS = {"command": 2, "joint_pos_rel": 1, "joint_vel_rel": 1, "actions": 1}
 
 
-def beyondmimic_to_pmx_index(pmx_terms, joint_perm=None) -> np.ndarray:
+def beyondmimic_to_pmx_index(pmx_terms, joint_perm=None, file_terms=None) -> np.ndarray:
     """Index vector ``idx`` with ``obs_pmx = obs_beyondmimic[idx]`` for the policy terms ``pmx_terms``:
     the six numbers of ``motion_anchor_ori_b`` reordered and, with ``joint_perm``
     (``joint_permutation``: the file's joint ``i`` is the bundle's ``joint_perm[i]``), every per-joint
-    entry taken from where the file's joint order puts it."""
+    entry taken from where the file's joint order puts it. ``file_terms``: the order of the terms in
+    the file's ``obs`` (the same terms; default pmx's, which is BeyondMimic's), e.g. holosoma's
+    (``holosoma_term_order``)."""
     layout = observations.layout(pmx_terms)
-    idx = np.arange(layout[-1][2])
+    order = list(pmx_terms) if file_terms is None else list(file_terms)
+    if sorted(order) != sorted(pmx_terms):
+        raise ValueError(f"file term order {order} is not an order of the policy terms {list(pmx_terms)}")
+    size = {name: stop - start for name, start, stop in layout}
+    file_start = dict(zip(order, np.cumsum([0] + [size[n] for n in order[:-1]]).tolist()))
+    idx = np.empty(layout[-1][2], np.int64)
     for name, start, stop in layout:
+        local = np.arange(stop - start)
         if name == "motion_anchor_ori_b":
-            idx[start:stop] = start + sixd_permutation()
+            local = sixd_permutation()
         elif joint_perm is not None and name in _PER_JOINT_TERMS:
             n = len(joint_perm)
             file_pos = np.argsort(joint_perm)   # bundle joint j sits at file position file_pos[j]
-            for block in range(_PER_JOINT_TERMS[name]):
-                idx[start + block * n:start + (block + 1) * n] = start + block * n + file_pos
+            local = np.concatenate([block * n + file_pos for block in range(_PER_JOINT_TERMS[name])])
+        idx[start:stop] = file_start[name] + local
     return idx
 
 
@@ -235,21 +321,38 @@ def build_model(bundle: PolicyBundle):
 
 
 def build_beyondmimic_model(bundle: PolicyBundle, reference: dict[str, np.ndarray], run_path: str = "",
-                            motion: str = "", motion_sha256: str = "", joint_order=None):
+                            motion: str = "", motion_sha256: str = "", joint_order=None, layout: str = "beyondmimic",
+                            file_terms=None):
     """The BeyondMimic-layout ModelProto: ``(obs, time_step) -> (actions, reference at time_step)``.
 
     ``reference``: ``pmx.rl.bundle.tracked_reference`` arrays of the clip (T frames, tracked bodies).
     ``joint_order``: the joints' order in the file (``joint_names``, the per-joint metadata, the
     observation's per-joint terms, ``actions``, ``joint_pos`` / ``joint_vel``), any permutation of the
     bundle's; default the bundle's (MuJoCo's). The graph's first Gather and the last layer's columns
-    absorb it, so the network computes exactly what it computes in the bundle's order."""
+    absorb it, so the network computes exactly what it computes in the bundle's order.
+
+    ``layout="holosoma"``: the same graph for holosoma-inference's ``WholeBodyTrackingPolicy``: ``obs``
+    in its term order (``holosoma_term_order``; a term it cannot build is an error naming it), the
+    output ``ref_quat_xyzw`` added (the anchor's reference orientation, x y z w), every metadata value
+    JSON (``holosoma_metadata``), joints in the bundle's order (holosoma's). ``file_terms`` overrides
+    the term order the graph expects (tests: a file whose inputs are in another order than its
+    metadata says)."""
     import onnx
     from onnx import TensorProto, helper, numpy_helper
 
+    if layout not in ("beyondmimic", "holosoma"):
+        raise ValueError(f"unknown deployment layout {layout!r} (beyondmimic or holosoma)")
+    holosoma = layout == "holosoma"
     if int(bundle.meta.get("observation_history", 0)):
-        raise ValueError("a policy with PBHC's actor observation (proprioception with history and the motion "
-                         "phase) has no BeyondMimic-layout file: export the pmx format (policy.onnx)")
+        raise ValueError(f"a policy with PBHC's actor observation (proprioception with history and the motion "
+                         f"phase) has no {layout}-layout file: export the pmx format (policy.onnx)")
+    if holosoma and joint_order is not None:
+        raise ValueError("the holosoma layout takes the joints in the bundle's order (holosoma's g1-29dof "
+                         "dof_names, the G1 SDK's): no joint order")
     terms = list(bundle.meta["observation_terms"])
+    if holosoma:
+        order = holosoma_term_order(terms)   # first: a policy holosoma cannot feed is refused by name
+        file_terms = order if file_terms is None else file_terms
     obs_dim = int(bundle.obs_mean.shape[0])
     if observations.layout(terms)[-1][2] != obs_dim:
         raise ValueError(f"bundle observation terms {terms} do not add up to its {obs_dim} inputs")
@@ -258,7 +361,7 @@ def build_beyondmimic_model(bundle: PolicyBundle, reference: dict[str, np.ndarra
     perm = joint_permutation(bundle.meta["joint_names"], joint_order)
     if act_dim != len(perm):
         raise ValueError(f"the bundle has {act_dim} actions and {len(perm)} joint names")
-    inits = [numpy_helper.from_array(beyondmimic_to_pmx_index(terms, perm).astype(np.int64), "obs_layout/index"),
+    inits = [numpy_helper.from_array(beyondmimic_to_pmx_index(terms, perm, file_terms), "obs_layout/index"),
              numpy_helper.from_array(np.asarray(bundle.obs_mean, np.float32), "obs_mean"),
              numpy_helper.from_array(np.asarray(bundle.obs_std, np.float32), "obs_std"),
              numpy_helper.from_array(np.array([t_total - 1], np.float32), "time_step/last"),
@@ -275,22 +378,24 @@ def build_beyondmimic_model(bundle: PolicyBundle, reference: dict[str, np.ndarra
     nodes += mlp_nodes
     inits += mlp_inits
     outputs = [helper.make_tensor_value_info("actions", TensorProto.FLOAT, [1, act_dim])]
-    for name in BEYONDMIMIC_OUTPUTS[1:]:
-        table = np.asarray(reference[name], np.float32)
-        if name in ("joint_pos", "joint_vel"):
-            table = table[:, perm]
-        table = np.ascontiguousarray(table)
+    tables = {name: np.asarray(reference[name], np.float32)[:, perm] if name in ("joint_pos", "joint_vel")
+              else np.asarray(reference[name], np.float32) for name in BEYONDMIMIC_OUTPUTS[1:]}
+    if holosoma:
+        tables["ref_quat_xyzw"] = R.wxyz_to_xyzw(tables["body_quat_w"][:, g1.TRACKED_BODIES.index(g1.ANCHOR_BODY)])
+    for name, table in tables.items():
+        table = np.ascontiguousarray(table, np.float32)
         inits.append(numpy_helper.from_array(table, f"motion/{name}"))
         nodes.append(helper.make_node("Gather", [f"motion/{name}", "time_step/index"], [name], axis=0, name=f"motion_{name}"))
         outputs.append(helper.make_tensor_value_info(name, TensorProto.FLOAT, [1, *table.shape[1:]]))
     graph = helper.make_graph(
-        nodes, "pmx_policy_beyondmimic",
+        nodes, f"pmx_policy_{layout}",
         [helper.make_tensor_value_info("obs", TensorProto.FLOAT, [1, obs_dim]),
          helper.make_tensor_value_info("time_step", TensorProto.FLOAT, [1, 1])],
         outputs, initializer=inits)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", BEYONDMIMIC_OPSET)], producer_name="pmx")
     model.ir_version = BEYONDMIMIC_IR_VERSION
-    helper.set_model_props(model, beyondmimic_metadata(bundle, run_path, t_total, motion, motion_sha256, joint_order))
+    helper.set_model_props(model, holosoma_metadata(bundle, run_path, t_total, motion, motion_sha256) if holosoma
+                           else beyondmimic_metadata(bundle, run_path, t_total, motion, motion_sha256, joint_order))
     onnx.checker.check_model(model)
     return model
 
@@ -371,29 +476,35 @@ def _bundle_dir(p: Path) -> Path:
 
 def export_onnx(run_or_bundle, out: Path | None = None, fmt: str = "pmx", motion=None,
                 input_fps: float | None = None, clip: str | None = None, joint_order=None) -> Path:
-    """Write ``policy.onnx`` (``fmt="pmx"``) or ``policy_beyondmimic.onnx`` (``fmt="beyondmimic"``,
-    joints in ``joint_order``, default the bundle's), by default beside the bundle's files, and
+    """Write ``policy.onnx`` (``fmt="pmx"``), ``policy_beyondmimic.onnx`` (``fmt="beyondmimic"``,
+    joints in ``joint_order``, default the bundle's) or ``policy_holosoma.onnx`` (``fmt="holosoma"``:
+    the BeyondMimic graph in holosoma-inference's layout), by default beside the bundle's files, and
     return its path."""
     import onnx
 
-    if fmt not in ("pmx", "beyondmimic"):
-        raise ValueError(f"unknown ONNX format {fmt!r} (pmx or beyondmimic)")
-    if fmt == "pmx" and joint_order is not None:
+    if fmt not in FORMATS:
+        raise ValueError(f"unknown ONNX format {fmt!r} ({', '.join(FORMATS)})")
+    if fmt != "beyondmimic" and joint_order is not None:
         raise ValueError("a joint order belongs to the beyondmimic format")
     in_memory = isinstance(run_or_bundle, PolicyBundle)
     bundle = run_or_bundle if in_memory else load_bundle(Path(run_or_bundle))
     if out is None:
         if in_memory:
             raise ValueError("export_onnx of an in-memory bundle needs an output path")
-        out = _bundle_dir(Path(run_or_bundle)) / ("policy.onnx" if fmt == "pmx" else "policy_beyondmimic.onnx")
+        out = _bundle_dir(Path(run_or_bundle)) / FILE_NAMES[fmt]
     out = Path(out)
     if fmt == "pmx":
         model = build_model(bundle)
     else:
         source = "bundle" if in_memory else str(_bundle_dir(Path(run_or_bundle)))
+        if fmt == "holosoma":   # refused before the clip is looked for
+            try:
+                holosoma_term_order(bundle.meta["observation_terms"])
+            except ValueError as e:
+                raise ValueError(f"{source}: {e}") from None
         ref, motion_path, sha = run_reference(bundle, source, motion, input_fps, clip)
         run_path = "" if in_memory else str(Path(run_or_bundle).resolve())
-        model = build_beyondmimic_model(bundle, ref, run_path, motion_path, sha, joint_order)
+        model = build_beyondmimic_model(bundle, ref, run_path, motion_path, sha, joint_order, layout=fmt)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".onnx.tmp")
     onnx.save(model, str(tmp))
@@ -405,10 +516,12 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m pmx.rl.onnx_export", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run", help="run directory (or its policy/ folder)")
-    p.add_argument("--format", choices=("pmx", "beyondmimic"), default="pmx",
+    p.add_argument("--format", choices=FORMATS, default="pmx",
                    help="pmx: obs -> actions (policy.onnx); beyondmimic: motion_tracking_controller's layout "
-                        "with the clip baked in (policy_beyondmimic.onnx)")
-    p.add_argument("--out", help="ONNX file to write (default: RUN/policy/policy.onnx or policy_beyondmimic.onnx)")
+                        "with the clip baked in (policy_beyondmimic.onnx); holosoma: holosoma-inference's "
+                        "WholeBodyTrackingPolicy layout of the same graph (policy_holosoma.onnx)")
+    p.add_argument("--out", help="ONNX file to write (default: RUN/policy/policy.onnx, policy_beyondmimic.onnx "
+                                 "or policy_holosoma.onnx)")
     p.add_argument("--motion", help="beyondmimic: the run's motion file, for bundles that do not record their clip")
     p.add_argument("--input-fps", type=float, help="frame rate of a .csv --motion")
     p.add_argument("--clip", help="beyondmimic: the clip of a motion-library run to bake in (default: the "
@@ -424,10 +537,14 @@ def main(argv=None) -> int:
     if args.format == "pmx" and (args.motion or args.clip or args.joint_order):
         print("error: --motion, --clip and --joint-order belong to --format beyondmimic", file=sys.stderr)
         return 2
+    if args.format == "holosoma" and args.joint_order:
+        print("error: --joint-order belongs to --format beyondmimic (holosoma takes the G1 SDK's joint order)",
+              file=sys.stderr)
+        return 2
     order = [n.strip() for n in args.joint_order.split(",")] if args.joint_order else None
     try:
         path = export_onnx(args.run, args.out, args.format, args.motion, args.input_fps, args.clip, order)
-    except (FileNotFoundError, ValueError, MotionFileError) as e:
+    except (FileNotFoundError, ValueError, MotionFileError, g1_assets.AssetError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(f"wrote {path}")
