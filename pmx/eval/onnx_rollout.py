@@ -8,6 +8,8 @@ Its metadata: ``joint_names`` (any order; mapped to the MuJoCo model's joints by
 scene's position actuators), ``observation_names`` (and ``observation_history_lengths`` when
 present), ``anchor_body_name``, ``body_names``. Its outputs: ``actions`` and the reference of every
 step (``joint_pos``, ``joint_vel``, ``body_pos_w``, ``body_quat_w`` of ``body_names``, read by name).
+pmx's holosoma-layout file (``--format holosoma``: JSON metadata, ``kp`` / ``kd``, holosoma's term
+names and order) is read too; ``pmx.eval.holosoma_client`` runs it through holosoma's own client.
 
 The observation is built here, term by term in ``observation_names`` order, by this module's own
 implementation of BeyondMimic's policy terms (``BeyondMimicObservation``) from the MuJoCo state
@@ -36,10 +38,11 @@ start of each seeded trial, optional pushes, the falls, the metrics (``pmx.eval.
 environment settings are pmx's defaults (``pmx.sim.config.default()``: an ONNX file records no
 ``EnvConfig``; scene, noise, pushes as a default run's), not a bundle's. The
 observation noise is BeyondMimic's (uniform, per-term widths ``TERMS``), added to each term in the
-robot's joint order before the file's order is applied, and drawn with the trial's key the way
-``pmx.eval policy`` draws its own (one key per step, one per term), so a file in any joint order
-sees the same noise, and a term of the same width gets the same numbers as ``pmx.eval policy``'s
-trial of the same seed (the six of ``motion_anchor_ori_b`` land in BeyondMimic's element order).
+robot's joint order and pmx's term order before the file's orders are applied, and drawn with the
+trial's key the way ``pmx.eval policy`` draws its own (one key per step, one per term), so a file in
+any joint or term order sees the same noise, and a term of the same width gets the same numbers as
+``pmx.eval policy``'s trial of the same seed (the six of ``motion_anchor_ori_b`` land in BeyondMimic's
+element order).
 With ``align="controller"`` (default) falls and metrics are judged against the aligned clip (the
 robot's record is mapped into the clip's frame by the inverse alignment); ``align="none"`` keeps
 the clip in its own world frame, as training and ``pmx.eval policy`` do.
@@ -82,9 +85,11 @@ REQUIRED_KEYS = LIST_KEYS + ("anchor_body_name",)
 AlignMode = Literal["controller", "none"]
 BaseVelocityPoint = Literal["pelvis", "imu"]
 ResetAction = Literal["controller", "zero"]
+Client = Literal["pmx", "holosoma"]   # who feeds the file: this module's controller loop, holosoma-inference's client
 ALIGN_MODES = get_args(AlignMode)
 BASE_VELOCITY_POINTS = get_args(BaseVelocityPoint)
 RESET_ACTIONS = get_args(ResetAction)
+CLIENTS = get_args(Client)
 # action_agreement of a right file: float32 arithmetic (measured 3.3e-6 to 3.8e-6 on the committed
 # B_HandsUp policies); a layout error gives 0.2 and more
 AGREEMENT_TOL = 1e-3
@@ -101,17 +106,31 @@ TERMS = {
     "joint_vel": (1, 0, 0.5),
     "actions": (1, 0, 0.0),               # the last actions output
 }
-# other names motion_tracking_controller's observation parser accepts for the same terms
-TERM_ALIASES = {"motion_ref_pos_b": "motion_anchor_pos_b", "motion_ref_ori_b": "motion_anchor_ori_b"}
+# other names motion_tracking_controller's observation parser accepts for the same terms, and
+# holosoma-inference's names of them (pmx.rl.onnx_export.HOLOSOMA_TERM_NAMES)
+TERM_ALIASES = {"motion_ref_pos_b": "motion_anchor_pos_b", "motion_ref_ori_b": "motion_anchor_ori_b",
+                "motion_command": "command", "dof_pos": "joint_pos", "dof_vel": "joint_vel"}
+# a holosoma-layout file (pmx.rl.onnx_export --format holosoma): every metadata value JSON, the robot's
+# URDF under robot_urdf (what holosoma's loader requires), its names of the gains
+HOLOSOMA_MARK = "robot_urdf"
+HOLOSOMA_KEYS = {"kp": "joint_stiffness", "kd": "joint_damping"}
 
 
 def read_metadata(path) -> dict:
     """The metadata of a BeyondMimic-layout ONNX file, parsed: the comma-joined lists as lists (of
     floats for the per-joint numbers and ``observation_history_lengths``), other keys as strings.
-    Missing keys are an error naming the file."""
+    A holosoma-layout file (JSON values, ``robot_urdf`` present) is decoded and its ``kp`` / ``kd``
+    read as ``joint_stiffness`` / ``joint_damping``. Missing keys are an error naming the file."""
+    import json
+
     import onnx
     model = onnx.load(str(path), load_external_data=False)
     raw = {p.key: p.value for p in model.metadata_props}
+    if HOLOSOMA_MARK in raw:
+        try:
+            raw = {HOLOSOMA_KEYS.get(k, k): json.loads(v) for k, v in raw.items()}
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{path}: a holosoma-layout file (robot_urdf) whose metadata is not all JSON: {e}") from None
     missing = [k for k in REQUIRED_KEYS if k not in raw]
     if missing:
         raise ValueError(f"{path}: not a BeyondMimic-layout policy: metadata lacks {missing}")
@@ -120,7 +139,7 @@ def read_metadata(path) -> dict:
     for k in LIST_KEYS + ("observation_history_lengths",):
         if k not in raw:
             continue
-        items = [x.strip() for x in raw[k].split(",")] if raw[k] else []
+        items = list(raw[k]) if isinstance(raw[k], list) else [x.strip() for x in raw[k].split(",")] if raw[k] else []
         if k in numeric:
             try:
                 items = [float(x) for x in items]
@@ -293,7 +312,9 @@ class BeyondMimicObservation:
     - ``actions``: the last ``actions`` output of the file.
 
     Per-joint terms are in the file's ``joint_names`` order. ``canonical`` gives the same numbers in
-    the robot's joint order, where the noise is added; ``__call__`` applies the file's order."""
+    the robot's joint order and the terms in ``TERMS`` order (BeyondMimic's and pmx's), where the
+    noise is drawn and added (``sizes``, ``widths``: that layout's); ``__call__`` applies the file's
+    joint and term order (``layout``: the file's)."""
 
     def __init__(self, model: mujoco.MjModel, meta: dict, joints: JointMap, obs_dim: int | None = None,
                  base_velocity: str = "pelvis", source: str = "the ONNX file"):
@@ -312,8 +333,11 @@ class BeyondMimicObservation:
             raise ValueError(f"{source}: observation_history_lengths {hist}: this evaluator builds one step of "
                              f"each of the {len(names)} terms (BeyondMimic's policies use no history)")
         n_joints = len(joints.robot_names)
-        self.sizes = [TERMS[n][0] * n_joints + TERMS[n][1] for n in self.names]
-        self.widths = [TERMS[n][2] for n in self.names]
+        self.canonical_names = [n for n in TERMS if n in self.names]
+        size = {n: TERMS[n][0] * n_joints + TERMS[n][1] for n in self.names}
+        self.sizes = [size[n] for n in self.canonical_names]
+        self.widths = [TERMS[n][2] for n in self.canonical_names]
+        self.file_sizes = [size[n] for n in self.names]
         self.dim = int(sum(self.sizes))
         if obs_dim is not None and obs_dim != self.dim:
             raise ValueError(f"{source}: the obs input has {obs_dim} entries, the observation_names "
@@ -332,22 +356,22 @@ class BeyondMimicObservation:
         self.base_body = int(model.jnt_bodyid[free[0]])
         self.imu_site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, g1.IMU_SITE)
         self.base_velocity_point = base_velocity
-        # file layout from the canonical one: per-joint blocks reordered to the file's joints
-        index, start = [], 0
-        for name, size in zip(self.names, self.sizes):
+        # file layout from the canonical one: the file's term order, per-joint blocks reordered to its joints
+        start = dict(zip(self.canonical_names, np.cumsum([0] + self.sizes[:-1]).tolist()))
+        index = []
+        for name in self.names:
             per_joint = TERMS[name][0]
             if per_joint:
                 for b in range(per_joint):
-                    index.append(start + b * n_joints + joints.file_to_robot)
+                    index.append(start[name] + b * n_joints + joints.file_to_robot)
             else:
-                index.append(start + np.arange(size))
-            start += size
+                index.append(start[name] + np.arange(size[name]))
         self.file_index = np.concatenate(index)
 
     def layout(self) -> list[tuple[str, int, int]]:
-        """(name, start, stop) of each term in the observation."""
-        ends = np.cumsum(self.sizes)
-        return [(n, int(e - s), int(e)) for n, s, e in zip(self.names, self.sizes, ends)]
+        """(name, start, stop) of each term in the observation the file is fed."""
+        ends = np.cumsum(self.file_sizes)
+        return [(n, int(e - s), int(e)) for n, s, e in zip(self.names, self.file_sizes, ends)]
 
     def base_velocities(self, model, data, point: str | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(linear, angular) base velocity in the base frame at ``point`` (default: this observation's)."""
@@ -387,7 +411,7 @@ class BeyondMimicObservation:
 
     def canonical(self, model, data, ref, align, last_action) -> np.ndarray:
         t = self.terms(model, data, ref, align, last_action)
-        return np.concatenate([t[n] for n in self.names])
+        return np.concatenate([t[n] for n in self.canonical_names])
 
     def __call__(self, model, data, ref, align, last_action, noise=None) -> np.ndarray:
         """The observation the file is fed (float32): ``canonical`` plus ``noise`` (the canonical
@@ -466,6 +490,14 @@ class _OnnxDriver:
         return self.joints.to_robot(self.policy.forward(obs))
 
 
+def set_position_gains(model: mujoco.MjModel, kp, kd) -> None:
+    """Stiffness and damping (actuator order) into the position actuators: ``tau = kp (ctrl - q) - kd dq``."""
+    for i in range(model.nu):
+        model.actuator_gainprm[i, 0] = kp[i]
+        model.actuator_biasprm[i, 1] = -kp[i]
+        model.actuator_biasprm[i, 2] = -kd[i]
+
+
 def _file_parts(policy: OnnxMotionPolicy, model: mujoco.MjModel, base_velocity: str):
     joints = JointMap.of(model, policy.joint_names, str(policy.path))
     obs = BeyondMimicObservation(model, policy.meta, joints, policy.obs_dim, base_velocity, str(policy.path))
@@ -487,6 +519,9 @@ class OnnxEvaluator(CpuEvaluator):
             raise ValueError(f"align must be one of {ALIGN_MODES}, got {align!r}")
         if reset_action not in RESET_ACTIONS:
             raise ValueError(f"reset_action must be one of {RESET_ACTIONS}, got {reset_action!r}")
+        if settings.reference_lag:
+            raise ValueError(f"--reference-lag {settings.reference_lag}: the lag is pmx.eval policy's (the bundle "
+                             f"path); a client feeds the reference its own way")
         self.reset_action = reset_action
         policy = OnnxMotionPolicy(onnx_path)
         cfg = env_config.default()
@@ -508,7 +543,9 @@ class OnnxEvaluator(CpuEvaluator):
         self.obs_dim = obs_builder.dim
         self._noise_table = jax.jit(functools.partial(noise_table, sizes=tuple(obs_builder.sizes),
                                                       widths=tuple(obs_builder.widths), n=self.num_frames - 1))
-        self._set_gains(joints.to_robot(policy.meta["joint_stiffness"]), joints.to_robot(policy.meta["joint_damping"]))
+        # the controller writes the file's stiffness and damping into the motors' PD loops
+        set_position_gains(self.model, joints.to_robot(policy.meta["joint_stiffness"]),
+                           joints.to_robot(policy.meta["joint_damping"]))
         self._gaps: list[float] = []
         self._trial_gaps: list[dict] = []
 
@@ -522,14 +559,6 @@ class OnnxEvaluator(CpuEvaluator):
         if err > 1e-4:
             raise ValueError(f"{onnx_path}: the motion's joint angles differ from the file's reference by up to "
                              f"{err:.3g} rad: not the clip it was exported with")
-
-    def _set_gains(self, kp, kd) -> None:
-        """The controller writes the file's stiffness and damping (robot order) into the motors' PD loops."""
-        m = self.model
-        for i in range(m.nu):
-            m.actuator_gainprm[i, 0] = kp[i]
-            m.actuator_biasprm[i, 1] = -kp[i]
-            m.actuator_biasprm[i, 2] = -kd[i]
 
     def _falls(self, view, t):
         """The falls judged in the clip's frame (the reference is the clip's)."""
@@ -561,9 +590,10 @@ class OnnxEvaluator(CpuEvaluator):
         self.alignment = Alignment.identity()
         self._gaps = []
         robot, fell = super().run_trial(trial)
-        g = np.asarray(self._gaps) if self._gaps else np.zeros(1)
-        self._trial_gaps.append({"base_lin_vel_gap_max": float(g.max()),
-                                 "base_lin_vel_gap_rms": float(np.sqrt(np.mean(g ** 2)))})
+        if self._gaps:
+            g = np.asarray(self._gaps)
+            self._trial_gaps.append({"base_lin_vel_gap_max": float(g.max()),
+                                     "base_lin_vel_gap_rms": float(np.sqrt(np.mean(g ** 2)))})
         a = self.alignment
         robot = dict(robot, body_pos_w=a.pos_to_clip(robot["body_pos_w"]),
                      body_quat_w=a.quat_to_clip(robot["body_quat_w"]),
@@ -582,38 +612,62 @@ class OnnxEvaluator(CpuEvaluator):
         s = out["summary"]
         s["base_velocity"] = self.obs_builder.base_velocity_point
         s["reset_action"] = self.reset_action
-        for k in ("base_lin_vel_gap_max", "base_lin_vel_gap_rms"):
+        for k in ("base_lin_vel_gap_max", "base_lin_vel_gap_rms") if self._trial_gaps else ():
             s[k] = float(np.mean([g[k] for g in self._trial_gaps]))
         return out
 
 
-def action_agreement(onnx_path, bundle, motion, steps: int | None = None, base_velocity: str = "imu") -> dict:
+
+
+def _pmx_actor(onnx_path, ev: CpuEvaluator, base_velocity: str):
+    """``(t, last) -> action`` (robot order) of the file fed this module's observation of the
+    evaluator's current state, the reference of step t and ``last`` as the last action."""
+    policy = OnnxMotionPolicy(onnx_path)
+    joints, obs_builder = _file_parts(policy, ev.model, base_velocity)
+
+    def act(t, last):
+        ref = policy.run(np.zeros(policy.obs_dim, np.float32), float(t))
+        obs = obs_builder(ev.model, ev.data, ref, Alignment.identity(), joints.to_file(last))
+        return joints.to_robot(policy.run(obs, float(t))["actions"])
+    return act
+
+
+def action_agreement(onnx_path, bundle, motion, steps: int | None = None, base_velocity: str = "imu",
+                     client: str = "pmx") -> dict:
     """The file's actions against its policy bundle's on the same states: one noiseless rollout of the
     bundle (``pmx.eval policy``'s path, training's observation) on ``motion`` from its frame 0, the
     clip in its own frame; at every step the file is fed this module's observation of the same
     MuJoCo state (the reference of that step, the bundle's last action) and its action compared with
     the bundle's. The sensors are brought to the current state each step (``mj_forward``), so with
     ``base_velocity="imu"`` (what pmx trains on) a right file agrees to float precision.
+    ``client="holosoma"``: the file is fed by holosoma-inference's client instead
+    (``pmx.eval.holosoma_client``: its observation, the reference of its previous run), against the
+    bundle fed the reference one step late (``reference_lag`` 1) as holosoma feeds it.
 
     Returns ``max_abs`` and ``rms`` over all steps and actions, ``per_step`` (max |difference| of each
     step) and ``steps``."""
-    ev = CpuEvaluator(bundle, motion, EvalSettings(trials=1, init_noise=False, obs_noise=False, fca_labels="any"))
-    policy = OnnxMotionPolicy(onnx_path)
-    joints, obs_builder = _file_parts(policy, ev.model, base_velocity)
+    if client not in CLIENTS:
+        raise ValueError(f"client must be one of {CLIENTS}, got {client!r}")
+    lag = 1 if client == "holosoma" else 0
+    ev = CpuEvaluator(bundle, motion, EvalSettings(trials=1, init_noise=False, obs_noise=False, fca_labels="any",
+                                                   reference_lag=lag))
+    if client == "holosoma":
+        from pmx.eval.holosoma_client import agreement_actor
+        act = agreement_actor(onnx_path, ev)
+    else:
+        act = _pmx_actor(onnx_path, ev, base_velocity)
     m, d = ev.model, ev.data
     qpos, qvel = ev._init(jax.random.PRNGKey(0))
     mujoco.mj_resetData(m, d)
     d.qpos[:], d.qvel[:] = np.asarray(qpos), np.asarray(qvel)
     n = ev.num_frames - 1 if steps is None else min(int(steps), ev.num_frames - 1)
-    last = np.zeros(len(joints.robot_names), np.float32)
+    last = np.zeros(ev.model.nu, np.float32)
     zeros = np.zeros(ev.obs_dim, np.float32)
     diffs = []
     for t in range(n):
         mujoco.mj_forward(m, d)
         a_bundle = np.asarray(ev.bundle.act(ev._obs(ev._view(), t, last, zeros)))
-        ref = policy.run(np.zeros(policy.obs_dim, np.float32), float(t))
-        obs = obs_builder(m, d, ref, Alignment.identity(), joints.to_file(last))
-        a_file = joints.to_robot(policy.run(obs, float(t))["actions"])
+        a_file = act(t, last)
         diffs.append(np.abs(a_file - a_bundle))
         d.ctrl[:] = ev.default + ev.scale * a_bundle
         for _ in range(ev.n_substeps):
@@ -623,4 +677,4 @@ def action_agreement(onnx_path, bundle, motion, steps: int | None = None, base_v
             break
     diffs = np.asarray(diffs)
     return {"steps": int(diffs.shape[0]), "max_abs": float(diffs.max()), "rms": float(np.sqrt(np.mean(diffs ** 2))),
-            "per_step": diffs.max(axis=1), "base_velocity": base_velocity}
+            "per_step": diffs.max(axis=1), "base_velocity": base_velocity, "client": client}

@@ -75,6 +75,9 @@ class EvalSettings:
     # ONNX file's own clip, labels from its foot geometry).
     fca_labels: Literal["human", "any"] = "human"
     """human: FCA only against labels from the human demonstration (the paper); any: also pmx's geometric ones"""
+    reference_lag: int = 0
+    """feed the policy the reference of frame t - N at step t (frame 0 while t < N; holosoma-inference's client
+    feeds N = 1); falls and metrics still compare with frame t (pmx.eval policy only)"""
 
 
 def contact_label_source(motion) -> tuple[str, bool]:
@@ -165,6 +168,8 @@ class CpuEvaluator:
         check_bundle(bundle, bundle_source(bundle), cfg.ctrl_dt)
         if settings.fca_labels not in ("human", "any"):
             raise ValueError(f"fca_labels must be 'human' or 'any', got {settings.fca_labels!r}")
+        if settings.reference_lag < 0:
+            raise ValueError(f"--reference-lag must be 0 or more control steps, got {settings.reference_lag}")
         check_motion(motion, cfg.ctrl_dt)
         self.bundle = bundle
         self.settings = settings
@@ -219,16 +224,26 @@ class CpuEvaluator:
     # the policy seams (``OnnxEvaluator`` replaces them, with ``obs_dim`` and ``_noise_table``): plain
     # numpy, the training env's functions
     def _obs(self, view: RobotView, t: int, last, noise) -> np.ndarray:
-        """The policy observation of step ``t`` with its noise row (pmx's layout) added; for PBHC's
-        actor the row is the frame's noise and the step's frame joins the history."""
+        """The policy observation of step ``t`` (the reference of frame ``t - reference_lag``, at least 0)
+        with its noise row (pmx's layout) added; for PBHC's actor the row is the frame's noise and the
+        step's frame joins the history."""
         phase = observations.motion_phase(np.float32(t), np.float32(self.num_frames))
-        ctx = observations.context(view, self._frame(t), self.idx, self.default, last, phase=phase)
+        frame = self._frame(max(t - self.settings.reference_lag, 0))
+        ctx = observations.context(view, frame, self.idx, self.default, last, phase=phase)
         if self.proprio is None:
             return (observations.build(ctx, self.policy_terms) + noise).astype(np.float32)
         frame = observations.proprio_frame(ctx, self.proprio, noise)
         obs = observations.proprio_obs(frame, self._history, self.proprio, self._clip_one_hot)
         self._history = observations.push_history(self._history, frame)
         return obs.astype(np.float32)
+
+    def _control(self, view: RobotView, t: int, last, noise) -> np.ndarray:
+        """Step ``t``'s action, sent to the motors (position targets ``default + scale * action``): the
+        policy's observation of ``view`` (``_obs``) through the bundle (``OnnxEvaluator`` drives the
+        bundle seam; ``pmx.eval.holosoma_client`` replaces this whole step by holosoma's control loop)."""
+        action = self.bundle.act(self._obs(view, t, last, noise))
+        self.data.ctrl[:] = self.default + self.scale * action
+        return action
 
     def reset_history(self) -> None:
         """PBHC's actor: no frames before a trial's first step (zeros, as after an env reset)."""
@@ -284,9 +299,7 @@ class CpuEvaluator:
                     break
             if t == T - 1:
                 break
-            obs = self._obs(view, t, last, noise[t])
-            action = self.bundle.act(obs)
-            d.ctrl[:] = self.default + self.scale * action
+            action = self._control(view, t, last, noise[t])
             if kicks is not None:
                 d.qvel[:6] += kicks[t]   # the env's push of this step (zero on most steps)
             for _ in range(self.n_substeps):
