@@ -3,14 +3,14 @@
     python -m pmx.eval policy --run runs/clip_psp --motion clip.npz [other.npz DIR 'glob*.csv' ...] \\
         [--input-fps 60] --trials 20 [--seed 0] [--jobs N] [--pushes] [--no-obs-noise] [--no-init-noise] \\
         [--reference-label "Optical MoCap"] [--fca-labels human|any] [--ground-truth GT_DIR] [--json out.json] \\
-        [--video trial0.mp4|.gif]
+        [--video trial0.mp4|.gif] [--reference-lag 0]
     python -m pmx.eval table --runs runs/a runs/b (or result JSON files) [--motions clip ...] \\
         [--aggregate | --per-clip] [--format text|markdown|latex] [--group reference|policy|none]
     python -m pmx.eval worst RESULT.json [--out worst.png] [--n 10] [--by SR|MC]
     python -m pmx.eval onnx --onnx runs/clip_psp/policy/policy_beyondmimic.onnx --trials 20 [--seed 0] \\
         [--motion clip.csv --input-fps 60] [--align controller|none] [--base-velocity pelvis|imu] \\
-        [--reset-action controller|zero] [--bundle RUN] [--pushes] [--no-obs-noise] [--no-init-noise] [--fca-labels human|any] \\
-        [--reference-label NAME] [--json out.json]
+        [--reset-action controller|zero] [--client pmx|holosoma] [--bundle RUN] [--pushes] [--no-obs-noise] \\
+        [--no-init-noise] [--fca-labels human|any] [--reference-label NAME] [--json out.json]
 
 ``policy`` runs a policy bundle in CPU MuJoCo (the C engine, not MJX) on motions (files, folders,
 globs: a motion library, ``pmx.motion.library.load_library``), each from its frame 0 under the
@@ -30,7 +30,10 @@ step's last action the reset run's output or with ``--reset-action zero`` 0), an
 the same metrics; the clip is the file's own reference unless ``--motion`` is given. ``--bundle RUN``
 first compares the file's actions with the run's policy bundle on the states of a noiseless bundle
 rollout (``action_agreement``); the command exits with status 1 when they differ by more than
-``AGREEMENT_TOL``.
+``AGREEMENT_TOL``. ``--client holosoma`` (the ``holosoma`` extra) runs a holosoma-layout file
+(``--format holosoma``) through holosoma-inference's own ``WholeBodyTrackingPolicy`` instead
+(``pmx.eval.holosoma_client``, docs/deployment.md): the same trials, pushes and metrics.
+``policy --reference-lag N`` feeds the reference of frame t - N at step t (holosoma's client: 1).
 """
 
 from __future__ import annotations
@@ -53,7 +56,7 @@ from pmx.flag_types import parse_subcommands, subcommand  # noqa: E402
 from pmx.motion import MotionFileError, load_motion  # noqa: E402
 from pmx.eval import table  # noqa: E402
 from pmx.eval.library_eval import AGGREGATE_LABEL, evaluate_library  # noqa: E402
-from pmx.eval.onnx_rollout import (AGREEMENT_TOL, AlignMode, BaseVelocityPoint, OnnxEvaluator,  # noqa: E402
+from pmx.eval.onnx_rollout import (AGREEMENT_TOL, AlignMode, BaseVelocityPoint, Client, OnnxEvaluator,  # noqa: E402
     ResetAction, action_agreement)
 from pmx.eval.rollout import EvalSettings, contact_label_source  # noqa: E402
 from pmx.eval.table import load_result  # noqa: E402
@@ -185,32 +188,56 @@ def cmd_worst(args: WorstArgs) -> int:
     return 0
 
 
+def _onnx_evaluator(args: OnnxArgs, motion):
+    """The evaluator of ``--client``; holosoma's needs the optional extra (an ImportError naming it)."""
+    if args.client == "pmx":
+        return OnnxEvaluator(args.onnx, motion, args.trial, align=args.align, base_velocity=args.base_velocity,
+                             reset_action=args.reset_action)
+    fixed = [f"--{k.replace('_', '-')}" for k in ("base_velocity", "reset_action")
+             if getattr(args, k) != _default(OnnxEvaluator, k)]
+    if fixed:
+        raise ValueError(f"{' and '.join(fixed)} belong{'s' if len(fixed) == 1 else ''} to --client pmx (holosoma's "
+                         f"client feeds no base linear "
+                         f"velocity and starts from the last action 0)")
+    try:
+        from pmx.eval.holosoma_client import HolosomaEvaluator
+    except ImportError as e:
+        raise ImportError(f"--client holosoma needs holosoma-inference, which cannot be imported ({e}): "
+                          f"pip install -e '.[holosoma]'") from None
+    return HolosomaEvaluator(args.onnx, motion, args.trial, align=args.align)
+
+
 def cmd_onnx(args: OnnxArgs) -> int:
     settings = args.trial
     try:
         motion = load_motion(args.motion, fps=args.input_fps, target_fps=CONTROL_FPS) if args.motion else None
-        ev = OnnxEvaluator(args.onnx, motion, settings, align=args.align, base_velocity=args.base_velocity,
-                           reset_action=args.reset_action)
+        ev = _onnx_evaluator(args, motion)
         agreement = None
         if args.bundle:
-            agreement = action_agreement(args.onnx, load_bundle(Path(args.bundle)), ev.motion)
+            agreement = action_agreement(args.onnx, load_bundle(Path(args.bundle)), ev.motion, client=args.client)
             agreement = {k: v for k, v in agreement.items() if k != "per_step"}
     except (MotionFileError, ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except ImportError as e:
-        print(f"error: {e} (pmx.eval onnx needs onnx and onnxruntime)", file=sys.stderr)
+        print(f"error: {e}" + ("" if args.client == "holosoma" else " (pmx.eval onnx needs onnx and onnxruntime)"),
+              file=sys.stderr)
         return 2
     clip = args.motion or f"the file's own reference ({ev.policy.num_frames} frames)"
-    print(f"[pmx.eval] {args.onnx}: policy {ev.policy.meta.get('pmx_policy', '?')} through onnxruntime only, "
-          f"clip {clip}, alignment {args.align}, base velocity at the {args.base_velocity}, first last action "
-          f"{args.reset_action}, {settings.trials} trials, "
+    client = ("through onnxruntime only, base velocity at the "
+              f"{args.base_velocity}, first last action {args.reset_action}" if args.client == "pmx" else
+              "through holosoma-inference's WholeBodyTrackingPolicy (its observation, the reference of its previous "
+              "run, first last action 0)")
+    print(f"[pmx.eval] {args.onnx}: policy {ev.policy.meta.get('pmx_policy', '?')} {client}, "
+          f"clip {clip}, alignment {args.align}, {settings.trials} trials, "
           f"seed {settings.seed}, init noise "
           f"{settings.init_noise}, obs noise {settings.obs_noise}, pushes {settings.pushes}, FCA labels "
           f"{settings.fca_labels} ({ev.label_source})", flush=True)
     if agreement is not None:
+        fed = ("base velocity at the IMU site, as trained" if args.client == "pmx" else
+               "holosoma's client against the bundle fed the reference one step late, as holosoma feeds it")
         print(f"[pmx.eval] actions against the bundle {args.bundle} on {agreement['steps']} states of its noiseless "
-              f"rollout (base velocity at the IMU site, as trained): max |difference| {agreement['max_abs']:.3g}, "
+              f"rollout ({fed}): max |difference| {agreement['max_abs']:.3g}, "
               f"rms {agreement['rms']:.3g}" + ("" if agreement["max_abs"] <= AGREEMENT_TOL else
                                                f": FAILED (more than {AGREEMENT_TOL:g}; the file's observation layout "
                                                f"or metadata is not the bundle's)"), flush=True)
@@ -219,13 +246,14 @@ def cmd_onnx(args: OnnxArgs) -> int:
     print("\n" + f"{'file':40s} " + " ".join(f"{c:>7s}" for c in COLUMNS))
     print(f"{os.path.basename(args.onnx)[:40]:40s} " + " ".join(f"{_fmt(s.get(c)):>7s}" for c in COLUMNS))
     print("(errors divided by MC as in the paper; raw values in the JSON as <name>_raw)")
-    print(f"base_lin_vel at the pelvis vs at the IMU site along the trials' states: max |difference| "
-          f"{s['base_lin_vel_gap_max']:.3f} m/s, rms {s['base_lin_vel_gap_rms']:.3f} m/s (means over the trials)")
+    if "base_lin_vel_gap_max" in s:
+        print(f"base_lin_vel at the pelvis vs at the IMU site along the trials' states: max |difference| "
+              f"{s['base_lin_vel_gap_max']:.3f} m/s, rms {s['base_lin_vel_gap_rms']:.3f} m/s (means over the trials)")
     if args.json:
         dest = Path(args.json)
         dest.parent.mkdir(parents=True, exist_ok=True)
         results = {"onnx": str(args.onnx), "policy": ev.policy.meta.get("pmx_policy"), "align": args.align,
-                   "base_velocity": args.base_velocity, "reset_action": args.reset_action,
+                   "client": args.client, "base_velocity": args.base_velocity, "reset_action": args.reset_action,
                    "action_agreement": agreement,
                    "reference": args.reference_label,
                    "settings": _settings(args),
@@ -339,6 +367,9 @@ class OnnxArgs:
     """where base_lin_vel/base_ang_vel are read: pelvis (the controller's estimate) or imu (pmx's training)"""
     reset_action: ResetAction = _default(OnnxEvaluator, "reset_action")
     """the first step's last action: controller (the reset run's output) or zero (as in training)"""
+    client: Client = "pmx"
+    """who feeds the file: pmx (motion_tracking_controller's loop, this evaluator's own observation) or holosoma
+    (holosoma-inference's WholeBodyTrackingPolicy on a --format holosoma file; pip install -e '.[holosoma]')"""
     bundle: str | None = None
     """the run the file was exported from: first compare their actions on the same states (status 1 if they differ)"""
     trial: Trials = EvalSettings()
