@@ -187,7 +187,7 @@ def test_holosomas_actions_are_pmxs_on_an_independent_observation(files, bundle,
 def test_a_file_whose_graph_takes_another_term_order_loads_and_acts_wrong(files, bundle, motion):
     """Its graph takes pmx's term order, its metadata is holosoma's: holosoma loads it without a word
     and feeds it its own order; the actions are far from the policy's from the first step (measured
-    3.5, then over 100) and the robot falls within a second."""
+    3.5, over 100 from the third) and the robot falls within a second."""
     assert [p.key for p in onnx.load(str(files["pmx_order"])).metadata_props] == \
         [p.key for p in onnx.load(str(files["holosoma"])).metadata_props]
     out, _, data = drive(files["pmx_order"], files, bundle, motion, 50)
