@@ -52,6 +52,9 @@ class MujocoRobot(BaseInterface):
     """holosoma's SDK interface over a MuJoCo G1 (see the module doc). Joints are matched by name
     (holosoma's ``robot_config.dof_names`` against the model's actuated joints)."""
 
+    kp_level = 1.0   # the gain scales holosoma's KP_UP / KP_DOWN commands set (BaseInterface's properties)
+    kd_level = 1.0
+
     def __init__(self, robot_config, model: mujoco.MjModel, data: mujoco.MjData):
         super().__init__(robot_config, use_joystick=False)
         self.model, self.data = model, data
@@ -67,7 +70,6 @@ class MujocoRobot(BaseInterface):
         self.dof_adr = np.array([int(model.jnt_dofadr[j]) for j in joints])
         self.imu_site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, g1.IMU_SITE)
         self.gyro_adr = SceneIndex.from_model(model).gyro_adr
-        self._kp_level = self._kd_level = 1.0
         self.commands = 0
 
     def get_low_state(self) -> np.ndarray:
@@ -88,7 +90,7 @@ class MujocoRobot(BaseInterface):
         kp = np.asarray(self.robot_config.motor_kp if kp_override is None else kp_override, np.float64)
         kd = np.asarray(self.robot_config.motor_kd if kd_override is None else kd_override, np.float64)
         kp_full, kd_full = np.zeros(self.model.nu), np.zeros(self.model.nu)
-        kp_full[self.actuators], kd_full[self.actuators] = kp * self._kp_level, kd * self._kd_level
+        kp_full[self.actuators], kd_full[self.actuators] = kp * self.kp_level, kd * self.kd_level
         set_position_gains(self.model, kp_full, kd_full)
         self.data.ctrl[self.actuators] = cmd_q
         self.commands += 1
@@ -98,22 +100,6 @@ class MujocoRobot(BaseInterface):
 
     def get_joystick_key(self, wc_msg=None):
         return None
-
-    @property
-    def kp_level(self):
-        return self._kp_level
-
-    @kp_level.setter
-    def kp_level(self, value):
-        self._kp_level = value
-
-    @property
-    def kd_level(self):
-        return self._kd_level
-
-    @kd_level.setter
-    def kd_level(self, value):
-        self._kd_level = value
 
 
 class Operator:
