@@ -62,6 +62,22 @@ def test_push_schedule_draws_the_configs_linear_and_angular_kicks_at_its_interva
     assert first.min() == lo - 1 and first.max() == hi - 1    # countdown lo..hi, decremented before the check
 
 
+def test_seconds_become_steps_by_rounding_not_truncation():
+    """A quotient of two decimals lands a rounding error below or above the whole number: 0.58 s at
+    the 0.02 s control step is 28.999999999999996 and 1.14 s is 56.99999999999999 (``int`` gave 28 and
+    56 steps); 1.1 s x 50 fps is 55.00000000000001 frames, so a 55-frame clip in bins of 1.1 s has
+    floor(55 / 55) + 1 = 2 bins (a floor division gave 1). The quotients are what the float
+    arithmetic gives; the counts are the exact ones."""
+    from pmx.sim.commands import num_bins
+    assert 0.58 / config.CTRL_DT < 29 and 1.14 / config.CTRL_DT < 57 and 1.1 * 50.0 > 55
+    cfg = dataclasses.replace(config.default().randomization, push_interval_s=(0.58, 1.14))
+    assert push_interval_steps(cfg, config.CTRL_DT) == (29, 57)
+    assert push_interval_steps(dataclasses.replace(cfg, push_interval_s=(0.1, 3.0)), config.CTRL_DT) == (5, 150)
+    sampling = dataclasses.replace(config.default().sampling, bin_seconds=1.1)
+    assert [num_bins(t, 50.0, sampling) for t in (54, 55, 109, 110)] == [1, 2, 2, 3]
+    assert [num_bins(t, 50.0, config.default().sampling) for t in (49, 50, 368)] == [1, 2, 8]   # BeyondMimic's floor
+
+
 def test_the_env_steps_its_pushes_with_the_shared_process(monkeypatch):
     """The MJX env draws its pushes with ``pmx.sim.randomize`` (``push_interval`` at reset,
     ``push_step`` every step) at its own config's ranges, and adds the (6,) kick to qvel[:6]:

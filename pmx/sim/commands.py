@@ -22,6 +22,7 @@ value (``initial_task_params``).
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import jax
 import jax.numpy as jnp
@@ -97,8 +98,10 @@ def frame_at(ref: MotionRef, t, clip=None) -> Frame:
 
 
 def num_bins(num_frames: int, fps: float, cfg: SamplingConfig) -> int:
-    """BeyondMimic's bin count, floor(T / frames per bin_seconds) + 1: bins of about bin_seconds."""
-    return int(num_frames // (cfg.bin_seconds * fps)) + 1
+    """BeyondMimic's bin count, floor(T / frames per bin_seconds) + 1: bins of about bin_seconds. The
+    floor is BeyondMimic's; the tolerance keeps a product that lands a rounding error above a whole
+    number of frames (1.1 s x 50 fps = 55.00000000000001) from losing a bin."""
+    return math.floor(num_frames / (cfg.bin_seconds * fps) + 1e-9) + 1
 
 
 def bin_width(num_frames: int, fps: float, cfg: SamplingConfig) -> float:

@@ -36,9 +36,11 @@ def randomize_model(mjx_model, rng: jax.Array, num_envs: int, cfg: Randomization
 # pelvis frame) whenever a countdown of control steps runs out, the countdown then drawn afresh
 
 def push_interval_steps(cfg: RandomizationConfig, ctrl_dt: float) -> tuple[int, int]:
-    """The smallest and largest number of control steps between two pushes (``push_interval_s``)."""
+    """The smallest and largest number of control steps between two pushes (``push_interval_s``),
+    rounded to the nearest step: a quotient of two decimals is rarely exact (0.58 s / 0.02 s is
+    28.999999999999996), and truncating it would drop a step."""
     lo, hi = cfg.push_interval_s
-    return int(lo / ctrl_dt), int(hi / ctrl_dt)
+    return round(lo / ctrl_dt), round(hi / ctrl_dt)
 
 
 def push_interval(rng: jax.Array, cfg: RandomizationConfig, ctrl_dt: float) -> jax.Array:
