@@ -1,10 +1,12 @@
 """The BeyondMimic-layout ONNX export (``python -m pmx.rl.onnx_export RUN --format beyondmimic``):
 the layout motion_tracking_controller loads (inputs, outputs, metadata as BeyondMimic's exporter
 writes them), the clip baked in and indexed by ``time_step`` (clamped to the clip), the policy equal
-to the bundle's on BeyondMimic's observation layout, and the clip record of new bundles."""
+to the bundle's on BeyondMimic's observation layout, the clip record of new bundles, and the run's
+environment settings in both formats' metadata (none invented for a bundle that records none)."""
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from pathlib import Path
 
@@ -15,9 +17,10 @@ import pytest
 
 from pmx import rotations as R
 from pmx.rl import onnx_export as ox
+from pmx.rl.onnx_metadata import ENV_CONFIG_KEY, env_config_entry, env_config_of
 from pmx.rl.bundle import file_sha256, load_bundle, save_bundle, tracked_reference
 from pmx.g1 import constants as g1
-from pmx.sim import observations
+from pmx.sim import config as env_config, observations
 
 
 RESULTS = Path(__file__).resolve().parents[1] / "experiments" / "results" / "psp_vs_beyondmimic_gpu"
@@ -80,7 +83,9 @@ def test_inputs_outputs_and_metadata_follow_beyondmimic(exported):
     props = [(p.key, p.value) for p in model.metadata_props]
     keys = [k for k, _ in props]
     assert keys[:len(ox.BEYONDMIMIC_METADATA_KEYS)] == list(ox.BEYONDMIMIC_METADATA_KEYS)
+    # pmx's keys; no environment settings: the committed bundle predates env_config, and none is invented
     assert set(keys[len(ox.BEYONDMIMIC_METADATA_KEYS):]) == set(ox.PMX_METADATA_KEYS)
+    assert ENV_CONFIG_KEY not in keys and "env_config" not in load_bundle(RESULTS / "psp").meta
     meta = dict(props)
     bundle = load_bundle(RESULTS / "psp")
     three = re.compile(r"^-?\d+\.\d{3}$")
@@ -161,16 +166,24 @@ class _Norm:
         self.mean, self.std = {"state": np.zeros(n, np.float32)}, {"state": np.ones(n, np.float32)}
 
 
-def test_new_bundles_record_their_clip_and_export_without_a_motion_file(tmp_path):
+def _recorded_bundle(tmp_path, cfg=None):
+    """A bundle as ``pmx.train_policy`` writes them (its clip and its run's ``env_config``, ``cfg``):
+    ``(run directory, motion, motion file)``."""
     from pmx.eval.reference_bundle import reference_following_bundle
     from pmx.motion import save as save_motion
-    base, motion = reference_following_bundle(tmp_path / "base")
+    base, motion = reference_following_bundle(tmp_path / "base", cfg=cfg)
     motion_file = tmp_path / "clip.npz"
     save_motion(motion, motion_file)
     meta = dict(base.meta, motion=str(motion_file), kp=[g1.kp(j) for j in g1.JOINT_NAMES],
                 kd=[g1.kd(j) for j in g1.JOINT_NAMES])
     save_bundle(tmp_path / "run" / "policy", _params_of(base), _Norm(160), meta, motion.pressure_offset,
                 motion.pressure_offset, reference=motion)
+    return tmp_path / "run", motion, motion_file
+
+
+def test_new_bundles_record_their_clip_and_export_without_a_motion_file(tmp_path):
+    from pmx.motion import save as save_motion
+    _, motion, motion_file = _recorded_bundle(tmp_path)
     bundle = load_bundle(tmp_path / "run")
     assert bundle.meta["motion_sha256"] == file_sha256(motion_file)
     assert bundle.meta["reference_body_names"] == list(g1.TRACKED_BODIES)
@@ -194,6 +207,25 @@ def test_new_bundles_record_their_clip_and_export_without_a_motion_file(tmp_path
     other.write_bytes(other.read_bytes() + b"\0")
     with pytest.raises(ValueError, match="not the run's motion"):
         ox.export_onnx(tmp_path / "run", tmp_path / "x.onnx", fmt="beyondmimic", motion=other)
+
+
+def test_the_runs_environment_settings_ride_in_both_formats(tmp_path):
+    """A bundle that records its run's ``env_config`` exports it as ``pmx_env_config`` in the pmx and
+    the BeyondMimic file alike, and the one reader gives back the run's ``EnvConfig``, every field;
+    a value that is not a record is an error naming the file and the key."""
+    cfg = dataclasses.replace(
+        env_config.psp(0.25, 0.8), noise=dataclasses.replace(env_config.default().noise, base_ang_vel=0.35),
+        randomization=dataclasses.replace(env_config.default().randomization, push_interval_s=(0.58, 1.14)),
+        scene=dataclasses.replace(env_config.default().scene, iterations=4))
+    run, _, _ = _recorded_bundle(tmp_path, cfg)
+    for fmt in ox.FORMATS:
+        path = ox.export_onnx(run, tmp_path / f"{fmt}.onnx", fmt=fmt)
+        meta = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+        assert env_config_of(meta, path) == cfg, fmt
+    assert env_config_entry(None) == {} and env_config_of({}, "x.onnx") is None
+    for bad in ("{not json", '{"noise": {"loud": 1}}', "[1, 2]"):
+        with pytest.raises(ValueError, match=r"^x\.onnx: metadata pmx_env_config is not an EnvConfig record"):
+            env_config_of({ENV_CONFIG_KEY: bad}, "x.onnx")
 
 
 def test_cli_errors_name_the_problem(tmp_path, capsys, clip_path):

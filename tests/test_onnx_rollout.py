@@ -4,7 +4,8 @@ motion_tracking_controller drives it, with its own implementation of BeyondMimic
 Its observation agrees with the training env's (an independent implementation) on the same state
 when the base velocity is read where training reads it, and differs by omega x r where the
 controller reads it; it uses nothing of ``pmx.sim.observations``; its noise draws are the bundle
-path's; the controller's alignment is the closed form; the clip rebuilt from the file is the motion
+path's, with the widths of the run's settings, which the file records (``pmx_env_config``) or the
+caller passes (a file without them is refused); the controller's alignment is the closed form; the clip rebuilt from the file is the motion
 file; a file in another joint order evaluates to the same result; a file whose observation layout
 is not what its metadata says fails both checks (the actions against the bundle's, and tracking);
 a committed policy tracks its clip through the file as it does through the bundle over the same
@@ -12,6 +13,7 @@ seeded trials; bad files are errors naming the file and the problem."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import jax
@@ -21,6 +23,7 @@ import pytest
 
 from pmx import rotations as R
 from pmx.g1 import constants as g1
+from pmx.sim import config
 
 RESULTS = Path(__file__).resolve().parents[1] / "experiments" / "results" / "psp_vs_beyondmimic_gpu"
 TRIALS = 2   # noisy trials per path: ~5-8 s each on the 2-core CPU
@@ -64,10 +67,12 @@ def evaluators(files, clip, bundle):
     from pmx.eval.onnx_rollout import OnnxEvaluator
     from pmx.eval.rollout import CpuEvaluator, EvalSettings
     settings = EvalSettings(**SETTINGS)
+    # the committed bundle predates env_config, so its exports record no settings: the bundle's serve
     return {"bundle": CpuEvaluator(bundle, clip[1], settings),
-            "controller": OnnxEvaluator(files["mujoco"], None, settings, align="controller"),
-            "none_imu": OnnxEvaluator(files["mujoco"], clip[1], settings, align="none", base_velocity="imu"),
-            "shuffled": OnnxEvaluator(files["shuffled"], None, settings, align="controller")}
+            "controller": OnnxEvaluator(files["mujoco"], None, settings, align="controller", bundle=bundle),
+            "none_imu": OnnxEvaluator(files["mujoco"], clip[1], settings, align="none", base_velocity="imu",
+                                      bundle=bundle),
+            "shuffled": OnnxEvaluator(files["shuffled"], None, settings, align="controller", bundle=bundle)}
 
 
 def _rewrite(src, dst, **meta):
@@ -213,6 +218,64 @@ def test_noise_draws_are_the_bundle_paths(evaluators):
     assert np.abs(mine).max() > 0.4
 
 
+# a run's settings unlike the defaults: other noise widths (one term without noise), another solver
+RUN_CFG = dataclasses.replace(
+    config.default(),
+    noise=dataclasses.replace(config.default().noise, base_lin_vel=0.3, joint_pos_rel=0.0, joint_vel_rel=0.8),
+    scene=dataclasses.replace(config.default().scene, iterations=4, ls_iterations=7))
+
+
+def test_the_settings_and_noise_widths_are_the_files(onnx_file, evaluators, clip, bundle, tmp_path):
+    """A file that records its run's settings (``pmx_env_config``, as pmx's exporter writes them) is
+    evaluated under them: its scene's solver, and noise rows with its widths, number for number the
+    bundle path's under the same settings (the evaluator's own table, widths read from the
+    ``NoiseConfig``, none recomputed); the default widths give other rows."""
+    from pmx.eval.onnx_rollout import OnnxEvaluator
+    from pmx.eval.rollout import CpuEvaluator, EvalSettings
+    from pmx.rl.onnx_metadata import ENV_CONFIG_KEY, env_config_entry
+    recorded = _rewrite(onnx_file, tmp_path / "recorded.onnx", **env_config_entry(config.to_record(RUN_CFG)))
+    settings = EvalSettings(**SETTINGS)
+    ev = OnnxEvaluator(recorded, clip[1], settings, bundle=bundle)   # the file's own settings come first
+    assert ev.run_cfg == RUN_CFG and ev.cfg_source == f"the file's {ENV_CONFIG_KEY}"
+    assert (ev.model.opt.iterations, ev.model.opt.ls_iterations) == (4, 7)
+    assert evaluators["controller"].model.opt.iterations == config.default().scene.iterations != 4
+    key = jax.random.fold_in(jax.random.PRNGKey(0), 1)
+    mine = np.asarray(ev._noise_table(key))
+    np.testing.assert_array_equal(mine, np.asarray(CpuEvaluator(bundle, clip[1], settings, cfg=RUN_CFG)._noise_table(key)))
+    layout = {n: slice(a, b) for n, a, b in ev.obs_builder.layout()}
+    assert np.abs(mine[:, layout["base_lin_vel"]]).max() <= 0.3 < np.abs(mine[:, layout["joint_vel"]]).max() <= 0.8
+    assert not mine[:, layout["joint_pos"]].any() and not mine[:, layout["command"]].any()
+    assert not np.array_equal(mine, np.asarray(evaluators["controller"]._noise_table(key)))
+
+
+def test_a_file_without_settings_is_refused_unless_they_are_passed(onnx_file, bundle, tmp_path, capsys):
+    """The committed bundle's export records no settings: without ``cfg`` or ``bundle`` the evaluator
+    refuses it naming the file and the flags, and ``pmx.eval onnx`` exits 2 with that one line;
+    ``--env-config`` takes 'default' or a JSON file holding a record (whole, or under ``env_config``)."""
+    import json
+
+    from pmx.eval.__main__ import main
+    from pmx.eval.onnx_rollout import OnnxEvaluator, env_config_arg
+    with pytest.raises(ValueError, match=r"records no environment settings .*--bundle RUN or --env-config") as e:
+        OnnxEvaluator(onnx_file)
+    assert str(onnx_file) in str(e.value)
+    assert main(["onnx", "--onnx", str(onnx_file), "--trials", "1", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: {onnx_file}: the file records no environment settings") and "\n" not in err
+    assert env_config_arg("default") == config.default()
+    whole, nested = tmp_path / "cfg.json", tmp_path / "policy.json"
+    whole.write_text(json.dumps(config.to_record(RUN_CFG)))
+    nested.write_text(json.dumps({"policy": "psp", "env_config": config.to_record(RUN_CFG)}))
+    assert env_config_arg(str(whole)) == env_config_arg(str(nested)) == RUN_CFG
+    (tmp_path / "bad.json").write_text(json.dumps({"noise": {"loud": 1.0}}))
+    for spec, msg in ((tmp_path / "bad.json", "not an EnvConfig record"), (tmp_path / "none.json", "no such file")):
+        with pytest.raises(ValueError, match=msg) as e:
+            env_config_arg(str(spec))
+        assert str(spec) in str(e.value)
+    ev = OnnxEvaluator(onnx_file, cfg=RUN_CFG)
+    assert ev.run_cfg == RUN_CFG and ev.cfg_source == "given"
+
+
 def test_the_first_last_action_is_the_reset_runs_as_in_the_controller(evaluators):
     """``MotionOnnxPolicy::reset`` runs the file on a zero observation and ``getLastAction`` then returns
     that run's ``actions``: the first observation's ``actions`` term is it (far from 0), or 0 with
@@ -296,7 +359,7 @@ def test_a_file_whose_term_order_is_not_its_metadatas_fails_the_checks(onnx_file
         assert r["max_abs"] > 0.2, (name, r["max_abs"])
     settings = EvalSettings(**SETTINGS)
     for name in ("base", "joints"):
-        out = OnnxEvaluator(bad[name], None, settings).evaluate(progress=False)
+        out = OnnxEvaluator(bad[name], None, settings, bundle=bundle).evaluate(progress=False)
         assert out["summary"]["SR"] == 0.0 and out["summary"]["MC"] < 0.5, (name, out["summary"])
     # the command: the agreement line says FAILED and the exit status is 1
     from pmx.eval.__main__ import main
@@ -359,5 +422,5 @@ def test_bad_metadata_is_an_error_naming_the_file_and_the_problem(onnx_file, tmp
     for name, (meta, msg) in cases.items():
         f = _rewrite(onnx_file, tmp_path / f"{name}.onnx", **meta)
         with pytest.raises(ValueError, match=msg) as e:
-            OnnxEvaluator(f)
+            OnnxEvaluator(f, cfg=config.default())
         assert str(f) in str(e.value), name

@@ -1,16 +1,16 @@
 """``python -m pmx.eval``: evaluation on the CPU.
 
     python -m pmx.eval policy --run runs/clip_psp --motion clip.npz [other.npz DIR 'glob*.csv' ...] \\
-        [--input-fps 60] --trials 20 [--seed 0] [--jobs N] [--pushes] [--no-obs-noise] [--no-init-noise] \\
+        [--input-fps 60] [--trials N] [--seed S] [--jobs N] [--pushes] [--no-obs-noise] [--no-init-noise] \\
         [--reference-label "Optical MoCap"] [--fca-labels human|any] [--ground-truth GT_DIR] [--json out.json] \\
         [--video trial0.mp4|.gif]
     python -m pmx.eval table --runs runs/a runs/b (or result JSON files) [--motions clip ...] \\
         [--aggregate | --per-clip] [--format text|markdown|latex] [--group reference|policy|none]
-    python -m pmx.eval worst RESULT.json [--out worst.png] [--n 10] [--by SR|MC]
-    python -m pmx.eval onnx --onnx runs/clip_psp/policy/policy_beyondmimic.onnx --trials 20 [--seed 0] \\
+    python -m pmx.eval worst RESULT.json [--out FILE] [--n N] [--by SR|MC]
+    python -m pmx.eval onnx --onnx runs/clip_psp/policy/policy_beyondmimic.onnx [--trials N] [--seed S] \\
         [--motion clip.csv --input-fps 60] [--align controller|none] [--base-velocity pelvis|imu] \\
-        [--reset-action controller|zero] [--bundle RUN] [--pushes] [--no-obs-noise] [--no-init-noise] [--fca-labels human|any] \\
-        [--reference-label NAME] [--json out.json]
+        [--reset-action controller|zero] [--bundle RUN] [--env-config FILE|default] [--pushes] [--no-obs-noise] \\
+        [--no-init-noise] [--fca-labels human|any] [--reference-label NAME] [--json out.json]
 
 ``policy`` runs a policy bundle in CPU MuJoCo (the C engine, not MJX) on motions (files, folders,
 globs: a motion library, ``pmx.motion.library.load_library``), each from its frame 0 under the
@@ -27,7 +27,9 @@ pmx.rl.onnx_export RUN --format beyondmimic``, BeyondMimic's or mjlab's), in onn
 motion_tracking_controller does (``pmx.eval.onnx_rollout``: its own observation, joints mapped by
 name, the base velocity at the pelvis or with ``--base-velocity imu`` at the IMU site, the first
 step's last action the reset run's output or with ``--reset-action zero`` 0), and reports
-the same metrics; the clip is the file's own reference unless ``--motion`` is given. ``--bundle RUN``
+the same metrics; the clip is the file's own reference unless ``--motion`` is given. It runs under
+``--env-config``'s environment settings when given, else those the file records
+(``pmx_env_config``), else the ``--bundle`` run's; a file without them and neither flag is refused. ``--bundle RUN``
 first compares the file's actions with the run's policy bundle on the states of a noiseless bundle
 rollout (``action_agreement``); the command exits with status 1 when they differ by more than
 ``AGREEMENT_TOL``.
@@ -54,7 +56,7 @@ from pmx.motion import MotionFileError, load_motion  # noqa: E402
 from pmx.eval import table  # noqa: E402
 from pmx.eval.library_eval import AGGREGATE_LABEL, evaluate_library  # noqa: E402
 from pmx.eval.onnx_rollout import (AGREEMENT_TOL, AlignMode, BaseVelocityPoint, OnnxEvaluator,  # noqa: E402
-    ResetAction, action_agreement)
+    ResetAction, action_agreement, env_config_arg)
 from pmx.eval.rollout import EvalSettings, contact_label_source  # noqa: E402
 from pmx.eval.table import load_result  # noqa: E402
 from pmx.eval.video import Quality, check_video_path, render_frames, write_video  # noqa: E402
@@ -62,6 +64,7 @@ from pmx.eval.worst import Metric, plot_worst, worst_clips  # noqa: E402
 from pmx.motion.kinematics import make_qpos  # noqa: E402
 from pmx.motion.library import load_library  # noqa: E402
 from pmx.rl.bundle import load_bundle  # noqa: E402
+from pmx.sim import config as env_config  # noqa: E402
 
 COLUMNS = ("SR", "MC", "FCA", "RPE", "RVE", "WMPJPE", "MJAE", "PMPJPE")
 GT_COLUMNS = ("WMPJPE_gt", "FCA_gt")
@@ -189,11 +192,13 @@ def cmd_onnx(args: OnnxArgs) -> int:
     settings = args.trial
     try:
         motion = load_motion(args.motion, fps=args.input_fps, target_fps=CONTROL_FPS) if args.motion else None
+        bundle = load_bundle(Path(args.bundle)) if args.bundle else None
+        cfg = env_config_arg(args.env_config) if args.env_config else None
         ev = OnnxEvaluator(args.onnx, motion, settings, align=args.align, base_velocity=args.base_velocity,
-                           reset_action=args.reset_action)
+                           reset_action=args.reset_action, cfg=cfg, bundle=bundle)
         agreement = None
-        if args.bundle:
-            agreement = action_agreement(args.onnx, load_bundle(Path(args.bundle)), ev.motion)
+        if bundle is not None:
+            agreement = action_agreement(args.onnx, bundle, ev.motion)
             agreement = {k: v for k, v in agreement.items() if k != "per_step"}
     except (MotionFileError, ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
@@ -207,7 +212,7 @@ def cmd_onnx(args: OnnxArgs) -> int:
           f"{args.reset_action}, {settings.trials} trials, "
           f"seed {settings.seed}, init noise "
           f"{settings.init_noise}, obs noise {settings.obs_noise}, pushes {settings.pushes}, FCA labels "
-          f"{settings.fca_labels} ({ev.label_source})", flush=True)
+          f"{settings.fca_labels} ({ev.label_source}); environment settings: {ev.cfg_source}", flush=True)
     if agreement is not None:
         print(f"[pmx.eval] actions against the bundle {args.bundle} on {agreement['steps']} states of its noiseless "
               f"rollout (base velocity at the IMU site, as trained): max |difference| {agreement['max_abs']:.3g}, "
@@ -228,7 +233,8 @@ def cmd_onnx(args: OnnxArgs) -> int:
                    "base_velocity": args.base_velocity, "reset_action": args.reset_action,
                    "action_agreement": agreement,
                    "reference": args.reference_label,
-                   "settings": _settings(args),
+                   "settings": _settings(args), "env_config_source": ev.cfg_source,
+                   "env_config": env_config.to_record(ev.run_cfg),
                    "motions": {str(args.motion or args.onnx): out}}
         with open(dest, "w") as f:
             json.dump(results, f, indent=1, default=lambda o: o.item() if hasattr(o, "item") else str(o))
@@ -340,7 +346,9 @@ class OnnxArgs:
     reset_action: ResetAction = _default(OnnxEvaluator, "reset_action")
     """the first step's last action: controller (the reset run's output) or zero (as in training)"""
     bundle: str | None = None
-    """the run the file was exported from: first compare their actions on the same states (status 1 if they differ)"""
+    """the run the file was exported from: first compare their actions on the same states (status 1 if they differ); its environment settings serve a file that records none"""
+    env_config: Annotated[str | None, tyro.conf.arg(metavar="FILE|default")] = None
+    """the environment settings (scene, noise, pushes, terminations) for a file that records none: a JSON file of an EnvConfig record (a policy.json, a pmx.eval result) or 'default' (pmx's defaults)"""
     trial: Trials = EvalSettings()
     """trial settings (pmx.eval.rollout.EvalSettings)"""
     reference_label: str = "ONNX file"

@@ -33,13 +33,18 @@ network's output on a zero observation is far from 0: rms 1.6 on the committed B
 Everything else is ``pmx.eval policy``'s (``CpuEvaluator``, which this class extends through its
 policy seams: the observation, its noise table and ``bundle.act``): the scene, the reference-state
 start of each seeded trial, optional pushes, the falls, the metrics (``pmx.eval.metrics``). The
-environment settings are pmx's defaults (``pmx.sim.config.default()``: an ONNX file records no
-``EnvConfig``; scene, noise, pushes as a default run's), not a bundle's. The
-observation noise is BeyondMimic's (uniform, per-term widths ``TERMS``), added to each term in the
-robot's joint order before the file's order is applied, and drawn with the trial's key the way
-``pmx.eval policy`` draws its own (one key per step, one per term), so a file in any joint order
-sees the same noise, and a term of the same width gets the same numbers as ``pmx.eval policy``'s
-trial of the same seed (the six of ``motion_anchor_ori_b`` land in BeyondMimic's element order).
+environment settings (scene, noise widths, reset noise, pushes, terminations) are the run's: those
+the file records (``pmx_env_config``, read by ``pmx.rl.onnx_metadata.env_config_of``; pmx's
+exporter writes them from the bundle's ``env_config``) or those the caller passes (``cfg``: another
+exporter's file records none, nor does the export of a bundle written before bundles recorded
+them); a file without them and no ``cfg`` is refused (``file_env_config``). The observation noise
+is uniform with the widths of those settings' ``NoiseConfig``, read by term name
+(``noise_widths``: BeyondMimic's ``joint_pos`` is pmx's ``joint_pos_rel``; a term without a field,
+``command`` and ``actions``, has none), added to each term in the robot's joint order before the
+file's order is applied, and drawn with the trial's key the way ``pmx.eval policy`` draws its own
+(one key per step, one per term), so a file in any joint order sees the same noise, and a term of
+the same width gets the same numbers as ``pmx.eval policy``'s trial of the same seed (the six of
+``motion_anchor_ori_b`` land in BeyondMimic's element order).
 With ``align="controller"`` (default) falls and metrics are judged against the aligned clip (the
 robot's record is mapped into the clip's frame by the inverse alignment); ``align="none"`` keeps
 the clip in its own world frame, as training and ``pmx.eval policy`` do.
@@ -56,6 +61,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 from pathlib import Path
 from typing import Literal, get_args
 
@@ -66,10 +72,11 @@ import numpy as np
 
 from pmx import rotations as R
 from pmx.control_rate import CONTROL_FPS, CTRL_DT
-from pmx.eval.rollout import CpuEvaluator, EvalSettings
+from pmx.eval.rollout import CpuEvaluator, EvalSettings, bundle_env_config, bundle_source
 from pmx.g1 import constants as g1
 from pmx.g1 import scene as g1_scene
 from pmx.motion.build import motion_from_trajectory
+from pmx.rl.onnx_metadata import ENV_CONFIG_KEY, env_config_of, pmx_term_name
 from pmx.sim import config as env_config
 
 INPUTS = ("obs", "time_step")
@@ -90,16 +97,16 @@ RESET_ACTIONS = get_args(ResetAction)
 AGREEMENT_TOL = 1e-3
 
 # BeyondMimic's policy terms (whole_body_tracking ObservationsCfg.PolicyCfg; mjlab's tracking task):
-# name -> (entries per joint, fixed entries, uniform noise half-width)
+# name -> (entries per joint, fixed entries); their noise widths are the run's NoiseConfig's (noise_widths)
 TERMS = {
-    "command": (2, 0, 0.0),               # reference joint positions, then joint velocities
-    "motion_anchor_pos_b": (0, 3, 0.25),
-    "motion_anchor_ori_b": (0, 6, 0.05),  # first two columns of the rotation, row by row
-    "base_lin_vel": (0, 3, 0.5),
-    "base_ang_vel": (0, 3, 0.2),
-    "joint_pos": (1, 0, 0.01),            # relative to default_joint_pos
-    "joint_vel": (1, 0, 0.5),
-    "actions": (1, 0, 0.0),               # the last actions output
+    "command": (2, 0),               # reference joint positions, then joint velocities
+    "motion_anchor_pos_b": (0, 3),
+    "motion_anchor_ori_b": (0, 6),   # first two columns of the rotation, row by row
+    "base_lin_vel": (0, 3),
+    "base_ang_vel": (0, 3),
+    "joint_pos": (1, 0),             # relative to default_joint_pos
+    "joint_vel": (1, 0),
+    "actions": (1, 0),               # the last actions output
 }
 # other names motion_tracking_controller's observation parser accepts for the same terms
 TERM_ALIASES = {"motion_ref_pos_b": "motion_anchor_pos_b", "motion_ref_ori_b": "motion_anchor_ori_b"}
@@ -324,7 +331,6 @@ class BeyondMimicObservation:
                              f"each of the {len(names)} terms (BeyondMimic's policies use no history)")
         n_joints = len(joints.robot_names)
         self.sizes = [TERMS[n][0] * n_joints + TERMS[n][1] for n in self.names]
-        self.widths = [TERMS[n][2] for n in self.names]
         self.dim = int(sum(self.sizes))
         if obs_dim is not None and obs_dim != self.dim:
             raise ValueError(f"{source}: the obs input has {obs_dim} entries, the observation_names "
@@ -409,6 +415,47 @@ class BeyondMimicObservation:
         return obs[self.file_index].astype(np.float32)
 
 
+def noise_widths(noise: env_config.NoiseConfig, names) -> list[float]:
+    """The uniform half-width of each of the terms ``names`` (BeyondMimic's): the ``NoiseConfig``
+    field of the term's pmx name (``pmx.rl.onnx_metadata.pmx_term_name``), 0 for a term without one."""
+    return [float(getattr(noise, pmx_term_name(n), 0.0)) for n in names]
+
+
+def file_env_config(policy: OnnxMotionPolicy, cfg: env_config.EnvConfig | None = None, bundle=None
+                    ) -> tuple[env_config.EnvConfig, str]:
+    """The environment settings to evaluate ``policy``'s file under, and where they came from:
+    ``cfg`` when given, else the ones the file records (``pmx_env_config``), else those of
+    ``bundle``, the run the file was exported from (``bundle_env_config``); none of them is a
+    ValueError naming the file and what to pass."""
+    if cfg is not None:
+        return cfg, "given"
+    recorded = env_config_of(policy.meta, policy.path)
+    if recorded is None and bundle is not None:
+        cfg, how = bundle_env_config(bundle)
+        return cfg, f"{how} ({bundle_source(bundle)}; the file records none)"
+    if recorded is None:
+        raise ValueError(f"{policy.path}: the file records no environment settings (no {ENV_CONFIG_KEY} in its "
+                         f"metadata: another exporter's file, or the export of a bundle older than its env_config); "
+                         f"pass the run's: --bundle RUN or --env-config FILE|default")
+    return recorded, f"the file's {ENV_CONFIG_KEY}"
+
+
+def env_config_arg(spec: str) -> env_config.EnvConfig:
+    """``--env-config``: ``"default"`` (pmx's defaults, ``pmx.sim.config.default()``) or a JSON file
+    holding an ``EnvConfig`` record (``pmx.sim.config.to_record``) as a whole or under ``env_config``
+    (a ``policy.json``, a ``pmx.eval`` result); anything else is a ValueError naming the file."""
+    if spec == "default":
+        return env_config.default()
+    path = Path(spec)
+    try:
+        data = json.loads(path.read_text())
+        return env_config.from_record(data["env_config"] if isinstance(data, dict) and "env_config" in data else data)
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such file (--env-config takes a JSON file or 'default')") from None
+    except (ValueError, TypeError) as e:
+        raise ValueError(f"{path}: not an EnvConfig record (--env-config): {e}") from None
+
+
 def noise_table(key: jax.Array, sizes, widths, n: int) -> jax.Array:
     """(n, dim) the observation noise of a trial's n steps: step t's from the t-th key of
     ``key, k = jax.random.split(key)``, split into one key per term, each term uniform in
@@ -490,17 +537,20 @@ class OnnxEvaluator(CpuEvaluator):
     estimate, default) or "imu" (the pelvis IMU site, pmx's training). ``reset_action``: the first
     step's last action, "controller" (the reset run's ``actions`` output, default) or "zero"
     (training's). Each trial also records the gap between the two linear velocities along its
-    states (``base_lin_vel_gap_max`` / ``_rms``, m/s)."""
+    states (``base_lin_vel_gap_max`` / ``_rms``, m/s). ``cfg``, ``bundle``: the environment settings,
+    or the run the file was exported from, for a file that records none (``file_env_config``;
+    ``self.cfg_source`` says where they came from)."""
 
     def __init__(self, onnx_path, motion=None, settings: EvalSettings = EvalSettings(), align: AlignMode = "controller",
-                 base_velocity: BaseVelocityPoint = "pelvis", reset_action: ResetAction = "controller"):
+                 base_velocity: BaseVelocityPoint = "pelvis", reset_action: ResetAction = "controller",
+                 cfg: env_config.EnvConfig | None = None, bundle=None):
         if align not in ALIGN_MODES:
             raise ValueError(f"align must be one of {ALIGN_MODES}, got {align!r}")
         if reset_action not in RESET_ACTIONS:
             raise ValueError(f"reset_action must be one of {RESET_ACTIONS}, got {reset_action!r}")
         self.reset_action = reset_action
         policy = OnnxMotionPolicy(onnx_path)
-        cfg = env_config.default()
+        cfg, cfg_source = file_env_config(policy, cfg, bundle)
         joints, obs_builder = _file_parts(policy, g1_scene.load_model("train", cfg.scene), base_velocity)
         if motion is None:
             motion = policy.reference_motion(joints)
@@ -514,11 +564,13 @@ class OnnxEvaluator(CpuEvaluator):
         self.alignment = Alignment.identity()
         state_estimation = "base_lin_vel" in obs_builder.names and "motion_anchor_pos_b" in obs_builder.names
         super().__init__(_OnnxDriver(policy, joints, state_estimation), motion, settings, cfg)
+        self.cfg_source = cfg_source
         if not joints.same_as(JointMap.of(self.model, policy.joint_names, str(onnx_path))):
             raise RuntimeError("the evaluator's scene differs from the one the file's joints were mapped on")
         self.obs_dim = obs_builder.dim
         self._noise_table = jax.jit(functools.partial(noise_table, sizes=tuple(obs_builder.sizes),
-                                                      widths=tuple(obs_builder.widths), n=self.num_frames - 1))
+                                                      widths=tuple(noise_widths(self.cfg.noise, obs_builder.names)),
+                                                      n=self.num_frames - 1))
         self._set_gains(joints.to_robot(policy.meta["joint_stiffness"]), joints.to_robot(policy.meta["joint_damping"]))
         self._gaps: list[float] = []
         self._trial_gaps: list[dict] = []

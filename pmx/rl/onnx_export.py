@@ -7,7 +7,7 @@ observation normalisation (``(obs - obs_mean) / obs_std``), the ELU MLP, the Gau
 targets are ``default_joint_pos + action_scale * actions``. Metadata, comma-separated:
 ``joint_names``, ``default_joint_pos``, ``action_scale``, ``joint_stiffness`` (Kp), ``joint_damping``
 (Kd), ``effort_limit``, ``observation_names``; and ``ctrl_dt``, ``policy``, ``motion``,
-``pmx_bundle_version``.
+``pmx_bundle_version`` and the run's environment settings ``pmx_env_config`` (``pmx.rl.onnx_metadata``).
 
 ``--format beyondmimic`` (``RUN/policy/policy_beyondmimic.onnx``): the file BeyondMimic's
 ``whole_body_tracking`` exporter (and mjlab's tracking exporter) writes, which
@@ -22,7 +22,9 @@ targets are ``default_joint_pos + action_scale * actions``. Metadata, comma-sepa
 * metadata, in BeyondMimic's order and format (lists comma-joined, numbers with 3 decimals):
   ``run_path``, ``joint_names``, ``joint_stiffness``, ``joint_damping``, ``default_joint_pos``,
   ``command_names``, ``observation_names``, ``observation_history_lengths``, ``action_scale``,
-  ``anchor_body_name``, ``body_names``; then pmx's own keys (``pmx_*``, see ``PMX_METADATA_KEYS``).
+  ``anchor_body_name``, ``body_names``; then pmx's own keys (``pmx_*``, see ``PMX_METADATA_KEYS``), and
+  ``pmx_env_config``, the run's environment settings (``pmx.rl.onnx_metadata``; a bundle written
+  before bundles recorded them has none, and ``pmx.eval onnx`` then asks for them).
 
 The one layout difference between pmx's observation and BeyondMimic's, the order of the six numbers
 of ``motion_anchor_ori_b``, is undone inside the graph (a Gather on ``obs``), so the controller feeds
@@ -41,6 +43,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -50,8 +53,11 @@ from pmx.g1 import constants as g1
 from pmx.motion import MotionFileError, load_motion
 from pmx.motion.library import clip_sha256
 from pmx.rl.bundle import PolicyBundle, file_sha256, load_bundle, tracked_reference
+from pmx.rl.onnx_metadata import BEYONDMIMIC_TERM_NAMES, env_config_entry
 from pmx.sim import observations
 
+Format = Literal["pmx", "beyondmimic"]   # the file layouts: pmx's obs -> actions, motion_tracking_controller's
+FORMATS = get_args(Format)
 OPSET = 17
 BEYONDMIMIC_OPSET = 11          # what BeyondMimic's exporter writes; every node used here exists in it
 BEYONDMIMIC_IR_VERSION = 7      # readable by every onnxruntime since 1.6
@@ -63,8 +69,6 @@ BEYONDMIMIC_METADATA_KEYS = ("run_path", "joint_names", "joint_stiffness", "join
                              "anchor_body_name", "body_names")
 PMX_METADATA_KEYS = ("pmx_format", "pmx_policy", "pmx_motion", "pmx_motion_sha256", "pmx_num_frames", "pmx_fps",
                      "pmx_ctrl_dt", "pmx_observation_notes", "pmx_bundle_version")
-# BeyondMimic's names of pmx's policy observation terms (the others are the same)
-BEYONDMIMIC_TERM_NAMES = {"joint_pos_rel": "joint_pos", "joint_vel_rel": "joint_vel"}
 
 OBSERVATION_NOTES = (
     "observation = BeyondMimic's policy observation (names, order, frames, no history, no clipping); "
@@ -101,6 +105,7 @@ def metadata(bundle: PolicyBundle) -> dict[str, str]:
            "motion": str(m.get("motion", "")), "pmx_bundle_version": str(m.get("bundle_version", ""))}
     if "effort_limit" in m:
         out["effort_limit"] = _csv(m["effort_limit"])
+    out.update(env_config_entry(m.get("env_config")))
     return out
 
 
@@ -136,6 +141,7 @@ def beyondmimic_metadata(bundle: PolicyBundle, run_path: str, num_frames: int, m
         "pmx_fps": f"{1.0 / float(m['ctrl_dt']):.9g}", "pmx_ctrl_dt": f"{float(m['ctrl_dt']):.9g}",
         "pmx_observation_notes": OBSERVATION_NOTES, "pmx_bundle_version": str(m.get("bundle_version", "")),
     })
+    out.update(env_config_entry(m.get("env_config")))
     return out
 
 
@@ -369,15 +375,15 @@ def _bundle_dir(p: Path) -> Path:
     return p / "policy" if (p / "policy" / "policy.json").is_file() else p
 
 
-def export_onnx(run_or_bundle, out: Path | None = None, fmt: str = "pmx", motion=None,
+def export_onnx(run_or_bundle, out: Path | None = None, fmt: Format = "pmx", motion=None,
                 input_fps: float | None = None, clip: str | None = None, joint_order=None) -> Path:
     """Write ``policy.onnx`` (``fmt="pmx"``) or ``policy_beyondmimic.onnx`` (``fmt="beyondmimic"``,
     joints in ``joint_order``, default the bundle's), by default beside the bundle's files, and
     return its path."""
     import onnx
 
-    if fmt not in ("pmx", "beyondmimic"):
-        raise ValueError(f"unknown ONNX format {fmt!r} (pmx or beyondmimic)")
+    if fmt not in FORMATS:
+        raise ValueError(f"unknown ONNX format {fmt!r} ({' or '.join(FORMATS)})")
     if fmt == "pmx" and joint_order is not None:
         raise ValueError("a joint order belongs to the beyondmimic format")
     in_memory = isinstance(run_or_bundle, PolicyBundle)
