@@ -1,4 +1,4 @@
-"""The seven commands' options (tyro over the config dataclasses, each default written once): ``--help``,
+"""The nine commands' options (tyro over the config dataclasses, each default written once): ``--help``,
 a representative parse, defaults from one place, errors that name the flag; and the one control-rate
 constant. Parsing only: nothing here builds an environment or compiles."""
 
@@ -8,6 +8,7 @@ import dataclasses
 import importlib.util
 import inspect
 import json
+import re
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -21,10 +22,10 @@ from pmx.train_policy import TrainPolicyArgs, configs, parse_args, resume_mismat
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# the seven commands: module -> its parse function's name (each returns the parsed dataclass)
+# the nine commands: module -> its parse function's name (each returns the parsed dataclass)
 COMMANDS = {"pmx.train_policy": "parse_args", "pmx.estimator.__main__": "parse", "pmx.retarget.__main__": "parse",
             "pmx.g1.__main__": "parse", "pmx.data.__main__": "parse", "pmx.eval.__main__": "parse",
-            "pmx.motion.__main__": "parse"}
+            "pmx.motion.__main__": "parse", "pmx.rl.compare": "parse", "pmx.rl.onnx_export": "parse"}
 SUBCOMMANDS = {"pmx.estimator.__main__": ("train", "infer"), "pmx.data.__main__": ("synth", "convert", "info"),
                "pmx.eval.__main__": ("policy", "table", "worst", "onnx", "mocap"),
                "pmx.motion.__main__": ("info", "convert", "default")}
@@ -50,6 +51,19 @@ def _error(parse, argv, capsys) -> str:
 
 def _field_default(cls, name):
     return next(f.default for f in dataclasses.fields(cls) if f.name == name)
+
+
+# a flag's own entry in a --help text (``_help``): the flag (and its --no- form) and its metavar
+_ENTRY = r"(?:^| ){flag}(?:, --no-[\w-]+| (?:\{{[^ }}]*\}}|[A-Z]+)(?:\|[A-Z]+)*(?: [A-Z]+)*(?: \[[A-Z]+ \.\.\.\])?) "
+
+
+def _help_default(text: str, flag: str) -> str:
+    """The default that ``--help`` shows in ``flag``'s own entry (not wherever the same value occurs)."""
+    entry = re.search(_ENTRY.format(flag=re.escape(flag)), text[text.index("-h, --help"):])
+    assert entry, f"{flag}: no entry in the help"
+    rest = text[text.index("-h, --help") + entry.end():]
+    start = rest.index("(default: ") + len("(default: ")
+    return rest[start:rest.index(")", start)]
 
 
 @pytest.mark.parametrize("module", sorted(COMMANDS))
@@ -84,23 +98,37 @@ TRAIN_FLAGS = {
 }
 
 
+# where training reads each flag's value: (args, env config, PPO config, curriculum config) -> value
+TRAIN_USES = {
+    "--iterations": lambda a, e, p, c: a.iterations, "--checkpoint-every": lambda a, e, p, c: a.checkpoint_every,
+    "--pressure-weight": lambda a, e, p, c: e.rewards.weights["foot_pressure_offset"],
+    "--pressure-std": lambda a, e, p, c: e.rewards.stds["foot_pressure_offset"],
+    "--impl": lambda a, e, p, c: e.impl,
+}
+
+
 def test_train_policy_defaults_are_the_config_fields(capsys):
+    """Without flags, every value training uses is its owner field's default (PPOConfig's,
+    CurriculumConfig's, the pressure term's in psp()'s reward tables, the adaptive tracking rate of
+    pbhc()), and --help shows that default in the flag's own entry."""
     args = parse_args(["--out", "unused"])
-    assert args.ppo == PPOConfig() and args.curriculum == CurriculumConfig()
-    assert (args.pressure_weight, args.pressure_std) == (env_config.PressureRewardConfig.weight,
-                                                         env_config.PressureRewardConfig.std)
-    assert args.impl == env_config.EnvConfig().impl and args.tracking_alpha is None   # None: pbhc()'s own
-    # the dataclass defaults are the values psp() and the curriculum use: written once
-    assert (env_config.PressureRewardConfig.weight, env_config.PressureRewardConfig.std) == (0.5, 0.4)
-    assert env_config.default().rewards.stds["foot_pressure_offset"] == env_config.PressureRewardConfig.std
     env_cfg, ppo, ccfg = configs(args)
-    assert ppo == PPOConfig() and ccfg == CurriculumConfig() and env_cfg == env_config.psp()
-    # --help lists every flag with the default of its field
+    for flag, (cls, name) in TRAIN_FLAGS.items():
+        owner = _field_default(cls, name)
+        use = TRAIN_USES.get(flag) or (lambda a, e, p, c, n=name, k=cls: getattr(p if k is PPOConfig else c, n))
+        assert use(args, env_cfg, ppo, ccfg) == owner, flag
+    assert ccfg.enabled and dataclasses.replace(ccfg, enabled=CurriculumConfig().enabled) == CurriculumConfig()
+    assert args.tracking_alpha is None   # None: pbhc()'s own rate
+    pbhc_cfg, _, _ = configs(parse_args(["--out", "unused", "--policy", "pbhc"]))
+    assert pbhc_cfg.tracking.alpha == env_config.AdaptiveTrackingConfig.alpha
+    # the RewardConfig default and psp()'s arguments name the pressure term's owner too
+    assert env_config.default().rewards.stds["foot_pressure_offset"] == env_config.PressureRewardConfig.std
+    assert env_config.psp().rewards.weights["foot_pressure_offset"] == env_config.PressureRewardConfig.weight
+    # --help shows, in each flag's entry, the default of its field
     text = _help(parse_args, [], capsys)
     for flag, (cls, name) in TRAIN_FLAGS.items():
-        shown = _field_default(cls, name)
-        assert f"{flag} " in text, flag
-        assert f"(default: {shown})" in text, (flag, shown)
+        assert _help_default(text, flag) == str(_field_default(cls, name)), flag
+    assert _help_default(text, "--lr-bounds") == " ".join(map(str, PPOConfig.lr_bounds))
     assert "--impl {auto,jax,warp}" in text and "--policy {psp,beyondmimic,pbhc}" in text
     assert "--enabled" not in text   # CurriculumConfig.enabled: --policy sets it
 
@@ -303,6 +331,30 @@ def test_retarget_and_g1_options(capsys):
     assert "'--scale-mode'" in _error(parse, ["c.bvh", "--out", "o", "--scale-mode", "fixed"], capsys)
     assert g1_parse(["build", "--wheel", "w.whl"]) == G1Args("build", "w.whl")
     assert "invalid choice 'make'" in _error(g1_parse, ["make"], capsys)
+
+
+# ------------------------------------------------------------------------------ pmx.rl.compare, pmx.rl.onnx_export
+def test_compare_and_onnx_export_options(capsys):
+    from pmx.rl import compare, onnx_export
+
+    args = compare.parse(["a", "b", "--out", "c.png", "--labels", "A", "B"])
+    assert args == compare.CompareArgs(runs=("a", "b"), out="c.png", labels=("A", "B"))
+    assert args.tail == compare.TAIL == inspect.signature(compare.summary).parameters["tail"].default == \
+        inspect.signature(compare.throughput_and_tail).parameters["tail"].default
+    assert args.title == inspect.signature(compare.plot).parameters["title"].default
+    text = _help(compare.parse, [], capsys)
+    assert _help_default(text, "--tail") == str(compare.TAIL) and _help_default(text, "--window") == "20"
+    assert "--out" in _error(compare.parse, ["a"], capsys)                                   # required
+    assert "--window" in _error(compare.parse, ["a", "--out", "o", "--window", "wide"], capsys)
+    assert compare.main(["--out", "o.png"]) == 2 and "required: RUN" in capsys.readouterr().err
+
+    args = onnx_export.parse(["runs/a", "--format", "beyondmimic", "--joint-order", "x,y", "--clip", "c"])
+    assert args == onnx_export.ExportArgs("runs/a", format="beyondmimic", joint_order="x,y", clip="c")
+    assert onnx_export.parse(["r"]).format == inspect.signature(onnx_export.export_onnx).parameters["fmt"].default
+    assert onnx_export.FORMATS == ("pmx", "beyondmimic")
+    assert "invalid choice 'tflite' for argument '--format'" in _error(onnx_export.parse, ["r", "--format", "tflite"],
+                                                                        capsys)
+    assert "--input-fps" in _error(onnx_export.parse, ["r", "--input-fps", "fast"], capsys)
 
 
 def test_one_control_rate():

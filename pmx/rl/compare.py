@@ -15,13 +15,16 @@ iteration stays below."""
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import gzip
+import inspect
 import json
 import sys
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
+import tyro
 
 # plot titles of the logged metrics (this figure and the trainer's learning_curves.png)
 METRIC_LABELS = {
@@ -113,7 +116,10 @@ def elapsed(rows: list[dict]) -> np.ndarray:
     return out
 
 
-def summary(label: str, rows: list[dict], threshold: float, window: int = 1, tail: int = 200) -> str:
+TAIL = 200   # iterations at the end of a run that the summary's mean fall fraction covers (--tail)
+
+
+def summary(label: str, rows: list[dict], threshold: float, window: int = 1, tail: int = TAIL) -> str:
     last = rows[-1]
     secs = elapsed(rows)
     t = secs[-1]
@@ -133,7 +139,7 @@ def summary(label: str, rows: list[dict], threshold: float, window: int = 1, tai
             f"  {throughput_and_tail(rows, tail)}")
 
 
-def throughput_and_tail(rows: list[dict], tail: int = 200) -> str:
+def throughput_and_tail(rows: list[dict], tail: int = TAIL) -> str:
     """Env-steps/s of the run (per-iteration median, and overall after the first, compiling
     iteration, checkpoints and logging included), the mean fall fraction over the last ``tail``
     iterations, and the learning rate's median and 5th-95th percentiles after the first 20."""
@@ -182,18 +188,40 @@ def plot(runs: dict[str, list[dict]], out: Path, title: str = "") -> Path:
     return out
 
 
+@dataclasses.dataclass(frozen=True)
+class CompareArgs:
+    """The command's options (tyro; ``--help`` shows the docstrings)."""
+    runs: Annotated[tyro.conf.Positional[tuple[str, ...]], tyro.conf.arg(metavar="RUN [RUN ...]",
+                                                                         help_behavior_hint="(required)")]
+    """run directories or metrics.jsonl[.gz] files"""
+    out: Annotated[str, tyro.conf.arg(metavar="FILE")]
+    """PNG to write"""
+    labels: Annotated[tuple[str, ...] | None, tyro.conf.arg(
+        metavar="LABEL [LABEL ...]", help_behavior_hint="(default: the run directory's or the file's name)")] = None
+    """one label per run"""
+    title: str = inspect.signature(plot).parameters["title"].default
+    """figure title"""
+    fall_threshold: float = 0.01
+    """the fall fraction a run must stay at or below to count as settled"""
+    tail: int = TAIL
+    """iterations at the end the mean fall fraction covers"""
+    window: int = 20
+    """iterations the fall fraction is averaged over for the settling rule (1: every single iteration)"""
+
+
+PROG = "python -m pmx.rl.compare"
+
+
+def parse(argv=None) -> CompareArgs:
+    """The command's options; a bad value: tyro's message naming the flag, SystemExit(2)."""
+    return tyro.cli(CompareArgs, args=argv, prog=PROG, description=__doc__)
+
+
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m pmx.rl.compare", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("runs", nargs="+", help="run directories or metrics.jsonl[.gz] files")
-    p.add_argument("--labels", nargs="+", help="one label per run")
-    p.add_argument("--out", required=True, help="PNG to write")
-    p.add_argument("--title", default="")
-    p.add_argument("--fall-threshold", type=float, default=0.01)
-    p.add_argument("--tail", type=int, default=200, help="iterations at the end the mean fall fraction covers")
-    p.add_argument("--window", type=int, default=20,
-                   help="iterations the fall fraction is averaged over for the settling rule (default 20)")
-    args = p.parse_args(argv)
+    args = parse(argv)
+    if not args.runs:
+        print(f"{PROG}: error: the following arguments are required: RUN", file=sys.stderr)
+        return 2
     if args.window < 1:
         print(f"error: --window must be >= 1, got {args.window}", file=sys.stderr)
         return 2

@@ -40,12 +40,14 @@ Built with the ``onnx`` package from numpy arrays; checked with ``onnx.checker``
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
+import inspect
 import sys
 from pathlib import Path
-from typing import Literal, get_args
+from typing import Annotated, Literal, get_args
 
 import numpy as np
+import tyro
 
 from pmx import rotations as R
 from pmx.control_rate import CONTROL_FPS
@@ -407,21 +409,36 @@ def export_onnx(run_or_bundle, out: Path | None = None, fmt: Format = "pmx", mot
     return out
 
 
+@dataclasses.dataclass(frozen=True)
+class ExportArgs:
+    """The command's options (tyro; ``--help`` shows the docstrings)."""
+    run: Annotated[tyro.conf.Positional[str], tyro.conf.arg(metavar="RUN")]
+    """run directory (or its policy/ folder)"""
+    format: Format = inspect.signature(export_onnx).parameters["fmt"].default
+    """pmx: obs -> actions (policy.onnx); beyondmimic: motion_tracking_controller's layout with the clip baked in (policy_beyondmimic.onnx)"""
+    out: Annotated[str | None, tyro.conf.arg(
+        metavar="FILE", help_behavior_hint="(default: RUN/policy/policy.onnx or policy_beyondmimic.onnx)")] = None
+    """ONNX file to write"""
+    motion: Annotated[str | None, tyro.conf.arg(metavar="FILE")] = None
+    """beyondmimic: the run's motion file, for bundles that do not record their clip"""
+    input_fps: float | None = None
+    """frame rate of a .csv --motion"""
+    clip: Annotated[str | None, tyro.conf.arg(metavar="NAME", help_behavior_hint="(default: the library's first clip)")] = None
+    """beyondmimic: the clip of a motion-library run to bake in, named as policy.json's library lists it"""
+    joint_order: Annotated[str | None, tyro.conf.arg(metavar="NAMES", help_behavior_hint="(default: the bundle's, MuJoCo's)")] = None
+    """beyondmimic: the file's joint order, comma-separated joint names (each of the bundle's joints once)"""
+
+
+PROG = "python -m pmx.rl.onnx_export"
+
+
+def parse(argv=None) -> ExportArgs:
+    """The command's options; a bad value: tyro's message naming the flag, SystemExit(2)."""
+    return tyro.cli(ExportArgs, args=argv, prog=PROG, description=__doc__)
+
+
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m pmx.rl.onnx_export", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("run", help="run directory (or its policy/ folder)")
-    p.add_argument("--format", choices=("pmx", "beyondmimic"), default="pmx",
-                   help="pmx: obs -> actions (policy.onnx); beyondmimic: motion_tracking_controller's layout "
-                        "with the clip baked in (policy_beyondmimic.onnx)")
-    p.add_argument("--out", help="ONNX file to write (default: RUN/policy/policy.onnx or policy_beyondmimic.onnx)")
-    p.add_argument("--motion", help="beyondmimic: the run's motion file, for bundles that do not record their clip")
-    p.add_argument("--input-fps", type=float, help="frame rate of a .csv --motion")
-    p.add_argument("--clip", help="beyondmimic: the clip of a motion-library run to bake in (default: the "
-                                  "library's first clip; its name as policy.json's library lists it)")
-    p.add_argument("--joint-order", help="beyondmimic: the file's joint order, comma-separated joint names "
-                                         "(each of the bundle's joints once; default the bundle's, MuJoCo's)")
-    args = p.parse_args(argv)
+    args = parse(argv)
     try:
         import onnx  # noqa: F401
     except ImportError:
