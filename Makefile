@@ -37,7 +37,7 @@ test-warp: $(STAMP)
 
 bench: $(STAMP)
 	$(PYTHON) -m bench.env_throughput --envs 16 64 --steps 20
-	$(PYTHON) -m bench.eval_speed --trials 20 --seconds 10
+	$(PYTHON) -m bench.eval_speed
 	$(PYTHON) -m bench.retarget_speed
 	$(PYTHON) -m bench.synth_speed
 	$(PYTHON) -m bench.estimator_speed --preset cpu

@@ -2,7 +2,7 @@
 hand-built reference-following bundle (pmx.eval.reference_bundle), every trial run to the end of the
 motion (no stop at falls), observation and initial-state noise on.
 
-    python -m bench.eval_speed [--trials 20] [--seconds 10]
+    python -m bench.eval_speed [--trials N] [--seconds D]   (defaults: --help)
 """
 
 from __future__ import annotations

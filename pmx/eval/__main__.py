@@ -59,7 +59,7 @@ from pmx.eval.onnx_rollout import (AGREEMENT_TOL, AlignMode, BaseVelocityPoint, 
     ResetAction, action_agreement, env_config_arg)
 from pmx.eval.rollout import EvalSettings, contact_label_source  # noqa: E402
 from pmx.eval.table import load_result  # noqa: E402
-from pmx.eval.video import Quality, check_video_path, render_frames, write_video  # noqa: E402
+from pmx.eval.video import VIDEO_STRIDE, Quality, check_video_path, render_frames, write_video  # noqa: E402
 from pmx.eval.worst import Metric, plot_worst, worst_clips  # noqa: E402
 from pmx.motion.kinematics import make_qpos  # noqa: E402
 from pmx.motion.library import load_library  # noqa: E402
@@ -290,7 +290,7 @@ class PolicyArgs:
     """width of each side of the video"""
     video_height: int = _default(render_frames, "height")
     """height of the video"""
-    video_stride: int = 2
+    video_stride: int = VIDEO_STRIDE
     """render every k-th control step (2: a 25 fps video)"""
     video_quality: Quality = _default(render_frames, "quality")
     """fast: no shadows/reflections/multisampling (software rendering); high: the scene's own"""

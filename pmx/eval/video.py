@@ -20,6 +20,9 @@ import numpy as np
 from pmx.g1 import scene as g1_scene
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
+# the videos' default frame stride (``pmx.eval policy`` and ``pmx.retarget --video-stride``): every
+# other 50 Hz frame, a 25 fps video at half the rendering time
+VIDEO_STRIDE = 2
 
 
 @dataclass(frozen=True)

@@ -1,9 +1,12 @@
 """Command line of the motion library (thin: parses arguments, calls library functions).
 
     python -m pmx.motion info FILE [--json] [--input-fps F]
-    python -m pmx.motion convert IN --out OUT.npz [--fps 50] [--input-fps 60]
-    python -m pmx.motion convert DIR|FILES|GLOB ... --out OUT_DIR [--fps 50] [--input-fps 60]
-    python -m pmx.motion default --out OUT.npz [--duration 6] [--fps 50]
+    python -m pmx.motion convert IN --out OUT.npz [--fps F] [--input-fps 60]
+    python -m pmx.motion convert DIR|FILES|GLOB ... --out OUT_DIR [--fps F] [--input-fps 60]
+    python -m pmx.motion default --out OUT.npz [--duration S] [--fps F]
+
+The defaults (``--help``) are those of the functions the flags pass them to: the control rate for
+``--fps``, ``pmx.motion.synthetic.default_motion``'s ``duration`` and ``fps``.
 
 A file that cannot be read prints ``error: <file>: <problem>`` and exits with status 2.
 """

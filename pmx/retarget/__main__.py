@@ -27,7 +27,7 @@ from pmx.data.amass import Gender
 from pmx.data.bvh import BvhRest
 from pmx.data.load import Format, load_human
 from pmx.data.textio import motion_suffix
-from pmx.eval.video import check_video_path
+from pmx.eval.video import VIDEO_STRIDE, check_video_path
 from pmx.flag_types import Size
 from pmx.retarget import quality
 from pmx.retarget.config import RetargetConfig
@@ -80,7 +80,7 @@ class RetargetArgs:
     """human (capsules) beside the G1, same camera framing, contacts in the caption"""
     video_size: Size = (_default(write_retarget_video, "width"), _default(write_retarget_video, "height"))
     """size of each side of the video"""
-    video_stride: int = 2
+    video_stride: int = VIDEO_STRIDE
     """render every n-th frame"""
     plot: Annotated[str | None, tyro.conf.arg(metavar="OUT.png")] = None
     """per-foot sole height and contact labels (human vs robot) and the pressure offset"""
