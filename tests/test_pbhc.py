@@ -398,7 +398,9 @@ def test_pbhc_actor_sees_no_reference_target():
 
 def test_cpu_evaluation_builds_the_envs_pbhc_observation(tmp_path):
     """A tiny pbhc bundle: CPU evaluation's observation of the same robot states, actions and steps
-    is the env's (history included), and a trial runs in CPU MuJoCo."""
+    is the env's (history included), and a trial runs in CPU MuJoCo: from the reference's first
+    frame (no reset noise) to the clip's end (no stop at falls), the policy fed at every step, each
+    observation carrying the frames before it (zeros at the start, then the last steps' frames)."""
     from pmx.eval.rollout import CpuEvaluator, EvalSettings
     from pmx.motion import default_motion
     from pmx.rl.bundle import load_bundle, save_bundle
@@ -427,8 +429,26 @@ def test_cpu_evaluation_builds_the_envs_pbhc_observation(tmp_path):
         got = ev._obs(v_np, t, last, np.zeros(observations_frame(env), np.float32))
         np.testing.assert_allclose(got, np.asarray(want[t]["state"]), rtol=1e-6, atol=1e-6)
         last = a
+    from pmx.sim import observations as O
+    ev = CpuEvaluator(bundle, m, EvalSettings(trials=1, obs_noise=False, init_noise=False, stop_on_fall=False))
+    seen, act = [], ev.bundle.act
+    ev.bundle.act = lambda obs: (seen.append(np.asarray(obs).copy()), act(obs))[1]
     robot, fell = ev.run_trial(0)
-    assert robot["qpos"].shape[0] >= 2
+    assert robot["qpos"].shape[0] == m.num_frames and np.isfinite(robot["qpos"]).all()
+    np.testing.assert_allclose(robot["qpos"][0], ev.reference_qpos()[0], atol=1e-6)
+    assert len(seen) == m.num_frames - 1 and np.abs(robot["qpos"][-1] - robot["qpos"][0]).max() > 1e-3
+    d, h = O.frame_size(ev.proprio), ev.proprio.history
+    order = O.proprio_order(ev.proprio)
+    frames, history = [], []
+    for obs in seen:                      # the actor vector back to (frame, history) by PBHC's layout
+        x = np.zeros(order.size, np.float32)
+        x[order] = obs
+        frames.append(x[:d])
+        history.append(x[d:].reshape(h, d))
+    assert not history[0].any() and frames[0].any()
+    for t in range(1, len(seen)):
+        for k in range(h):                # row k of step t's history: the frame of step t - 1 - k
+            np.testing.assert_array_equal(history[t][k], frames[t - 1 - k] if t - 1 - k >= 0 else 0.0)
 
 
 def observations_frame(env):
@@ -535,3 +555,23 @@ def test_vector_loss_with_one_component_is_braxs_loss_and_sums_advantages():
     trunc = sw.extras["state_extras"]["truncation"]
     vs, _ = losses.compute_vector_gae(trunc, (1 - sw.discount) * (1 - trunc), sw.reward, base, boot, 0.95, 0.99)
     np.testing.assert_allclose(float(m2["v_loss"]), 0.5 * float(jnp.mean(jnp.sum((vs - base) ** 2, -1))), rtol=1e-5)
+    # the policy loss is the one of the summed advantage. Brax's advantage, (r + gamma vs' - V) on the
+    # steps that are not truncated, is linear in the rewards and values, so the two terms' advantages
+    # summed are the advantage of the summed reward against the summed value: computed here in numpy
+    # (``_numpy_gae``'s targets), then PPO's clipped surrogate on it, normalised per minibatch or not
+    r, v, b = (np.asarray(x).sum(-1)[..., None] for x in (sw.reward, base, boot))
+    term, mask = np.asarray((1 - sw.discount) * (1 - trunc)), 1 - np.asarray(trunc)
+    vs_sum, _ = _numpy_gae(r, v, b, np.asarray(trunc), term, 0.95, 0.99)
+    vs_next = np.concatenate([vs_sum[1:], b[None]], 0)
+    adv = ((r + 0.99 * (1 - term)[..., None] * vs_next - v) * mask[..., None])[..., 0]
+    dist = two_net.parametric_action_distribution
+    logits = two_net.policy_network.apply(norm, p2.policy, sw.observation)
+    rho = np.exp(np.asarray(dist.log_prob(logits, sw.extras["policy_extras"]["raw_action"]))
+                 - np.asarray(sw.extras["policy_extras"]["log_prob"]))
+    for normalise in (True, False):
+        a = (adv - adv.mean()) / (adv.std() + 1e-8) if normalise else adv
+        want = -np.mean(np.minimum(rho * a, np.clip(rho, 0.8, 1.2) * a))
+        _, m = losses.compute_vec_ppo_loss(p2, norm, two, key, two_net, **dict(
+            kw, clipping_epsilon_value=None, normalize_advantage=normalise))
+        np.testing.assert_allclose(float(m["policy_loss"]), want, rtol=1e-4, atol=1e-6)
+    assert np.abs(rho - 1).max() > 0.2   # the clip is exercised

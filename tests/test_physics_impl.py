@@ -54,7 +54,11 @@ def test_auto_is_the_measured_faster_one_and_the_choices_are_checked(monkeypatch
     assert physics.resolve("auto", "cpu") == physics.AUTO["cpu"] == "jax"      # warp_cpu_probe: jax 4.7-7.6x faster
     assert physics.AUTO["gpu"] == "warp"                # bench/gpu_run.sh bench-impl: warp 2.7-3x jax's full env
     assert physics.resolve("auto", "tpu") == physics.AUTO_UNMEASURED == "jax"  # a backend nobody measured
-    assert physics.resolve("auto") == physics.resolve("auto", jax.default_backend())
+    # without a backend, auto reads JAX's default backend's entry (and only that one)
+    monkeypatch.setattr(physics, "warp_installed", lambda: True)
+    monkeypatch.setattr(physics, "AUTO", {jax.default_backend(): "warp"})
+    assert physics.resolve("auto") == "warp" and physics.resolve("auto", "not-" + jax.default_backend()) == "jax"
+    monkeypatch.undo()
     assert [physics.resolve(i, "cpu") for i in ("jax", "warp")] == ["jax", "warp"]
     with pytest.raises(physics.PhysicsImplError, match="'cuda': expected one of auto, jax, warp"):
         physics.resolve("cuda")
@@ -90,13 +94,18 @@ def test_the_warp_extra_pins_the_warp_mjx_pins():
 
 
 def test_under_jax_the_env_makes_what_mjx_made_before():
-    """impl "jax" (what "auto" is on the CPU): the env's model is ``mjx.put_model(mj_model)`` and its
-    fresh data ``mjx.make_data(model)``, leaf for leaf, and a batch of worlds is the same env (MJX-JAX
-    worlds share nothing): nothing that jax runs changes with the choice."""
-    env = TrackingEnv(default_motion(duration=0.5), config.psp())
+    """impl "jax" (what "auto" is on the CPU): the env's model is MJX's default ``mjx.put_model`` of the
+    train scene loaded here, apart from the env, and its fresh data ``mjx.make_data`` of that model,
+    leaf for leaf; ``impl="jax"`` gives the same env; a batch of worlds is the same env (MJX-JAX worlds
+    share nothing): nothing that jax runs changes with the choice."""
+    cfg = config.psp()
+    env = TrackingEnv(default_motion(duration=0.5), cfg)
     assert env.impl == "jax" and env.physics.impl == "jax"
-    assert _leaves_equal(env.mjx_model, mjx.put_model(env.mj_model))
-    assert _leaves_equal(env._make_data(env.mjx_model), mjx.make_data(env.mjx_model))
+    before = mjx.put_model(g1_scene.load_model("train", cfg.scene))   # the call before the choice existed
+    assert _leaves_equal(env.mjx_model, before)
+    assert _leaves_equal(env._make_data(env.mjx_model), mjx.make_data(before))
+    explicit = TrackingEnv(default_motion(duration=0.5), dataclasses.replace(cfg, impl="jax"))
+    assert _leaves_equal(explicit.mjx_model, before)
     assert env.for_worlds(64) is env and VecTrackingEnv(env, 4).env is env
     assert env.physics.for_worlds(4096) is env.physics
 
