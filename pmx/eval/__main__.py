@@ -348,7 +348,7 @@ class OnnxArgs:
     bundle: str | None = None
     """the run the file was exported from: first compare their actions on the same states (status 1 if they differ); its environment settings serve a file that records none"""
     env_config: Annotated[str | None, tyro.conf.arg(metavar="FILE|default")] = None
-    """the environment settings (scene, noise, pushes, terminations) for a file that records none: a JSON file of an EnvConfig record (a policy.json, a pmx.eval result) or 'default' (pmx's defaults)"""
+    """the environment settings (scene, noise, pushes, terminations) to run under, in place of the file's pmx_env_config or the --bundle run's: a JSON file of an EnvConfig record (a policy.json, a pmx.eval result) or 'default' (pmx's defaults)"""
     trial: Trials = EvalSettings()
     """trial settings (pmx.eval.rollout.EvalSettings)"""
     reference_label: str = "ONNX file"
