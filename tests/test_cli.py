@@ -94,7 +94,7 @@ TRAIN_FLAGS = {
     "--pressure-std": (env_config.PressureRewardConfig, "std"),
     "--switch-threshold": (CurriculumConfig, "switch_threshold"),
     "--top-percentile": (CurriculumConfig, "top_percentile"), "--kappa": (CurriculumConfig, "kappa"),
-    "--impl": (env_config.EnvConfig, "impl"),
+    "--impl": (env_config.EnvConfig, "impl"), "--state-estimation": (env_config.EnvConfig, "state_estimation"),
 }
 
 
@@ -103,7 +103,7 @@ TRAIN_USES = {
     "--iterations": lambda a, e, p, c: a.iterations, "--checkpoint-every": lambda a, e, p, c: a.checkpoint_every,
     "--pressure-weight": lambda a, e, p, c: e.rewards.weights["foot_pressure_offset"],
     "--pressure-std": lambda a, e, p, c: e.rewards.stds["foot_pressure_offset"],
-    "--impl": lambda a, e, p, c: e.impl,
+    "--impl": lambda a, e, p, c: e.impl, "--state-estimation": lambda a, e, p, c: e.state_estimation,
 }
 
 

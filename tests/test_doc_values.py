@@ -139,6 +139,20 @@ def test_training_ppo_settings_and_curriculum_defaults():
     assert re.search(r'default metric \(`switch_metric = "(\w+)"`\)', text).group(1) == cur.switch_metric
 
 
+def test_training_names_the_resume_keys():
+    """The entries --resume and --resume-portable compare, as docs/training.md lists them."""
+    from pmx.train_policy import LEGACY_CONFIG, PORTABLE_RESUME_KEYS, RESUME_KEYS
+    text = " ".join(_doc("docs/training.md").split())
+    listed = re.search(r"differs from the run's `config.json`: (.*?); the motion library is compared", text).group(1)
+    assert re.findall(r"`(\w+)`", re.sub(r"\([^()]*\)", "", listed)) == list(RESUME_KEYS)
+    portable = re.search(r"PORTABLE_RESUME_KEYS`, `--resume`'s keys but (.*?), against the exported run's", text).group(1)
+    but, kept = portable.split(":", 1)
+    assert re.findall(r"`(\w+)`", re.sub(r"\([^()]*\)", "", kept)) == list(PORTABLE_RESUME_KEYS)
+    assert set(re.findall(r"`(\w+)`", but)) == set(RESUME_KEYS) - set(PORTABLE_RESUME_KEYS)
+    legacy = re.search(r"\(`LEGACY_CONFIG`: (.*?)\)", text).group(1)
+    assert len(legacy.split(", ")) == len(LEGACY_CONFIG)   # one phrase per entry
+
+
 def test_make_train_policy_as_the_docs_quote_it():
     """The Makefile owns ``make train-policy``'s flags; the pages that quote its size read the same."""
     recipe = _makefile_recipe("train-policy")
