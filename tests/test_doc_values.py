@@ -26,7 +26,7 @@ def _doc(name: str) -> str:
 def _table(text: str, header: str) -> dict[str, list[str]]:
     """The rows of the Markdown table whose header row starts with ``header``: first cell (backticks
     stripped) -> the other cells."""
-    lines = text.splitlines()
+    lines = [line.strip() for line in text.splitlines()]   # a table may be indented under a list item
     start = next(i for i, line in enumerate(lines) if line.startswith(header))
     rows = {}
     for line in lines[start + 2:]:
@@ -113,6 +113,23 @@ def test_environment_terminations_resets_and_randomisation():
     for name in ("uniform_ratio", "kernel_lambda", "kernel_size", "ema_alpha"):
         assert _sentence_value(text, rf"`{name} = ({NUMBER})`") == getattr(sampling, name), name
     assert _sentence_value(text, r"⌊T / (\d+)⌋ \+ 1 bins") == sampling.bin_seconds / CTRL_DT
+
+
+def test_the_mjx_warp_table_is_the_committed_probe_output():
+    """docs/environment.md's MJX-JAX against MJX-Warp rows are the probe's committed JSON, rounded."""
+    import json
+    probe = ROOT / "experiments/results/warp_cpu_probe"
+    raw, env = ({(r["envs"], r["impl"]): r for r in json.loads((probe / f).read_text())["rows"]}
+                for f in ("raw.json", "env.json"))
+    rows = _table(_doc("docs/environment.md"), "| worlds | raw physics steps/s, jax / warp |")
+    assert sorted(rows) == sorted({str(n) for n, _ in raw}) == sorted({str(n) for n, _ in env})
+    for worlds, (physics, full, compile_s) in rows.items():
+        n = int(worlds)
+        assert [float(x.replace(",", "")) for x in physics.split(" / ")] == [
+            round(raw[n, i]["physics_steps_per_s"]) for i in ("jax", "warp")], worlds
+        assert [float(x.replace(",", "")) for x in full.split(" / ")] == [
+            round(env[n, i]["env_steps_per_s"]) for i in ("jax", "warp")], worlds
+        assert _numbers(compile_s) == [round(env[n, i]["compile_s"], 1) for i in ("jax", "warp")], worlds
 
 
 # ------------------------------------------------------------------------------ docs/training.md

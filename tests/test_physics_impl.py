@@ -51,7 +51,7 @@ def no_warp(monkeypatch):
 def test_auto_is_the_measured_faster_one_and_the_choices_are_checked(monkeypatch, capsys):
     assert physics.IMPLS == ("jax", "warp") and config.IMPL_CHOICES == ("auto", "jax", "warp")
     assert config.EnvConfig().impl == "auto"
-    assert physics.resolve("auto", "cpu") == physics.AUTO["cpu"] == "jax"      # warp_cpu_probe: jax 4.7-7.6x faster
+    assert physics.resolve("auto", "cpu") == physics.AUTO["cpu"] == "jax"      # warp_cpu_probe: jax 3.6-7.6x faster
     assert physics.AUTO["gpu"] == "warp"                # bench/gpu_run.sh bench-impl: warp 2.7-3x jax's full env
     assert physics.resolve("auto", "tpu") == physics.AUTO_UNMEASURED == "jax"  # a backend nobody measured
     # without a backend, auto reads JAX's default backend's entry (and only that one)

@@ -37,9 +37,9 @@ from mujoco import mjx
 from pmx.sim.config import IMPL_CHOICES, WARP_REQUIREMENT
 
 IMPLS = tuple(c for c in IMPL_CHOICES if c != "auto")   # ("jax", "warp")
-# "auto" by JAX backend: the implementation pmx measured to be faster there. The CPU: MJX-JAX, 4.5-8.4x
-# MJX-Warp's raw physics and 4.7-7.6x its full env at 16 and 64 worlds on the 2-core dev box
-# (experiments/results/warp_cpu_probe/). The GPU (CUDA): MJX-Warp, `bench/gpu_run.sh bench-impl 4096 8192` on one
+# "auto" by JAX backend: the implementation pmx measured to be faster there. The CPU: MJX-JAX, 3.4-8.4x
+# MJX-Warp's raw physics and 3.6-7.6x its full env at 16 and 64 worlds on the 2-core dev box, two
+# measurements on a loaded box (experiments/results/warp_cpu_probe/). The GPU (CUDA): MJX-Warp, `bench/gpu_run.sh bench-impl 4096 8192` on one
 # H200 (experiments/results/gpu_bench_impl_h200/): its full env 2.77x MJX-JAX's at 4096 worlds, 2.98x at 8192.
 # A backend without an entry gets AUTO_UNMEASURED.
 AUTO = {"cpu": "jax", "gpu": "warp"}
