@@ -196,3 +196,23 @@ def test_the_video_stride_the_docs_quote():
     assert _sentence_value(_doc("docs/evaluation.md"), r"\(`--video-stride (\d+)`, a \d+ fps video\)") == VIDEO_STRIDE
     assert _sentence_value(_doc("docs/evaluation.md"), r"`--video-stride \d+`, a (\d+) fps video") == \
         1 / CTRL_DT / VIDEO_STRIDE
+
+
+def test_the_estimator_figure_is_the_committed_runs():
+    """The README's CPU estimator figure and docs/estimator.md's seed rows are the held-out metrics the
+    committed runs of ``make train-estimator`` logged (``experiments/results/train_estimator_cpu``)."""
+    import json
+    runs = ROOT / "experiments/results/train_estimator_cpu"
+    mm = {}
+    for seed in (0, 1):
+        last = [json.loads(line) for line in (runs / f"seed{seed}/metrics.jsonl").read_text().splitlines()][-1]
+        mm[seed] = {k: round(1000 * last[f"test/{k}"], 1) for k in ("MPJPE", "PMPJPE", "GTraj", "WMPJPE", "RTE")}
+        assert json.loads((runs / f"seed{seed}/config.json").read_text())["data"]["seed"] == seed
+    rows = _table(_doc("docs/estimator.md"), "| run | held-out MPJPE |")
+    for seed in (0, 1):
+        assert _numbers(" ".join(rows[f"seed {seed}"])) == list(mm[seed].values()), seed
+    mean = round((mm[0]["MPJPE"] + mm[1]["MPJPE"]) / 2, 1)
+    readme = " ".join(_doc("README.md").split())
+    m = re.search(r"`make train-estimator` reaches (\S+) mm held-out MPJPE .*? seeds (\S+) mm apart \((\S+), (\S+) mm;", readme)
+    assert tuple(map(float, m.groups())) == (mean, round(abs(mm[0]["MPJPE"] - mm[1]["MPJPE"]), 1),
+                                             mm[0]["MPJPE"], mm[1]["MPJPE"])
