@@ -354,7 +354,10 @@ def test_compare_and_onnx_export_options(capsys):
     assert onnx_export.FORMATS == ("pmx", "beyondmimic")
     assert "invalid choice 'tflite' for argument '--format'" in _error(onnx_export.parse, ["r", "--format", "tflite"],
                                                                         capsys)
-    assert "--input-fps" in _error(onnx_export.parse, ["r", "--input-fps", "fast"], capsys)
+    assert "Error parsing --input-fps: expected a positive number, got '0'" in _error(
+        onnx_export.parse, ["r", "--input-fps", "0"], capsys)
+    assert "Error parsing --tail: expected a positive integer" in _error(compare.parse, ["a", "--out", "o", "--tail", "0"],
+                                                                         capsys)
 
 
 def test_one_control_rate():

@@ -26,6 +26,8 @@ from typing import Annotated
 import numpy as np
 import tyro
 
+from pmx.flag_types import PositiveInt
+
 # plot titles of the logged metrics (this figure and the trainer's learning_curves.png)
 METRIC_LABELS = {
     "episode/length": "mean episode length (steps)",
@@ -203,7 +205,7 @@ class CompareArgs:
     """figure title"""
     fall_threshold: float = 0.01
     """the fall fraction a run must stay at or below to count as settled"""
-    tail: int = TAIL
+    tail: PositiveInt = TAIL
     """iterations at the end the mean fall fraction covers"""
     window: int = 20
     """iterations the fall fraction is averaged over for the settling rule (1: every single iteration)"""

@@ -51,6 +51,7 @@ import tyro
 
 from pmx import rotations as R
 from pmx.control_rate import CONTROL_FPS
+from pmx.flag_types import OptionalPositiveFloat
 from pmx.g1 import constants as g1
 from pmx.motion import MotionFileError, load_motion
 from pmx.motion.library import clip_sha256
@@ -421,7 +422,7 @@ class ExportArgs:
     """ONNX file to write"""
     motion: Annotated[str | None, tyro.conf.arg(metavar="FILE")] = None
     """beyondmimic: the run's motion file, for bundles that do not record their clip"""
-    input_fps: float | None = None
+    input_fps: OptionalPositiveFloat = None
     """frame rate of a .csv --motion"""
     clip: Annotated[str | None, tyro.conf.arg(metavar="NAME", help_behavior_hint="(default: the library's first clip)")] = None
     """beyondmimic: the clip of a motion-library run to bake in, named as policy.json's library lists it"""
