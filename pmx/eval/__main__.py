@@ -1,15 +1,15 @@
 """``python -m pmx.eval``: evaluation on the CPU.
 
     python -m pmx.eval policy --run runs/clip_psp [--motion clip.npz other.npz DIR 'glob*.csv' ...] \\
-        [--allow-other-motion] [--input-fps 60] --trials 20 [--seed 0] [--jobs N] [--pushes] [--no-obs-noise] \\
+        [--allow-other-motion] [--input-fps 60] [--trials N] [--seed S] [--jobs N] [--pushes] [--no-obs-noise] \\
         [--no-init-noise] [--reference-label "Optical MoCap"] [--fca-labels human|any] [--ground-truth GT_DIR] \\
         [--json out.json] [--video trial0.mp4|.gif] [--video-still frame.png] [--reference-lag 0]
     python -m pmx.eval table --runs runs/a runs/b (or result JSON files) [--motions clip ...] \\
         [--aggregate | --per-clip] [--format text|markdown|latex] [--group reference|policy|none]
-    python -m pmx.eval worst RESULT.json [--out worst.png] [--n 10] [--by SR|MC]
-    python -m pmx.eval onnx --onnx runs/clip_psp/policy/policy_beyondmimic.onnx --trials 20 [--seed 0] \\
+    python -m pmx.eval worst RESULT.json [--out FILE] [--n N] [--by SR|MC]
+    python -m pmx.eval onnx --onnx runs/clip_psp/policy/policy_beyondmimic.onnx [--trials N] [--seed S] \\
         [--motion clip.csv --input-fps 60] [--align controller|none] [--base-velocity pelvis|imu] \\
-        [--reset-action controller|zero] [--client pmx|holosoma] [--bundle RUN] [--pushes] [--no-obs-noise] \\
+        [--reset-action controller|zero] [--client pmx|holosoma] [--bundle RUN] [--env-config FILE|default] [--pushes] [--no-obs-noise] \\
         [--no-init-noise] [--fca-labels human|any] [--reference-label NAME] [--json out.json]
 
 ``policy`` runs a policy bundle in CPU MuJoCo (the C engine, not MJX) on motions (files, folders,
@@ -30,7 +30,9 @@ motion_tracking_controller does (``pmx.eval.onnx_rollout``: its own observation,
 name, the base velocity at the pelvis or with ``--base-velocity imu`` at the IMU site, the first
 step's last action the reset run's output or with ``--reset-action zero`` 0), and reports
 the same metrics; the clip is the run's own as the bundle beside the file records it, else the
-file's own reference, unless ``--motion`` is given. ``--bundle RUN``
+file's own reference, unless ``--motion`` is given. It runs under
+``--env-config``'s environment settings when given, else those the file records
+(``pmx_env_config``), else the ``--bundle`` run's; a file without them and neither flag is refused. ``--bundle RUN``
 first compares the file's actions with the run's policy bundle on the states of a noiseless bundle
 rollout (``action_agreement``); the command exits with status 1 when they differ by more than
 ``AGREEMENT_TOL``. ``--client holosoma`` (the ``holosoma`` extra) runs a holosoma-layout file
@@ -61,16 +63,17 @@ from pmx.motion import MotionFileError, load_motion  # noqa: E402
 from pmx.eval import table  # noqa: E402
 from pmx.eval.library_eval import AGGREGATE_LABEL, evaluate_library  # noqa: E402
 from pmx.eval.onnx_rollout import (AGREEMENT_TOL, AlignMode, BaseVelocityPoint, Client, OnnxEvaluator,  # noqa: E402
-    ResetAction, action_agreement, read_metadata)
+    ResetAction, action_agreement, env_config_arg, read_metadata)
 from pmx.eval.rollout import EvalSettings, contact_label_source  # noqa: E402
 from pmx.eval.table import load_result  # noqa: E402
 from pmx.eval.trained_motion import TrainedMotionError, check_clips, recorded_clips, trained_library  # noqa: E402
-from pmx.eval.video import (Quality, check_video_path, highest_frame, render_frames, write_still,  # noqa: E402
-    write_video)
+from pmx.eval.video import (VIDEO_STRIDE, Quality, check_video_path, highest_frame, render_frames,  # noqa: E402
+    write_still, write_video)
 from pmx.eval.worst import Metric, plot_worst, worst_clips  # noqa: E402
 from pmx.motion.kinematics import make_qpos  # noqa: E402
 from pmx.motion.library import load_library  # noqa: E402
 from pmx.rl.bundle import load_bundle  # noqa: E402
+from pmx.sim import config as env_config  # noqa: E402
 
 COLUMNS = ("SR", "MC", "FCA", "RPE", "RVE", "WMPJPE", "MJAE", "PMPJPE")
 GT_COLUMNS = ("WMPJPE_gt", "FCA_gt")
@@ -223,11 +226,11 @@ def cmd_worst(args: WorstArgs) -> int:
     return 0
 
 
-def _onnx_evaluator(args: OnnxArgs, motion):
+def _onnx_evaluator(args: OnnxArgs, motion, cfg=None, bundle=None):
     """The evaluator of ``--client``; holosoma's needs the optional extra (an ImportError naming it)."""
     if args.client == "pmx":
         return OnnxEvaluator(args.onnx, motion, args.trial, align=args.align, base_velocity=args.base_velocity,
-                             reset_action=args.reset_action)
+                             reset_action=args.reset_action, cfg=cfg, bundle=bundle)
     fixed = [f"--{k.replace('_', '-')}" for k in ("base_velocity", "reset_action")
              if getattr(args, k) != _default(OnnxEvaluator, k)]
     if fixed:
@@ -239,7 +242,7 @@ def _onnx_evaluator(args: OnnxArgs, motion):
     except ImportError as e:
         raise ImportError(f"--client holosoma needs holosoma-inference, which cannot be imported ({e}): "
                           f"pip install -e '.[holosoma]'") from None
-    return HolosomaEvaluator(args.onnx, motion, args.trial, align=args.align)
+    return HolosomaEvaluator(args.onnx, motion, args.trial, align=args.align, cfg=cfg, bundle=bundle)
 
 
 def cmd_onnx(args: OnnxArgs) -> int:
@@ -250,10 +253,12 @@ def cmd_onnx(args: OnnxArgs) -> int:
             took = f"--motion {args.motion}"
         else:
             motion, took = _onnx_trained_motion(args)
-        ev = _onnx_evaluator(args, motion)
+        bundle = load_bundle(Path(args.bundle)) if args.bundle else None
+        cfg = env_config_arg(args.env_config) if args.env_config else None
+        ev = _onnx_evaluator(args, motion, cfg, bundle)
         agreement = None
-        if args.bundle:
-            agreement = action_agreement(args.onnx, load_bundle(Path(args.bundle)), ev.motion, client=args.client)
+        if bundle is not None:
+            agreement = action_agreement(args.onnx, bundle, ev.motion, client=args.client)
             agreement = {k: v for k, v in agreement.items() if k != "per_step"}
     except (MotionFileError, ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
@@ -270,7 +275,7 @@ def cmd_onnx(args: OnnxArgs) -> int:
           f"clip {ev.policy.num_frames} frames, alignment {args.align}, {settings.trials} trials, "
           f"seed {settings.seed}, init noise "
           f"{settings.init_noise}, obs noise {settings.obs_noise}, pushes {settings.pushes}, FCA labels "
-          f"{settings.fca_labels} ({ev.label_source})", flush=True)
+          f"{settings.fca_labels} ({ev.label_source}); environment settings: {ev.cfg_source}", flush=True)
     print(f"[pmx.eval] motion: {took}", flush=True)
     if agreement is not None:
         fed = ("base velocity at the IMU site, as trained" if args.client == "pmx" else
@@ -295,7 +300,8 @@ def cmd_onnx(args: OnnxArgs) -> int:
                    "client": args.client, "base_velocity": args.base_velocity, "reset_action": args.reset_action,
                    "action_agreement": agreement,
                    "reference": args.reference_label,
-                   "settings": _settings(args),
+                   "settings": _settings(args), "env_config_source": ev.cfg_source,
+                   "env_config": env_config.to_record(ev.run_cfg),
                    "motions": {str(args.motion or args.onnx): out}}
         with open(dest, "w") as f:
             json.dump(results, f, indent=1, default=lambda o: o.item() if hasattr(o, "item") else str(o))
@@ -376,7 +382,7 @@ class PolicyArgs:
     """width of each side of the video"""
     video_height: int = _default(render_frames, "height")
     """height of the video"""
-    video_stride: int = 2
+    video_stride: int = VIDEO_STRIDE
     """render every k-th control step (2: a 25 fps video)"""
     video_quality: Quality = _default(render_frames, "quality")
     """fast: no shadows/reflections/multisampling (software rendering); high: the scene's own"""
@@ -435,7 +441,9 @@ class OnnxArgs:
     """who feeds the file: pmx (motion_tracking_controller's loop, this evaluator's own observation) or holosoma
     (holosoma-inference's WholeBodyTrackingPolicy on a --format holosoma file; pip install -e '.[holosoma]')"""
     bundle: str | None = None
-    """the run the file was exported from: first compare their actions on the same states (status 1 if they differ)"""
+    """the run the file was exported from: first compare their actions on the same states (status 1 if they differ); its environment settings serve a file that records none"""
+    env_config: Annotated[str | None, tyro.conf.arg(metavar="FILE|default")] = None
+    """the environment settings (scene, noise, pushes, terminations) to run under, in place of the file's pmx_env_config or the --bundle run's: a JSON file of an EnvConfig record (a policy.json, a pmx.eval result) or 'default' (pmx's defaults)"""
     trial: Trials = EvalSettings()
     """trial settings (pmx.eval.rollout.EvalSettings)"""
     reference_label: str = "ONNX file"

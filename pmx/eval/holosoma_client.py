@@ -201,8 +201,10 @@ class HolosomaEvaluator(OnnxEvaluator):
     file). Each trial restarts the client at the trial's first state. Judged as ``OnnxEvaluator``
     judges (``align``: the controller alignment by default)."""
 
-    def __init__(self, onnx_path, motion=None, settings: EvalSettings = EvalSettings(), align="controller"):
-        super().__init__(onnx_path, motion, settings, align=align, base_velocity="imu", reset_action="zero")
+    def __init__(self, onnx_path, motion=None, settings: EvalSettings = EvalSettings(), align="controller",
+                 cfg=None, bundle=None):
+        super().__init__(onnx_path, motion, settings, align=align, base_velocity="imu", reset_action="zero",
+                         cfg=cfg, bundle=bundle)
         if self.policy.meta.get("pmx_format") != "holosoma":
             raise ValueError(f"{onnx_path}: not a holosoma-layout file (python -m pmx.rl.onnx_export RUN --format "
                              f"holosoma); its pmx_format is {self.policy.meta.get('pmx_format')!r}")

@@ -35,6 +35,9 @@ VIEW_ANGLE_DEG = 30.0   # the default camera sits this far from straight ahead o
 ELEVATION_DEG = -10.0   # and looks this much down
 FILL = 0.9              # the robot's bounding box stays within this fraction of the image, each way
 MIN_DEPTH = 0.3         # m, no point of the robot nearer the camera than this
+# the videos' default frame stride (``pmx.eval policy`` and ``pmx.retarget --video-stride``): every
+# other 50 Hz frame, a 25 fps video at half the rendering time
+VIDEO_STRIDE = 2
 
 
 @dataclasses.dataclass(frozen=True)

@@ -7,7 +7,7 @@ observation normalisation (``(obs - obs_mean) / obs_std``), the ELU MLP, the Gau
 targets are ``default_joint_pos + action_scale * actions``. Metadata, comma-separated:
 ``joint_names``, ``default_joint_pos``, ``action_scale``, ``joint_stiffness`` (Kp), ``joint_damping``
 (Kd), ``effort_limit``, ``observation_names``; and ``ctrl_dt``, ``policy``, ``motion``,
-``pmx_bundle_version``.
+``pmx_bundle_version`` and the run's environment settings ``pmx_env_config`` (``pmx.rl.onnx_metadata``).
 
 ``--format beyondmimic`` (``RUN/policy/policy_beyondmimic.onnx``): the file BeyondMimic's
 ``whole_body_tracking`` exporter (and mjlab's tracking exporter) writes, which
@@ -22,7 +22,9 @@ targets are ``default_joint_pos + action_scale * actions``. Metadata, comma-sepa
 * metadata, in BeyondMimic's order and format (lists comma-joined, numbers with 3 decimals):
   ``run_path``, ``joint_names``, ``joint_stiffness``, ``joint_damping``, ``default_joint_pos``,
   ``command_names``, ``observation_names``, ``observation_history_lengths``, ``action_scale``,
-  ``anchor_body_name``, ``body_names``; then pmx's own keys (``pmx_*``, see ``PMX_METADATA_KEYS``).
+  ``anchor_body_name``, ``body_names``; then pmx's own keys (``pmx_*``, see ``PMX_METADATA_KEYS``), and
+  ``pmx_env_config``, the run's environment settings (``pmx.rl.onnx_metadata``; a bundle written
+  before bundles recorded them has none, and ``pmx.eval onnx`` then asks for them).
 
 The one layout difference between pmx's observation and BeyondMimic's, the order of the six numbers
 of ``motion_anchor_ori_b``, is undone inside the graph (a Gather on ``obs``), so the controller feeds
@@ -44,24 +46,30 @@ Built with the ``onnx`` package from numpy arrays; checked with ``onnx.checker``
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import hashlib
+import inspect
 import json
 import sys
 from pathlib import Path
+from typing import Annotated, Literal, get_args
 
 import numpy as np
+import tyro
 
 from pmx import rotations as R
 from pmx.control_rate import CONTROL_FPS
+from pmx.flag_types import OptionalPositiveFloat
 from pmx.g1 import constants as g1
 from pmx.g1 import description as g1_assets
 from pmx.motion import MotionFileError, load_motion
 from pmx.motion.library import clip_sha256
 from pmx.rl.bundle import PolicyBundle, file_sha256, load_bundle, tracked_reference
+from pmx.rl.onnx_metadata import BEYONDMIMIC_TERM_NAMES, env_config_entry
 from pmx.sim import observations
 
-FORMATS = ("pmx", "beyondmimic", "holosoma")
+Format = Literal["pmx", "beyondmimic", "holosoma"]   # pmx's obs -> actions, motion_tracking_controller's, holosoma's
+FORMATS = get_args(Format)
 FILE_NAMES = {"pmx": "policy.onnx", "beyondmimic": "policy_beyondmimic.onnx", "holosoma": "policy_holosoma.onnx"}
 OPSET = 17
 BEYONDMIMIC_OPSET = 11          # what BeyondMimic's exporter writes; every node used here exists in it
@@ -74,8 +82,6 @@ BEYONDMIMIC_METADATA_KEYS = ("run_path", "joint_names", "joint_stiffness", "join
                              "anchor_body_name", "body_names")
 PMX_METADATA_KEYS = ("pmx_format", "pmx_policy", "pmx_motion", "pmx_motion_sha256", "pmx_num_frames", "pmx_fps",
                      "pmx_ctrl_dt", "pmx_observation_notes", "pmx_bundle_version")
-# BeyondMimic's names of pmx's policy observation terms (the others are the same)
-BEYONDMIMIC_TERM_NAMES = {"joint_pos_rel": "joint_pos", "joint_vel_rel": "joint_vel"}
 # holosoma-inference 0.1.3's whole-body-tracking client (policies/wbt.py, WholeBodyTrackingPolicy): the
 # outputs it runs by name, the metadata it reads (every value json.loads-ed; robot_urdf for Pinocchio
 # kinematics of the anchor; kp / kd, action_scale), and its names of the policy terms it builds
@@ -137,6 +143,7 @@ def metadata(bundle: PolicyBundle) -> dict[str, str]:
            "motion": str(m.get("motion", "")), "pmx_bundle_version": str(m.get("bundle_version", ""))}
     if "effort_limit" in m:
         out["effort_limit"] = _csv(m["effort_limit"])
+    out.update(env_config_entry(m.get("env_config")))
     return out
 
 
@@ -168,6 +175,7 @@ def beyondmimic_metadata(bundle: PolicyBundle, run_path: str, num_frames: int, m
     out = {k: beyondmimic_value(values[k]) for k in BEYONDMIMIC_METADATA_KEYS}
     out.update({k: _text(v) for k, v in pmx_keys(bundle, "beyondmimic", num_frames, motion, motion_sha256,
                                                    OBSERVATION_NOTES).items()})
+    out.update(env_config_entry(m.get("env_config")))
     return out
 
 
@@ -213,6 +221,7 @@ def holosoma_metadata(bundle: PolicyBundle, run_path: str, num_frames: int, moti
         **pmx_keys(bundle, "holosoma", num_frames, motion, motion_sha256, HOLOSOMA_NOTES),
         "pmx_robot_urdf": f"{g1_assets.PACKAGE}=={g1_assets.VERSION}:{g1_assets.SUBDIR}{g1_assets.URDF_NAME}",
         "pmx_robot_urdf_sha256": hashlib.sha256(urdf.encode()).hexdigest(),
+        **env_config_entry(m.get("env_config")),   # its JSON text, itself JSON-encoded below as holosoma reads
     }
     return {k: json.dumps(v) for k, v in values.items()}
 
@@ -474,7 +483,7 @@ def _bundle_dir(p: Path) -> Path:
     return p / "policy" if (p / "policy" / "policy.json").is_file() else p
 
 
-def export_onnx(run_or_bundle, out: Path | None = None, fmt: str = "pmx", motion=None,
+def export_onnx(run_or_bundle, out: Path | None = None, fmt: Format = "pmx", motion=None,
                 input_fps: float | None = None, clip: str | None = None, joint_order=None) -> Path:
     """Write ``policy.onnx`` (``fmt="pmx"``), ``policy_beyondmimic.onnx`` (``fmt="beyondmimic"``,
     joints in ``joint_order``, default the bundle's) or ``policy_holosoma.onnx`` (``fmt="holosoma"``:
@@ -512,23 +521,36 @@ def export_onnx(run_or_bundle, out: Path | None = None, fmt: str = "pmx", motion
     return out
 
 
+@dataclasses.dataclass(frozen=True)
+class ExportArgs:
+    """The command's options (tyro; ``--help`` shows the docstrings)."""
+    run: Annotated[tyro.conf.Positional[str], tyro.conf.arg(metavar="RUN")]
+    """run directory (or its policy/ folder)"""
+    format: Format = inspect.signature(export_onnx).parameters["fmt"].default
+    """pmx: obs -> actions (policy.onnx); beyondmimic: motion_tracking_controller's layout with the clip baked in (policy_beyondmimic.onnx); holosoma: holosoma-inference's WholeBodyTrackingPolicy layout of the same graph (policy_holosoma.onnx)"""
+    out: Annotated[str | None, tyro.conf.arg(
+        metavar="FILE", help_behavior_hint="(default: RUN/policy/policy.onnx, policy_beyondmimic.onnx or policy_holosoma.onnx)")] = None
+    """ONNX file to write"""
+    motion: Annotated[str | None, tyro.conf.arg(metavar="FILE")] = None
+    """beyondmimic: the run's motion file, for bundles that do not record their clip"""
+    input_fps: OptionalPositiveFloat = None
+    """frame rate of a .csv --motion"""
+    clip: Annotated[str | None, tyro.conf.arg(metavar="NAME", help_behavior_hint="(default: the library's first clip)")] = None
+    """beyondmimic: the clip of a motion-library run to bake in, named as policy.json's library lists it"""
+    joint_order: Annotated[str | None, tyro.conf.arg(metavar="NAMES", help_behavior_hint="(default: the bundle's, MuJoCo's)")] = None
+    """beyondmimic: the file's joint order, comma-separated joint names (each of the bundle's joints once)"""
+
+
+PROG = "python -m pmx.rl.onnx_export"
+
+
+def parse(argv=None) -> ExportArgs:
+    """The command's options; a bad value: tyro's message naming the flag, SystemExit(2)."""
+    return tyro.cli(ExportArgs, args=argv, prog=PROG, description=__doc__)
+
+
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m pmx.rl.onnx_export", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("run", help="run directory (or its policy/ folder)")
-    p.add_argument("--format", choices=FORMATS, default="pmx",
-                   help="pmx: obs -> actions (policy.onnx); beyondmimic: motion_tracking_controller's layout "
-                        "with the clip baked in (policy_beyondmimic.onnx); holosoma: holosoma-inference's "
-                        "WholeBodyTrackingPolicy layout of the same graph (policy_holosoma.onnx)")
-    p.add_argument("--out", help="ONNX file to write (default: RUN/policy/policy.onnx, policy_beyondmimic.onnx "
-                                 "or policy_holosoma.onnx)")
-    p.add_argument("--motion", help="beyondmimic: the run's motion file, for bundles that do not record their clip")
-    p.add_argument("--input-fps", type=float, help="frame rate of a .csv --motion")
-    p.add_argument("--clip", help="beyondmimic: the clip of a motion-library run to bake in (default: the "
-                                  "library's first clip; its name as policy.json's library lists it)")
-    p.add_argument("--joint-order", help="beyondmimic: the file's joint order, comma-separated joint names "
-                                         "(each of the bundle's joints once; default the bundle's, MuJoCo's)")
-    args = p.parse_args(argv)
+    args = parse(argv)
     try:
         import onnx  # noqa: F401
     except ImportError:
