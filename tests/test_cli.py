@@ -354,7 +354,7 @@ def test_compare_and_onnx_export_options(capsys):
     args = onnx_export.parse(["runs/a", "--format", "beyondmimic", "--joint-order", "x,y", "--clip", "c"])
     assert args == onnx_export.ExportArgs("runs/a", format="beyondmimic", joint_order="x,y", clip="c")
     assert onnx_export.parse(["r"]).format == inspect.signature(onnx_export.export_onnx).parameters["fmt"].default
-    assert onnx_export.FORMATS == ("pmx", "beyondmimic")
+    assert onnx_export.FORMATS == ("pmx", "beyondmimic", "holosoma")
     assert "invalid choice 'tflite' for argument '--format'" in _error(onnx_export.parse, ["r", "--format", "tflite"],
                                                                         capsys)
     assert "Error parsing --input-fps: expected a positive number, got '0'" in _error(

@@ -218,10 +218,17 @@ def test_the_runs_environment_settings_ride_in_both_formats(tmp_path):
         randomization=dataclasses.replace(env_config.default().randomization, push_interval_s=(0.58, 1.14)),
         scene=dataclasses.replace(env_config.default().scene, iterations=4))
     run, _, _ = _recorded_bundle(tmp_path, cfg)
-    for fmt in ox.FORMATS:
+    for fmt in ("pmx", "beyondmimic"):   # (holosoma's layout takes a policy without state estimation: below)
         path = ox.export_onnx(run, tmp_path / f"{fmt}.onnx", fmt=fmt)
         meta = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
         assert env_config_of(meta, path) == cfg, fmt
+    # holosoma's layout JSON-encodes every value: the same reader gives back the run's settings after
+    # the evaluator's metadata read decodes them (the committed GPU bundle trained without state estimation)
+    from pmx.eval.onnx_rollout import read_metadata
+    nose = RESULTS.parent / "handsup_psp_nose_gpu"
+    path = ox.export_onnx(nose, tmp_path / "holosoma.onnx", fmt="holosoma")
+    want = env_config.from_record(load_bundle(nose).meta["env_config"])
+    assert env_config_of(read_metadata(path), path) == want and want.state_estimation is False
     assert env_config_entry(None) == {} and env_config_of({}, "x.onnx") is None
     for bad in ("{not json", '{"noise": {"loud": 1}}', "[1, 2]"):
         with pytest.raises(ValueError, match=r"^x\.onnx: metadata pmx_env_config is not an EnvConfig record"):
