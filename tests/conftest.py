@@ -177,3 +177,27 @@ LAST_FILE = "test_two_devices.py"
 
 def pytest_collection_modifyitems(session, config, items):
     items.sort(key=lambda item: 0 if item.path.name == LONGEST_FILE else 2 if item.path.name == LAST_FILE else 1)
+
+
+class TrainerStopped(Exception):
+    """Raised by ``written_train_config``'s stand-in once config.json is written."""
+
+
+def written_train_config(tmp_path, monkeypatch, argv) -> dict:
+    """The config.json ``python -m pmx.train_policy`` writes for ``argv`` (``--out`` is ``tmp_path/run``),
+    the command stopped right after writing it: a stand-in trainer that compiles nothing, then a
+    stop where the checkpointer would be made."""
+    import json
+    import types
+
+    from pmx import train_policy as tp
+
+    def stop(*a, **k):
+        raise TrainerStopped
+    monkeypatch.setattr(tp, "Trainer", lambda *a, **k: types.SimpleNamespace(init=lambda: None))
+    monkeypatch.setattr(tp, "Checkpointer", stop)
+    out = tmp_path / "run"
+    with pytest.raises(TrainerStopped):
+        tp.main(["--out", str(out), *argv])
+    return json.loads((out / "config.json").read_text())
+

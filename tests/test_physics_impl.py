@@ -11,7 +11,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
-import types
 import tomllib
 from pathlib import Path
 
@@ -118,21 +117,10 @@ def test_config_records_round_trip_the_impl():
 
 
 # ------------------------------------------------------------------------------ the command lines
-class _Stopped(Exception):
-    pass
-
-
 def _written_config(tmp_path, monkeypatch, argv) -> dict:
     """The config.json ``pmx.train_policy`` writes for ``argv``, stopped before the trainer compiles."""
-    def stop(*a, **k):
-        raise _Stopped
-    # config.json is written once the trainer is built (nothing compiled by this stand-in), then the run stops
-    monkeypatch.setattr(tp, "Trainer", lambda *a, **k: types.SimpleNamespace(init=lambda: None))
-    monkeypatch.setattr(tp, "Checkpointer", stop)
-    out = tmp_path / "run"
-    with pytest.raises(_Stopped):
-        tp.main(["--out", str(out), *argv])
-    return json.loads((out / "config.json").read_text())
+    from conftest import written_train_config
+    return written_train_config(tmp_path, monkeypatch, argv)
 
 
 def test_the_impl_flag_parses_and_is_recorded_in_config_json_and_the_bundle(tmp_path, monkeypatch, capsys):

@@ -5,7 +5,6 @@ evaluators read it. No compilation: the env is built, never stepped."""
 from __future__ import annotations
 
 import json
-import types
 from pathlib import Path
 
 import numpy as np
@@ -17,10 +16,6 @@ from pmx.sim import observations
 from pmx.sim.tracking_env import TrackingEnv
 
 DROPPED = {"base_lin_vel", "motion_anchor_pos_b"}
-
-
-class _Stopped(Exception):
-    pass
 
 
 def test_the_flag_picks_the_observation_without_base_velocity_and_anchor_position():
@@ -48,15 +43,9 @@ def test_pbhc_refuses_the_flag_naming_it(capsys):
 
 
 def test_config_json_records_it_and_resume_refuses_a_change(tmp_path, monkeypatch):
-    def stop(*a, **k):
-        raise _Stopped
-    # config.json is written once the trainer is built (nothing compiled by this stand-in), then the run stops
-    monkeypatch.setattr(tp, "Trainer", lambda *a, **k: types.SimpleNamespace(init=lambda: None))
-    monkeypatch.setattr(tp, "Checkpointer", stop)
-    out = tmp_path / "run"
-    with pytest.raises(_Stopped):
-        tp.main(["--out", str(out), "--no-state-estimation", "--num-envs", "4", "--num-minibatches", "1"])
-    written = json.loads((out / "config.json").read_text())
+    from conftest import written_train_config
+    written = written_train_config(tmp_path, monkeypatch, ["--no-state-estimation", "--num-envs", "4",
+                                                           "--num-minibatches", "1"])
     assert written["state_estimation"] is False
     changed = dict(written, state_estimation=True)
     assert tp.resume_mismatch(written, changed) == "state_estimation"
