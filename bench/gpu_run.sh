@@ -45,8 +45,10 @@
 #                                                  $OUT/experiment_MODULE.tgz: the runner's logs and each
 #                                                  policy's bundle, config, metrics, per-clip falls, plots, stamp;
 #                                                  (table3: each estimator's config, metrics, split, stamp and pred/);
-#                                                  $OUT/portable/*.npz: the policies' portable states (carry them
-#                                                  as <out>/portable on a fresh machine: the runner goes on from them)
+#                                                  (in 15-MiB parts .tgz.partNN when larger than that);
+#                                                  PORTABLE=1: $OUT/portable/*.npz, the policies' portable states
+#                                                  (carry them as <out>/portable on a fresh machine: the runner
+#                                                  goes on from them)
 #   bench/gpu_run.sh parallel "SUBCOMMAND" "SUBCOMMAND" ...
 #                                                  several subcommands at once, the GPU memory split between them
 # Carry .whl (or .devsite, the same packages in 6.2 MB: bench/pack_device_site.sh) and assets/g1/generated
@@ -118,8 +120,14 @@ case "${1:-}" in
       estimators/*/config.json estimators/*/metrics.jsonl estimators/*/split.json estimators/*/.pmx-complete \
       pred 2>/dev/null))
     # (table3: each estimator's record and its held-out estimates, not its checkpoints: they do not fit)
-    # the policies' portable states, one file each (a later machine continues from them: carry <out>/portable)
-    if ls "$out"/portable/*.npz > /dev/null 2>&1; then   # (table3 has none: not an error)
+    # at most 16 MiB a file comes back: a larger archive (six bundles with their logs: 21.8 MB on 2026-12-23)
+    # comes back in parts of 15 MiB; join them with `cat experiment_MODULE.tgz.part* > experiment_MODULE.tgz`
+    if [ "$(stat -c %s "$OUT/experiment_${module}.tgz")" -gt 15728640 ]; then
+      split -b 15M -d "$OUT/experiment_${module}.tgz" "$OUT/experiment_${module}.tgz.part" && rm "$OUT/experiment_${module}.tgz"
+    fi
+    # PORTABLE=1: also the policies' portable states, one file each (a later machine continues from them:
+    # carry <out>/portable); off by default, since six of about 6 MiB pass the 8 files and 64 MiB that come back
+    if [ "${PORTABLE:-0}" = 1 ] && ls "$out"/portable/*.npz > /dev/null 2>&1; then   # (table3 has none)
       mkdir -p "$OUT/portable" && cp "$out"/portable/*.npz "$OUT/portable/"
     fi
     ;;
