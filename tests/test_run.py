@@ -146,3 +146,28 @@ def test_resume_sets_damaged_checkpoints_aside_and_continues_from_the_newest_int
     for line, step in zip(warnings, (4, 3, 2)):
         assert line.startswith(f"warning: {d / str(step)}: cannot restore checkpoint (")
         assert line.endswith(f"; set aside as {d / f'{step}.damaged'}, trying the checkpoint before it")
+
+
+_UNRETRIEVED = r"""
+import asyncio, gc, logging, sys
+from pmx.run.checkpoint import _quiet_failed_reads
+with _quiet_failed_reads():
+    pass
+loop = asyncio.new_event_loop()
+for text in ('DATA_LOSS: Error opening "zarr" driver [tensorstore_spec=...]', "an error of the user's own code"):
+    f = loop.create_future()
+    f.set_exception(ValueError(text))
+    del f
+    gc.collect()
+loop.close()
+"""
+
+
+def test_never_retrieved_tensorstore_read_errors_are_dropped_and_other_ones_kept():
+    """asyncio logs "Future exception was never retrieved" when the garbage collector meets a failed
+    future, possibly long after a damaged checkpoint's read: the lines about tensorstore's reads are
+    dropped (the CheckpointError said it), the process's other ones still reach stderr."""
+    proc = subprocess.run([sys.executable, "-c", _UNRETRIEVED], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stderr.count("exception was never retrieved") == 1, proc.stderr
+    assert "an error of the user's own code" in proc.stderr and "tensorstore" not in proc.stderr

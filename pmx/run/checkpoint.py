@@ -9,8 +9,10 @@ files were damaged afterwards (cut short by a full disk or a copy, overwritten) 
 ``resume``, which sets it aside (``<step>.damaged``) and continues from the newest intact one.
 
 A failed orbax read leaves tensorstore callbacks aimed at the event loop orbax has closed; their
-"Event loop is closed" errors, and orbax's absl log lines about the unreadable files, are kept off
-stderr (``_quiet_failed_reads``): the ``CheckpointError`` says what happened."""
+"Event loop is closed" errors, asyncio's "Future exception was never retrieved" lines for the failed
+tensorstore reads (logged whenever the garbage collector meets their futures), and orbax's absl log
+lines about the unreadable files are kept off stderr (``_quiet_failed_reads``): the
+``CheckpointError`` says what happened."""
 
 from __future__ import annotations
 
@@ -48,12 +50,31 @@ def _drop_closed_loop_errors(previous):
     return hook
 
 
+_NEVER_RETRIEVED = ("Future exception was never retrieved", "Task exception was never retrieved")
+
+
+class _DropUnretrievedReadErrors(logging.Filter):
+    """Drops asyncio's log records about the never-retrieved exception of a tensorstore read (the
+    failed read of a damaged checkpoint, whose error ``restore`` has already turned into a
+    ``CheckpointError``); every other record passes."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if not str(record.msg).startswith(_NEVER_RETRIEVED):
+            return True
+        exc = record.exc_info[1] if record.exc_info else None
+        return not (exc is not None and "tensorstore" in str(exc))
+
+
 @contextlib.contextmanager
 def _quiet_failed_reads():
     """While orbax reads: its absl log lines off stderr; and, for the rest of the process (the
-    callbacks of a failed read arrive late), tensorstore's "Event loop is closed" errors dropped."""
+    callbacks and futures of a failed read outlive it), tensorstore's "Event loop is closed" errors
+    and asyncio's never-retrieved lines about its failed reads dropped."""
     if not getattr(sys.unraisablehook, "pmx_drops_closed_loop", False):
         sys.unraisablehook = _drop_closed_loop_errors(sys.unraisablehook)
+    aio = logging.getLogger("asyncio")
+    if not any(isinstance(f, _DropUnretrievedReadErrors) for f in aio.filters):
+        aio.addFilter(_DropUnretrievedReadErrors())
     absl = logging.getLogger("absl")
     level = absl.level
     absl.setLevel(logging.CRITICAL)
