@@ -157,13 +157,20 @@ LEGACY_CONFIG = {"impl": "jax", "actor": dataclasses.asdict(env_config.ProprioOb
 PORTABLE_RESUME_KEYS = tuple(k for k in RESUME_KEYS if k not in ("motion", "impl"))
 
 
+# what a config.json entry written before one of its fields existed stands for: before issue 36
+# every run trained with Brax's PPO loss (pmx.rl.ppo_config.PPOConfig.advantage)
+LEGACY_FIELDS = {"ppo": {"advantage": "brax"}}
+
+
 def resume_mismatch(old: dict, new: dict, keys=RESUME_KEYS) -> str | None:
     """The first of ``keys`` in which a run's saved config.json ``old`` (an entry it lacks: its
-    ``LEGACY_CONFIG`` value) and the config of the resuming command ``new`` (``run_config``) differ
-    (compared as JSON), else None."""
+    ``LEGACY_CONFIG`` value; a field an entry lacks: its ``LEGACY_FIELDS`` value) and the config of
+    the resuming command ``new`` (``run_config``) differ (compared as JSON), else None."""
     for key in keys:
-        if (json.dumps(old.get(key, LEGACY_CONFIG.get(key)), sort_keys=True)
-                != json.dumps(json.loads(json.dumps(new[key])), sort_keys=True)):
+        was = old.get(key, LEGACY_CONFIG.get(key))
+        if isinstance(was, dict) and key in LEGACY_FIELDS:
+            was = {**LEGACY_FIELDS[key], **was}
+        if json.dumps(was, sort_keys=True) != json.dumps(json.loads(json.dumps(new[key])), sort_keys=True):
             return key
     return None
 
@@ -204,6 +211,7 @@ def bundle_metadata(env: TrackingEnv, ppo: PPOConfig, policy: str, motion_src, i
         "observation_history": env.cfg.actor.history if env.proprio is not None else 0,
         "state_estimation": env.cfg.state_estimation,
         "activation": ppo.activation, "policy_hidden": list(ppo.policy_hidden),
+        "advantage": ppo.advantage,   # the PPO update it trained under (PPOConfig.advantage)
         # the run's whole environment config (scene, pressure, noise, reset, randomisation and pushes,
         # terminations): what pmx.eval rebuilds its evaluation from (pmx.eval.rollout.bundle_env_config)
         "env_config": env_config.to_record(env.cfg),

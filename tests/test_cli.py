@@ -146,7 +146,9 @@ def test_committed_run_configs_still_resume(run):
     """The config.json of the committed runs equals what the same command writes today in every entry
     --resume compares, and a changed flag is caught."""
     old = json.loads((ROOT / "experiments/results/psp_vs_beyondmimic_gpu" / run / "config.json").read_text())
-    argv = ["--out", "unused", "--policy", old["policy"], "--num-envs", str(old["ppo"]["num_envs"])]
+    # a run from before issue 36 trained with Brax's loss (its ppo entry has no "advantage"), so it continues with it
+    argv = ["--out", "unused", "--policy", old["policy"], "--num-envs", str(old["ppo"]["num_envs"]),
+            "--advantage", old["ppo"].get("advantage", "brax")]
     alpha = old.get("adaptive_tracking", {}).get("alpha", env_config.AdaptiveTrackingConfig.alpha)
     if alpha != env_config.AdaptiveTrackingConfig.alpha:
         argv += ["--tracking-alpha", str(alpha)]
@@ -170,6 +172,8 @@ def test_committed_run_configs_still_resume(run):
     if "adaptive_tracking" in old:
         assert new["adaptive_tracking"] == old["adaptive_tracking"]
     assert resume_mismatch(old, written(argv + ["--seed", "1"])) == "ppo"
+    if "advantage" not in old["ppo"]:   # today's default, rsl_rl's update, is not the run's
+        assert resume_mismatch(old, written(argv + ["--advantage", "gae"])) == "ppo"
     assert resume_mismatch(old, written(argv + ["--kappa", "0.5"])) == "curriculum"
     if old["policy"] == "psp":
         assert resume_mismatch(old, written(argv + ["--pressure-std", "0.5"])) == "rewards"

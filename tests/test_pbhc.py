@@ -439,7 +439,8 @@ def observations_frame(env):
 # ------------------------------------------------------------------ reward vectorisation
 
 def _numpy_gae(r, v, boot, trunc, term, lam, gamma):
-    """GAE written out per component (Brax's convention: a truncated step contributes nothing)."""
+    """Brax's compute_gae written out per component (its lambda-return targets vs and its one-step
+    advantage; a truncated step contributes nothing). rsl_rl's GAE: tests/test_advantages.py."""
     t_len = r.shape[0]
     adv = np.zeros_like(r)
     acc = np.zeros_like(boot)

@@ -28,8 +28,10 @@ from pmx.train_policy import bundle_metadata
 @pytest.fixture(scope="module")
 def trainer():
     env = TrackingEnv(default_motion(duration=3.0), config.psp())
+    # Brax's update (pmx's before issue 36): the fixed-seed figures below (MAIN_EPISODE_RETURN) are its;
+    # rsl_rl's, the default, has its own trainer (gae_trainer)
     ppo = PPOConfig(num_envs=8, unroll_length=8, num_minibatches=2, num_epochs=2,
-                    policy_hidden=(32, 32), value_hidden=(32, 32))
+                    policy_hidden=(32, 32), value_hidden=(32, 32), advantage="brax")
     # a threshold every policy passes: stage 2 starts after the first iteration
     trainer = Trainer(env, ppo, cur.CurriculumConfig(switch_threshold=-1e9, kappa=0.2))
     _record_rollouts(trainer)
@@ -219,6 +221,67 @@ def test_o_ref_has_one_owner_that_the_env_reads(history):
     np.testing.assert_array_equal(info["o_ref"], o_ref[info["clip"], frame])
     assert np.any(o_ref[0, frame] != np.asarray(states[2].curriculum.o_human)[0, frame])
 
+
+
+# ------------------------------------------------------------- rsl_rl's update (advantage="gae", the default)
+@pytest.fixture(scope="module")
+def gae_trainer():
+    """BeyondMimic with rsl_rl's update; episodes of 5 steps, so every world times out inside the
+    8-step rollout (the time-out rule is exercised on real transitions)."""
+    import dataclasses
+    cfg = config.beyondmimic()
+    cfg = dataclasses.replace(cfg, terminations=dataclasses.replace(cfg.terminations, episode_length_s=5 * cfg.ctrl_dt))
+    ppo = PPOConfig(num_envs=8, unroll_length=8, num_minibatches=2, num_epochs=2,
+                    policy_hidden=(32, 32), value_hidden=(32, 32))
+    assert ppo.advantage == "gae"
+    trainer = Trainer(TrackingEnv(default_motion(duration=2.0), cfg), ppo, cur.CurriculumConfig(enabled=False))
+    _record_rollouts(trainer)
+    return trainer
+
+
+@pytest.mark.slow   # a second MJX training iteration compiled (~90 s on 2 cores)
+def test_gae_update_uses_the_acting_values_once_over_the_batch_and_resumes_exactly(gae_trainer, tmp_path):
+    """On the iteration's own rollout: the values it stored are the critic's at acting time (the
+    state before the update); the update's returns and advantages are rsl_rl's recursion over them
+    (numpy, ``test_advantages``), time-outs bootstrapped from V(s_t); the advantages are normalised
+    over the whole batch; the update lowers rsl_rl's loss on those samples through its policy term;
+    a checkpointed state continues bit for bit; one compilation."""
+    from test_advantages import GAMMA, LAM, _numpy_rsl_rl
+    from pmx.rl import losses
+    tr = gae_trainer
+    assert (tr.cfg.discounting, tr.cfg.gae_lambda) == (GAMMA, LAM)
+    ts0 = tr.init()
+    ts1, m1 = tr.iteration(ts0)
+    data = jax.device_get(tr.last_rollout[0])
+    ts2, _ = tr.iteration(ts1)
+    pe, trunc = data.extras["policy_extras"], np.asarray(data.extras["state_extras"]["truncation"])
+    dones = 1.0 - np.asarray(data.discount)
+    assert trunc.any() and (dones >= trunc).all()   # time-outs inside the rollout (and they are dones)
+    value_fn = jax.jit(lambda p, o: tr.networks.value_network.apply(ts0.normalizer, p, o))
+    np.testing.assert_allclose(np.asarray(pe["value"]), np.asarray(value_fn(ts0.params.value, data.observation)),
+                               rtol=1e-5, atol=1e-5)
+    samples = jax.jit(tr.gae_samples)(ts0.params, ts0.normalizer, data)
+    boot = np.asarray(value_fn(ts0.params.value, jax.tree_util.tree_map(lambda x: x[-1], data.next_observation)))
+    want_ret, want_adv = _numpy_rsl_rl(np.asarray(data.reward), np.asarray(pe["value"]), boot, dones, trunc, GAMMA, LAM)
+    np.testing.assert_allclose(np.asarray(samples.returns), want_ret, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(samples.advantage),
+                               (want_adv - want_adv.mean()) / (want_adv.std(ddof=1) + 1e-8), rtol=1e-3, atol=1e-4)
+    t, w = np.argwhere(trunc > 0)[0]
+    assert float(samples.returns[t, w]) == pytest.approx(float(data.reward[t, w] + GAMMA * pe["value"][t, w]), rel=1e-5)
+    # the update learns on its own samples: rsl_rl's surrogate goes from ~0 to below 0
+    flat = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), samples)
+    loss = jax.jit(lambda p: tr._rsl_rl_loss(p, ts0.normalizer, flat, jax.random.PRNGKey(3)))
+    (before, m_before), (after, m_after) = loss(ts0.params), loss(ts1.params)
+    assert abs(float(m_before["policy_loss"])) < 1e-3 and float(m_after["policy_loss"]) < -1e-2
+    assert float(after) < float(before)
+    assert all(np.all(np.isfinite(np.asarray(v))) for k, v in m1.items() if k != "curriculum/switch_metric")
+    assert 1e-5 <= float(m1["ppo/learning_rate"]) <= 1e-2 and float(m1["ppo/approx_kl"]) > 0
+    ck = Checkpointer(tmp_path / "ck")
+    ck.save(1, ts1)
+    restored, _ = Checkpointer(tmp_path / "ck").restore(ts0)
+    again, _ = tr.iteration(restored)
+    assert _leaves_equal(again, ts2)
+    assert tr._jit_iteration._cache_size() == 1
 
 def _old_layout(ts) -> dict:
     """The flat arrays of ``ts`` as a checkpoint written before o_ref had one owner stored them: the

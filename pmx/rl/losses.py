@@ -7,7 +7,13 @@ and a value network returning [..., K]: per component ``k`` Brax's ``compute_gae
 target ``vs[..., k]`` and the advantage ``A[..., k]`` (the episode's truncation and termination are
 shared by all components); the policy loss uses ``sum_k A[..., k]`` (normalised per minibatch, as
 pmx's scalar loss normalises its advantage), the value loss is the sum over the components of
-Brax's (clipped) squared error. With K = 1 it is Brax's loss exactly (tested).
+Brax's (clipped) squared error. With K = 1 it is Brax's loss exactly (tested). Both are ``PPOConfig.advantage = "brax"``.
+
+``compute_rsl_rl_loss`` is rsl_rl's PPO loss (and MHPPO's, per head) for ``advantage = "gae"``: the
+minibatch carries the advantages, returns and old values computed once per iteration
+(``pmx.rl.advantages``), the value loss is the (clipped) squared error summed over the heads without
+Brax's factor 1/2, and the metrics carry rsl_rl's KL(old || new) of the Gaussians, which the
+KL-adaptive learning rate reads (``adapt_learning_rate``).
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ import functools
 import jax
 import jax.numpy as jnp
 from brax.training.agents.ppo import losses as ppo_losses
+from flax import struct
 
 
 def compute_vector_gae(truncation, termination, rewards, values, bootstrap_value, lambda_: float, discount: float):
@@ -65,3 +72,61 @@ def compute_vec_ppo_loss(params, normalizer_params, data, rng, ppo_network, entr
     entropy_loss = entropy_cost * -entropy
     total = policy_loss + v_loss + entropy_loss
     return total, {"total_loss": total, "policy_loss": policy_loss, "v_loss": v_loss, "entropy_loss": entropy_loss}
+
+
+@struct.dataclass
+class Samples:
+    """What rsl_rl's update reads of each transition (leading axes [B] or [T, B]): the observation,
+    the action and its log-probability, the Gaussian's mean and std at acting time, the value then
+    ([..., K] with K heads) and the estimator's return ([..., K]) and (normalised, head-summed)
+    advantage."""
+    observation: dict
+    raw_action: jax.Array
+    log_prob: jax.Array
+    loc: jax.Array
+    scale: jax.Array
+    value: jax.Array
+    returns: jax.Array
+    advantage: jax.Array
+
+
+def compute_rsl_rl_loss(params, normalizer_params, samples: Samples, rng, ppo_network, entropy_cost: float,
+                        clipping_epsilon: float, vf_coefficient: float, clipping_epsilon_value: float | None):
+    """``(loss, metrics)`` of a minibatch of ``Samples``: rsl_rl's surrogate (clipped ratio times
+    the stored advantage), its value loss ``mean(sum_heads max((R - V)^2, (R - V_clip)^2))`` with
+    ``V_clip = V_old + clip(V - V_old, +-clipping_epsilon_value)`` (unclipped when None), minus
+    ``entropy_cost`` times the mean entropy; ``metrics["approx_kl"]``: the mean over the minibatch of
+    KL(old || new) of the diagonal Gaussians, rsl_rl's formula (Brax's ``kl_divergence``, with its
+    +1e-5 inside the log), taken at the parameters before this minibatch's step."""
+    dist = ppo_network.parametric_action_distribution
+    logits = ppo_network.policy_network.apply(normalizer_params, params.policy, samples.observation)
+    value = ppo_network.value_network.apply(normalizer_params, params.value, samples.observation)
+    ratio = jnp.exp(dist.log_prob(logits, samples.raw_action) - samples.log_prob)
+    adv = samples.advantage
+    policy_loss = -jnp.mean(jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - clipping_epsilon, 1 + clipping_epsilon) * adv))
+    v_loss = (samples.returns - value) ** 2
+    if clipping_epsilon_value is not None:
+        clipped = samples.value + jnp.clip(value - samples.value, -clipping_epsilon_value, clipping_epsilon_value)
+        v_loss = jnp.maximum(v_loss, (samples.returns - clipped) ** 2)
+    if v_loss.ndim > adv.ndim:   # one value head per reward term: summed over the heads
+        v_loss = jnp.sum(v_loss, axis=-1)
+    v_loss = vf_coefficient * jnp.mean(v_loss)
+    entropy = jnp.mean(dist.entropy(logits, rng))
+    entropy_loss = -entropy_cost * entropy
+    total = policy_loss + v_loss + entropy_loss
+    old = dist.create_dist((samples.loc, samples.scale))
+    kl = jnp.mean(dist.create_dist(logits).kl_divergence(old))
+    return total, {"total_loss": total, "policy_loss": policy_loss, "v_loss": v_loss, "entropy_loss": entropy_loss,
+                   "approx_kl": jax.lax.stop_gradient(kl)}
+
+
+def adapt_learning_rate(lr, kl, desired_kl: float, bounds: tuple[float, float], positive_kl_only: bool = True):
+    """rsl_rl's KL-adaptive rule, applied before every minibatch step: ``lr / 1.5`` (at least
+    ``bounds[0]``) when ``kl > 2 desired_kl``, ``lr * 1.5`` (at most ``bounds[1]``) when
+    ``kl < desired_kl / 2`` and (rsl_rl's ``kl_mean > 0``; ``positive_kl_only``) ``kl > 0``, else
+    ``lr``. ``positive_kl_only=False`` is pmx's rule before issue 36 (``advantage = "brax"``)."""
+    lo, hi = bounds
+    grow = kl < 0.5 * desired_kl
+    if positive_kl_only:
+        grow = grow & (kl > 0)
+    return jnp.where(kl > 2.0 * desired_kl, jnp.maximum(lr / 1.5, lo), jnp.where(grow, jnp.minimum(lr * 1.5, hi), lr))

@@ -11,6 +11,8 @@ import dataclasses
 from typing import Literal
 
 KernelInit = Literal["torch", "lecun"]
+Advantage = Literal["gae", "brax"]
+ADVANTAGES = ("gae", "brax")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,8 +45,12 @@ class PPOConfig:
     """bounds of the KL-adaptive learning rate"""
     max_grad_norm: float = 1.0
     """gradient norm clip"""
+    advantage: Advantage = "gae"
+    """advantage estimator and update: gae: rsl_rl's (GAE over the rollout with the values of acting time, normalised
+    once over the batch, minibatches of transitions; pmx.rl.advantages); brax: Brax's compute_ppo_loss per minibatch of
+    whole trajectories (pmx before issue 36)"""
     normalize_advantage: bool = True
-    """normalise advantages per minibatch"""
+    """normalise the advantages (gae: once over the batch; brax: per minibatch)"""
     normalize_observations: bool = True
     """running mean / std observation normaliser"""
     policy_hidden: tuple[int, ...] = (512, 256, 128)
@@ -68,6 +74,8 @@ class PPOConfig:
     """random seed (networks, environments, sampling)"""
 
     def __post_init__(self):
+        if self.advantage not in ADVANTAGES:
+            raise ValueError(f"advantage must be one of {', '.join(ADVANTAGES)}, got {self.advantage!r}")
         if self.kernel_init not in ("torch", "lecun"):
             raise ValueError(f"kernel_init must be 'torch' or 'lecun', got {self.kernel_init!r}")
         if self.num_envs % self.num_minibatches:

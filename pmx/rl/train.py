@@ -1,8 +1,10 @@
 """The PSP / BeyondMimic PPO loop: one jitted training iteration (rollout under ``scan``, the pressure
 curriculum and adaptive-sampling updates, observation statistics, PPO epochs over minibatches with
-a KL-adaptive learning rate). Brax provides the networks, the PPO loss with GAE, the running
-statistics and the acting step; the loop is ours because the curriculum acts between iterations.
-The host only logs and checkpoints.
+a KL-adaptive learning rate). Brax provides the networks, the running statistics and the acting
+step; the update is rsl_rl's (``PPOConfig.advantage = "gae"``: GAE once over the rollout,
+``pmx.rl.advantages``, ``pmx.rl.losses.compute_rsl_rl_loss``) or Brax's ``compute_ppo_loss``
+(``"brax"``). The loop is ours because the curriculum acts between iterations. The host only logs
+and checkpoints.
 
 Each value that the reward reads and training changes has one owner in ``TrainingState``: o_ref
 (C, T) is ``curriculum.o_ref`` (the pressure curriculum moves it), the tracking factors are
@@ -25,6 +27,7 @@ from brax.envs.base import State
 from flax import struct
 
 from pmx.rl import adaptive_tracking as adapt
+from pmx.rl import advantages
 from pmx.rl import curriculum as cur
 from pmx.rl import losses as vec_losses
 from pmx.rl.networks import init_normalizer, make_networks
@@ -241,7 +244,8 @@ class Trainer:
             clipping_epsilon_value=self.cfg.clipping_epsilon_value)
 
     def _approx_kl(self, params, normalizer, batch):
-        """KL(old || current) estimated from log-probs of the rollout actions (k3 estimator)."""
+        """KL(old || current) estimated from log-probs of the rollout actions (k3 estimator; the
+        ``"brax"`` update's)."""
         dist = self.networks.parametric_action_distribution
         logits = self.networks.policy_network.apply(normalizer, params.policy, batch.observation)
         logp = dist.log_prob(logits, batch.extras["policy_extras"]["raw_action"])
@@ -249,6 +253,69 @@ class Trainer:
         return jnp.mean(jnp.expm1(log_ratio) - log_ratio)
 
     def _sgd(self, ts: TrainingState, data, key):
+        """``(params, opt_state, learning_rate, metrics)`` after the epochs over the rollout ``data``
+        [T, N] by the configured update (``PPOConfig.advantage``)."""
+        return self._sgd_gae(ts, data, key) if self.cfg.advantage == "gae" else self._sgd_brax(ts, data, key)
+
+    def gae_samples(self, params, normalizer, data) -> vec_losses.Samples:
+        """The ``Samples`` [T, N] of a rollout for rsl_rl's update: returns and advantages by
+        ``pmx.rl.advantages.gae`` from the values of acting time and the value of the observation
+        after the last step (``params``, ``normalizer``: the rollout's), the advantage summed over
+        the reward heads (PBHC) and normalised once over the batch."""
+        cfg = self.cfg
+        pe = data.extras["policy_extras"]
+        last_obs = jax.tree_util.tree_map(lambda x: x[-1], data.next_observation)
+        bootstrap = self.networks.value_network.apply(normalizer, params.value, last_obs)
+        returns, adv = advantages.gae(data.reward * cfg.reward_scaling, pe["value"], 1.0 - data.discount,
+                                      data.extras["state_extras"]["truncation"], bootstrap, cfg.discounting,
+                                      cfg.gae_lambda)
+        if self.reward_components:
+            adv = jnp.sum(adv, axis=-1)
+        if cfg.normalize_advantage:
+            adv = advantages.normalize(adv)
+        loc, scale = pe["distribution_params"]
+        return vec_losses.Samples(observation=data.observation, raw_action=pe["raw_action"], log_prob=pe["log_prob"],
+                                  loc=loc, scale=scale, value=pe["value"], returns=returns, advantage=adv)
+
+    def _rsl_rl_loss(self, params, normalizer, samples, key):
+        cfg = self.cfg
+        return vec_losses.compute_rsl_rl_loss(params, normalizer, samples, key, self.networks, cfg.entropy_cost,
+                                              cfg.clipping_epsilon, cfg.vf_coefficient, cfg.clipping_epsilon_value)
+
+    def _sgd_gae(self, ts: TrainingState, data, key):
+        """rsl_rl's epochs: the samples computed once (``gae_samples``), one permutation of the
+        T * N transitions per iteration cut into the minibatches that every epoch visits in the same
+        order; per minibatch the KL at the parameters before its step sets the learning rate
+        (``losses.adapt_learning_rate``), then one Adam step."""
+        cfg = self.cfg
+        samples = self.gae_samples(ts.params, ts.normalizer, data)
+        flat = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), samples)
+        k_perm, k_loss = jax.random.split(key)
+        n = cfg.unroll_length * cfg.num_envs
+        order = jax.random.permutation(k_perm, n).reshape(cfg.num_minibatches, -1)
+        grad_fn = jax.value_and_grad(self._rsl_rl_loss, has_aux=True)
+
+        def minibatch(carry, idx):
+            params, opt_state, lr, k = carry
+            k, k_ent = jax.random.split(k)
+            batch = jax.tree_util.tree_map(lambda x: x[idx], flat)
+            (loss, metrics), grads = grad_fn(params, ts.normalizer, batch, k_ent)
+            lr = vec_losses.adapt_learning_rate(lr, metrics["approx_kl"], cfg.desired_kl, cfg.lr_bounds)
+            opt_state.hyperparams["learning_rate"] = lr
+            updates, opt_state = self.optimizer.update(grads, opt_state, params)
+            params = optax.apply_updates(params, updates)
+            return (params, opt_state, lr, k), dict(metrics, loss=loss, learning_rate=lr)
+
+        def epoch(carry, _):
+            return jax.lax.scan(minibatch, carry, order)
+
+        carry = (ts.params, ts.opt_state, ts.learning_rate, k_loss)
+        (params, opt_state, lr, _), metrics = jax.lax.scan(epoch, carry, None, length=cfg.num_epochs)
+        return params, opt_state, lr, jax.tree_util.tree_map(jnp.mean, metrics)
+
+    def _sgd_brax(self, ts: TrainingState, data, key):
+        """pmx's epochs before issue 36 (``advantage = "brax"``): per epoch a permutation of the
+        worlds, minibatches of whole trajectories, Brax's loss (its GAE with the current parameters)."""
         cfg = self.cfg
         # [T, N, ...] -> [N, T, ...]: minibatches are sets of whole env trajectories
         data = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), data)
@@ -258,9 +325,7 @@ class Trainer:
             params, opt_state, lr, k = carry
             k, k_loss = jax.random.split(k)
             kl = self._approx_kl(params, ts.normalizer, batch)
-            lo, hi = cfg.lr_bounds
-            lr = jnp.where(kl > 2.0 * cfg.desired_kl, jnp.maximum(lr / 1.5, lo),
-                           jnp.where(kl < 0.5 * cfg.desired_kl, jnp.minimum(lr * 1.5, hi), lr))
+            lr = vec_losses.adapt_learning_rate(lr, kl, cfg.desired_kl, cfg.lr_bounds, positive_kl_only=False)
             opt_state.hyperparams["learning_rate"] = lr
             (loss, metrics), grads = grad_fn(params, ts.normalizer, batch, k_loss)
             updates, opt_state = self.optimizer.update(grads, opt_state, params)
