@@ -141,13 +141,14 @@ def build(args):
 
 # the config.json entries that --resume requires to be unchanged (the library is compared clip by
 # clip first, pmx.rl.train.check_library); "impl": a checkpoint holds the worlds' physics data of
-# one implementation
+# one implementation; "adaptive_tracking": PBHC's factors continue under the rule they followed
 RESUME_KEYS = ("motion", "policy", "num_frames", "ppo", "curriculum", "rewards", "scene", "impl", "actor",
-               "vector_reward")
+               "vector_reward", "adaptive_tracking")
 # what a config.json written before an entry existed stands for: every run before --impl ran MJX-JAX;
 # before PBHC's actor and reward vectorisation (issue 30) every run had BeyondMimic's actor and one
 # value head, so a pbhc run of then cannot continue as today's pbhc
-LEGACY_CONFIG = {"impl": "jax", "actor": dataclasses.asdict(env_config.ProprioObsConfig()), "vector_reward": False}
+LEGACY_CONFIG = {"impl": "jax", "actor": dataclasses.asdict(env_config.ProprioObsConfig()), "vector_reward": False,
+                 "adaptive_tracking": dataclasses.asdict(env_config.AdaptiveTrackingConfig())}   # (off before PBHC)
 
 
 # --resume-portable: the same but the motion's paths, which differ between machines (the library

@@ -204,6 +204,37 @@ def test_pbhc_iteration_adapts_the_factors_and_resumes_exactly(pbhc_trainer, tmp
         restore(Checkpointer(tmp_path / "old"), ts0, step=2)
 
 
+@pytest.mark.slow   # three tiny pbhc runs of the command (one compilation, the others from the XLA cache)
+def test_pbhc_cli_resume_equals_the_uninterrupted_run(tmp_path, capsys):
+    """``python -m pmx.train_policy --policy pbhc``: 2 iterations in one go, and 1 then ``--resume`` to
+    2, give the same rows (the adaptive factors and their moving averages included) and the same
+    policy; a resume under another ``--tracking-alpha`` is refused, naming the entry."""
+    import json
+    from pmx.train_policy import main
+    small = ["--policy", "pbhc", "--num-envs", "4", "--unroll-length", "4", "--num-minibatches", "2", "--num-epochs",
+             "1", "--policy-hidden", "16", "16", "--value-hidden", "16", "16", "--checkpoint-every", "1"]
+    one, two = tmp_path / "one", tmp_path / "two"
+    assert main(small + ["--out", str(one), "--iterations", "2"]) == 0
+    assert main(small + ["--out", str(two), "--iterations", "1"]) == 0
+    assert main(small + ["--out", str(two), "--iterations", "2", "--resume", "--tracking-alpha", "0.5"]) == 2
+    assert "--resume with a different 'adaptive_tracking'" in capsys.readouterr().err
+    assert main(small + ["--out", str(two), "--iterations", "2", "--resume"]) == 0
+
+    def rows(run):
+        return [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+    a, b = rows(one), rows(two)
+    assert [r["iteration"] for r in a] == [r["iteration"] for r in b] == [1, 2]
+    learnt = [k for k in a[1] if k.startswith(("tracking/", "episode/", "reward/", "ppo/", "error/"))]
+    assert any(k.startswith("tracking/error_ema/") for k in learnt)
+    for k in learnt:
+        assert a[1][k] == b[1][k] or (a[1][k] != a[1][k] and b[1][k] != b[1][k]), k   # equal (or both NaN)
+    assert a[1]["tracking/error_ema/motion_body_pos"] != a[0]["tracking/error_ema/motion_body_pos"]
+    pa, pb = np.load(one / "policy" / "policy.npz"), np.load(two / "policy" / "policy.npz")
+    assert sorted(pa.files) == sorted(pb.files)
+    for k in pa.files:
+        np.testing.assert_array_equal(pa[k], pb[k], err_msg=k)
+
+
 def test_eval_table_lists_pbhc_first_in_each_reference(tmp_path):
     import json
     from pmx.eval import table

@@ -6,8 +6,10 @@ policy observation, laid out as ``policy.json``'s ``observation_layout``) -> ``a
 observation normalisation (``(obs - obs_mean) / obs_std``), the ELU MLP, the Gaussian mean. Joint
 targets are ``default_joint_pos + action_scale * actions``. Metadata, comma-separated:
 ``joint_names``, ``default_joint_pos``, ``action_scale``, ``joint_stiffness`` (Kp), ``joint_damping``
-(Kd), ``effort_limit``, ``observation_names``; and ``ctrl_dt``, ``policy``, ``motion``,
-``pmx_bundle_version``.
+(Kd), ``effort_limit``, ``observation_names`` (the pieces of ``obs`` in order),
+``observation_layout`` (``name:start:stop`` each), ``observation_size``; for PBHC's actor
+``observation_history`` (frames per ``history/<term>`` block, newest first); and ``ctrl_dt``,
+``policy``, ``motion``, ``pmx_bundle_version``.
 
 ``--format beyondmimic`` (``RUN/policy/policy_beyondmimic.onnx``): the file BeyondMimic's
 ``whole_body_tracking`` exporter (and mjlab's tracking exporter) writes, which
@@ -93,12 +95,25 @@ def beyondmimic_value(value) -> str:
 
 
 def metadata(bundle: PolicyBundle) -> dict[str, str]:
+    """The pmx-format file's metadata. ``observation_names`` names the pieces of ``obs`` in their
+    order and ``observation_layout`` their spans (``name:start:stop``, comma-joined), from the
+    bundle's ``observation_layout``: for BeyondMimic's observation the terms; for PBHC's actor the
+    current frame's terms, the ``history/<term>`` blocks (``observation_history`` frames each,
+    newest first) and the phase, 470 numbers (``observation_size``)."""
     m = bundle.meta
+    layout = m.get("observation_layout") or []
+    names = [n for n, _, _ in layout] or list(m["observation_terms"])
     out = {"joint_names": _csv(m["joint_names"]), "default_joint_pos": _csv(m["default_joint_pos"]),
            "action_scale": _csv(m["action_scale"]), "joint_stiffness": _csv(m["kp"]),
-           "joint_damping": _csv(m["kd"]), "observation_names": _csv(m["observation_terms"]),
+           "joint_damping": _csv(m["kd"]), "observation_names": _csv(names),
            "ctrl_dt": f"{m['ctrl_dt']:.9g}", "policy": str(m.get("policy", "")),
            "motion": str(m.get("motion", "")), "pmx_bundle_version": str(m.get("bundle_version", ""))}
+    if layout:
+        out["observation_layout"] = _csv(f"{n}:{a}:{b}" for n, a, b in layout)
+        out["observation_size"] = str(int(layout[-1][2]))
+    if m.get("observation_history"):
+        out["observation_history"] = str(int(m["observation_history"]))
+        out["observation_history_order"] = "newest first"
     if "effort_limit" in m:
         out["effort_limit"] = _csv(m["effort_limit"])
     return out
