@@ -11,6 +11,19 @@ import tyro
 from tyro.constructors import PrimitiveConstructorSpec
 
 
+def flag_value(argv, flag: str, default: str, choices) -> str:
+    """The value of ``flag`` among ``argv`` (``--flag V`` or ``--flag=V``, the last one given, as a
+    parser reads it), else ``default``; a value not in ``choices`` is left for tyro to refuse, naming
+    the flag (``default`` is returned). For defaults that depend on another flag's value."""
+    value = default
+    for i, a in enumerate(argv):
+        if a == flag and i + 1 < len(argv):
+            value = argv[i + 1]
+        elif a.startswith(flag + "="):
+            value = a.split("=", 1)[1]
+    return value if value in choices else default
+
+
 def parse_size(text: str, what: str = "WxH such as 160x120") -> tuple[int, int]:
     """``"160x120"`` -> ``(160, 120)``; ValueError naming the expected form otherwise."""
     try:

@@ -30,6 +30,7 @@ import numpy as np
 import tyro
 
 from pmx.control_rate import CONTROL_FPS
+from pmx.flag_types import flag_value
 from pmx.g1 import constants as g1
 from pmx.motion import MotionFileError, default_motion
 from pmx.motion.library import MotionLibrary, load_library
@@ -39,6 +40,7 @@ from pmx.rl.bundle import save_bundle
 from pmx.rl.compare import load_rows
 from pmx.rl.logging import PolicyLogger, write_plots
 from pmx.rl.onnx_export import export_onnx
+from pmx.rl import ppo_config
 from pmx.rl.ppo_config import PPOConfig
 from pmx.rl.train import (LIBRARY_FILE, Trainer, check_library, env_steps_per_iteration, restore,
     save_library_record)
@@ -83,7 +85,7 @@ class TrainPolicyArgs:
         metavar="FLOAT", help_behavior_hint="(default: pmx.sim.config.AdaptiveTrackingConfig.alpha)")] = None
     """pbhc: EMA rate of the adaptive tracking factors in [0, 1]; 0 keeps them at their start values (ablation)"""
     ppo: tyro.conf.OmitArgPrefixes[PPOConfig] = PPOConfig()
-    """PPO (pmx.rl.ppo_config.PPOConfig)"""
+    """PPO (pmx.rl.ppo_config.PPOConfig; under --policy pbhc its defaults are PBHC's, ppo_config.PBHC_PPO)"""
     curriculum: tyro.conf.OmitArgPrefixes[cur.CurriculumConfig] = cur.CurriculumConfig()
     """PSP curriculum (pmx.rl.curriculum.CurriculumConfig)"""
 
@@ -97,10 +99,19 @@ def usage_error(message: str) -> SystemExit:
     return SystemExit(2)
 
 
+def policy_defaults(argv) -> TrainPolicyArgs:
+    """The command's defaults for the ``--policy`` among ``argv``: the PPO settings of that policy
+    (``pmx.rl.ppo_config.for_policy``: PBHC's under pbhc), so ``--help`` shows them and a flag given
+    overrides them."""
+    policy = flag_value(argv, "--policy", TrainPolicyArgs.policy, ppo_config.POLICY_PPO)
+    return TrainPolicyArgs(out=tyro.MISSING, ppo=ppo_config.for_policy(policy))
+
+
 def parse_args(argv=None) -> TrainPolicyArgs:
     """The command's options (``--help``: print them and exit 0); a bad value or a rule between flags
     broken: a message naming the flag on stderr and SystemExit(2)."""
-    args = tyro.cli(TrainPolicyArgs, args=argv, prog=PROG, description=__doc__)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = tyro.cli(TrainPolicyArgs, args=argv, prog=PROG, description=__doc__, default=policy_defaults(argv))
     if args.tracking_alpha is not None and (args.policy != "pbhc" or not 0.0 <= args.tracking_alpha <= 1.0):
         raise usage_error(f"--tracking-alpha {args.tracking_alpha:g} needs --policy pbhc and a value in [0, 1]")
     if args.resume and args.resume_portable:
@@ -159,8 +170,8 @@ PORTABLE_RESUME_KEYS = tuple(k for k in RESUME_KEYS if k not in ("motion", "impl
 
 
 # what a config.json entry written before one of its fields existed stands for: before issue 36
-# every run trained with Brax's PPO loss (pmx.rl.ppo_config.PPOConfig.advantage)
-LEGACY_FIELDS = {"ppo": {"advantage": "brax"}}
+# every run trained with Brax's PPO loss and one gradient clip (pmx.rl.ppo_config.PPOConfig)
+LEGACY_FIELDS = {"ppo": {"advantage": "brax", "grad_clip": "global"}}
 
 
 def resume_mismatch(old: dict, new: dict, keys=RESUME_KEYS) -> str | None:

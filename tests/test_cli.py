@@ -163,10 +163,12 @@ def test_committed_run_configs_still_resume(run):
 
     new = written(argv)
     if old["policy"] == "pbhc" and "actor" not in old:
-        # a pbhc run from before PBHC as PBHC (issue 30): no termination term, BeyondMimic's actor and one
-        # value head, which today's pbhc is not; it cannot resume, and the named entries say why
-        assert resume_mismatch(old, new) == "rewards"
-        assert resume_mismatch(dict(old, rewards=new["rewards"]), new) == "actor"
+        # a pbhc run from before PBHC as PBHC (issues 30, 36): rsl_rl's PPO values, no termination term,
+        # BeyondMimic's actor and one value head, which today's pbhc is not; it cannot resume, and the
+        # named entries say why
+        assert resume_mismatch(old, new) == "ppo"
+        assert resume_mismatch(dict(old, ppo=new["ppo"]), new) == "rewards"
+        assert resume_mismatch(dict(old, ppo=new["ppo"], rewards=new["rewards"]), new) == "actor"
         return
     assert resume_mismatch(old, new) is None
     if "adaptive_tracking" in old:

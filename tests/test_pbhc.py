@@ -8,6 +8,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+from dataclasses import replace
 import orbax.checkpoint as ocp
 import pytest
 
@@ -15,6 +16,7 @@ from pmx.motion import build, stats
 from pmx.rl import adaptive_tracking as adapt
 from pmx.rl import curriculum as cur
 from pmx.run.checkpoint import Checkpointer, CheckpointError
+from pmx.rl import ppo_config
 from pmx.rl.ppo_config import PPOConfig
 from pmx.rl.train import Trainer, restore, task_params
 from pmx.sim import config, rewards
@@ -146,8 +148,9 @@ def pbhc_trainer():
     # episodes of 6 steps: within the test's 8 steps every world has timed out and started again
     cfg = replace(cfg, terminations=replace(cfg.terminations, episode_length_s=6 * cfg.ctrl_dt))
     env = TrackingEnv(default_motion(duration=2.0), cfg)
-    ppo = PPOConfig(num_envs=4, unroll_length=4, num_minibatches=2, num_epochs=1,
-                    policy_hidden=(16, 16), value_hidden=(16, 16))
+    # PBHC's PPO (its two optimisers' clips, no normaliser, std 0.8, entropy 0.01), smaller networks
+    ppo = replace(ppo_config.for_policy("pbhc"), num_envs=4, unroll_length=4, num_minibatches=2, num_epochs=1,
+                  policy_hidden=(16, 16), value_hidden=(16, 16))
     return Trainer(env, ppo, cur.CurriculumConfig(enabled=False))
 
 
@@ -233,6 +236,114 @@ def test_pbhc_cli_resume_equals_the_uninterrupted_run(tmp_path, capsys):
     assert sorted(pa.files) == sorted(pb.files)
     for k in pa.files:
         np.testing.assert_array_equal(pa[k], pb[k], err_msg=k)
+
+
+def test_pbhc_ppo_defaults_are_pbhcs_and_flags_override_them(capsys):
+    """--policy pbhc: PBHC_PPO over rsl_rl's values (--help shows them); a flag still wins; the other
+    policies keep PPOConfig's own defaults."""
+    from pmx.train_policy import parse_args
+    pbhc = ppo_config.for_policy("pbhc")
+    assert (pbhc.entropy_cost, pbhc.init_noise_std, pbhc.value_hidden, pbhc.policy_hidden) == (
+        0.01, 0.8, (768, 512, 128), (512, 256, 128))
+    assert not pbhc.normalize_observations and pbhc.grad_clip == "per_network"
+    assert {k for k in PPOConfig.__dataclass_fields__ if getattr(pbhc, k) != getattr(PPOConfig(), k)} == set(
+        ppo_config.PBHC_PPO)
+    assert parse_args(["--out", "x", "--policy", "pbhc"]).ppo == pbhc
+    assert parse_args(["--out", "x", "--policy=pbhc", "--entropy-cost", "0.005"]).ppo == replace(pbhc, entropy_cost=0.005)
+    for policy in ("psp", "beyondmimic"):
+        assert parse_args(["--out", "x", "--policy", policy]).ppo == PPOConfig() == ppo_config.for_policy(policy)
+    with pytest.raises(SystemExit):
+        parse_args(["--out", "x", "--policy", "pbhc", "--help"])
+    assert "value MLP hidden sizes (default: 768 512 128)" in " ".join(capsys.readouterr().out.split())
+
+
+def test_pbhc_networks_std_and_no_normaliser():
+    """PBHC's critic 768-512-128 (one output per reward head), actor 512-256-128, the action std
+    starting at 0.8, and without the normaliser the networks read the observation as it is (the
+    normaliser state has no effect)."""
+    from brax.training.acme import running_statistics
+    from pmx.rl.networks import init_normalizer, make_networks
+    ppo = ppo_config.for_policy("pbhc")
+    sizes = {"state": 470, "privileged_state": 710}
+    nets = make_networks(sizes, 29, ppo, value_heads=14)
+    pol = nets.policy_network.init(jax.random.PRNGKey(0))
+    val = nets.value_network.init(jax.random.PRNGKey(1))
+    kernel = lambda p, i: p["params"][f"hidden_{i}"]["kernel"].shape  # noqa: E731
+    assert [kernel(val, i) for i in range(4)] == [(710, 768), (768, 512), (512, 128), (128, 14)]
+    assert [pol["params"]["MLP_0"][f"hidden_{i}"]["kernel"].shape[1] for i in range(3)] == [512, 256, 128]
+    obs = {"state": jnp.ones((2, 470)) * 3.0, "privileged_state": jnp.ones((2, 710)) * 3.0}
+    norm = init_normalizer(sizes)
+    moved = running_statistics.update(norm, jax.tree_util.tree_map(lambda x: x * 7.0 + 1.0, obs))
+    loc, std = nets.policy_network.apply(norm, pol, obs)
+    np.testing.assert_allclose(np.asarray(std), 0.8, rtol=1e-6)
+    for net, p in ((nets.policy_network, pol), (nets.value_network, val)):
+        a = jax.tree_util.tree_leaves(net.apply(norm, p, obs))
+        b = jax.tree_util.tree_leaves(net.apply(moved, p, obs))
+        assert all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(a, b))
+    with_norm = make_networks(sizes, 29, PPOConfig(policy_hidden=(8,), value_hidden=(8,)))
+    p8 = with_norm.value_network.init(jax.random.PRNGKey(1))
+    assert not np.array_equal(np.asarray(with_norm.value_network.apply(norm, p8, obs)),
+                              np.asarray(with_norm.value_network.apply(moved, p8, obs)))
+
+
+def test_per_network_clip_is_pbhcs_two_adams():
+    """One Adam after clipping the actor's and the critic's gradients each by its own norm equals two
+    Adams (clip + Adam on each network) stepped with the same rate, rate changes included; a global
+    clip does not (a large critic gradient shrinks the actor's step)."""
+    import optax
+    from brax.training.agents.ppo.losses import PPONetworkParams
+    from pmx.rl.train import make_optimizer
+    rng = np.random.default_rng(0)
+    params = PPONetworkParams(policy={"w": jnp.asarray(rng.normal(size=(3, 4)), jnp.float32)},
+                              value={"w": jnp.asarray(rng.normal(size=(5,)), jnp.float32)})
+    grads = [PPONetworkParams(policy={"w": jnp.asarray(0.3 * rng.normal(size=(3, 4)), jnp.float32)},
+                              value={"w": jnp.asarray(50.0 * rng.normal(size=(5,)), jnp.float32)}) for _ in range(4)]
+    rates = [1e-3, 1.5e-3, 1e-3 / 1.5, 1e-3]
+    cfg = ppo_config.for_policy("pbhc")
+
+    def run(opt, p, part=None):
+        state = opt.init(p)
+        for g, lr in zip(grads, rates):
+            state.hyperparams["learning_rate"] = jnp.float32(lr)
+            g = g if part is None else getattr(g, part)
+            upd, state = opt.update(g, state, p)
+            p = optax.apply_updates(p, upd)
+        return p
+
+    one = run(make_optimizer(cfg), params)
+    two = PPONetworkParams(policy=run(make_optimizer(cfg.__class__(grad_clip="global")), params.policy, "policy"),
+                           value=run(make_optimizer(cfg.__class__(grad_clip="global")), params.value, "value"))
+    for a, b in zip(jax.tree_util.tree_leaves(one), jax.tree_util.tree_leaves(two)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6, atol=1e-7)
+    glob = run(make_optimizer(replace(cfg, grad_clip="global")), params)
+    assert not np.allclose(np.asarray(glob.policy["w"]), np.asarray(one.policy["w"]), atol=1e-6)
+    with pytest.raises(ValueError, match="grad_clip"):
+        PPOConfig(grad_clip="adam2")
+
+
+def test_pbhc_critic_terms_carry_pbhcs_scales():
+    """pbhc's critic: its joint-velocity and angular-velocity terms scaled as the actor's (0.05,
+    0.25; PBHC's one obs_scales), the rest as they are; without critic_scales nothing is scaled."""
+    from pmx.motion import default_motion
+    from pmx.sim import commands
+    from pmx.sim import observations as O
+    m = default_motion(duration=1.0)
+    scaled, plain = _env(m), _env(m, replace(config.deterministic(config.pbhc()), critic_scales={}))
+    assert scaled.cfg.critic_scales == {"base_ang_vel": 0.25, "joint_vel_rel": 0.05}
+    views = [_view_of(commands.frame_at(scaled.ref, t, 0), 0.01 * t) for t in range(2)]
+    views = [v.replace(joint_vel=jnp.linspace(-3.0, 3.0, 29), base_ang_vel_b=jnp.array([0.5, -1.0, 2.0]))
+             for v in views]
+    acts = [np.zeros(29, np.float32)] * 2
+    a = np.asarray(_env_obs_sequence(scaled, views, acts)[1]["privileged_state"])
+    b = np.asarray(_env_obs_sequence(plain, views, acts)[1]["privileged_state"])
+    spans = {n: (s, e) for n, s, e in O.layout(scaled.critic_terms)}
+    for name, k in (("joint_vel_rel", 0.05), ("base_ang_vel", 0.25)):
+        np.testing.assert_allclose(a[slice(*spans[name])], k * b[slice(*spans[name])], rtol=1e-6)
+        assert np.any(b[slice(*spans[name])] != 0)
+    rest = np.ones(len(a), bool)
+    for name in ("joint_vel_rel", "base_ang_vel"):
+        rest[slice(*spans[name])] = False
+    np.testing.assert_array_equal(a[rest], b[rest])
 
 
 def test_eval_table_lists_pbhc_first_in_each_reference(tmp_path):

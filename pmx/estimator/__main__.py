@@ -25,7 +25,7 @@ from pmx.estimator.config import (PRESETS, Config, DataConfig, LossConfig, Model
 from pmx.estimator.data import DatasetError
 from pmx.estimator.infer import infer_sequence, load_predictor
 from pmx.estimator.train import summary_line, train_and_evaluate
-from pmx.flag_types import parse_subcommands, subcommand
+from pmx.flag_types import flag_value, parse_subcommands, subcommand
 from pmx.run.checkpoint import CheckpointError
 from pmx.run.stop import TrainingStopped
 
@@ -79,15 +79,9 @@ def preset_args(preset: str) -> TrainArgs:
 
 
 def _preset(argv) -> str:
-    """The ``--config`` value among ``argv`` (the last one given, as a parser reads it), else the default;
-    an unknown name is left for tyro to refuse, naming the flag."""
-    preset = DEFAULT_PRESET
-    for i, a in enumerate(argv):
-        if a == "--config" and i + 1 < len(argv):
-            preset = argv[i + 1]
-        elif a.startswith("--config="):
-            preset = a.split("=", 1)[1]
-    return preset if preset in PRESETS else DEFAULT_PRESET
+    """The ``--config`` value among ``argv`` (``pmx.flag_types.flag_value``), else the default; an
+    unknown name is left for tyro to refuse, naming the flag."""
+    return flag_value(argv, "--config", DEFAULT_PRESET, PRESETS)
 
 
 def parse(argv=None):

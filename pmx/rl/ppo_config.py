@@ -1,8 +1,8 @@
-"""PPO settings; defaults are BeyondMimic's (rsl_rl) values.
+"""PPO settings; defaults are BeyondMimic's (rsl_rl) values, ``for_policy("pbhc")`` PBHC's (MHPPO).
 
 Each field's docstring is its help text: ``python -m pmx.train_policy`` exposes every field as a
-flag (``--num-envs``, ``--unroll-length``, ...; tyro reads the defaults and docstrings here), so a
-default is written here only.
+flag (``--num-envs``, ``--unroll-length``, ...; tyro reads the defaults and docstrings here, and
+under ``--policy pbhc`` the values of ``PBHC_PPO``), so a default is written here only.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from typing import Literal
 KernelInit = Literal["torch", "lecun"]
 Advantage = Literal["gae", "brax"]
 ADVANTAGES = ("gae", "brax")
+GradClip = Literal["global", "per_network"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,6 +46,9 @@ class PPOConfig:
     """bounds of the KL-adaptive learning rate"""
     max_grad_norm: float = 1.0
     """gradient norm clip"""
+    grad_clip: GradClip = "global"
+    """global: one norm over actor, critic and std (rsl_rl's one Adam); per_network: the actor's and the critic's
+    gradients clipped each by its own norm (PBHC's two Adams, pmx.rl.train.make_optimizer)"""
     advantage: Advantage = "gae"
     """advantage estimator and update: gae: rsl_rl's (GAE over the rollout with the values of acting time, normalised
     once over the batch, minibatches of transitions; pmx.rl.advantages); brax: Brax's compute_ppo_loss per minibatch of
@@ -78,6 +82,26 @@ class PPOConfig:
             raise ValueError(f"advantage must be one of {', '.join(ADVANTAGES)}, got {self.advantage!r}")
         if self.kernel_init not in ("torch", "lecun"):
             raise ValueError(f"kernel_init must be 'torch' or 'lecun', got {self.kernel_init!r}")
+        if self.grad_clip not in ("global", "per_network"):
+            raise ValueError(f"grad_clip must be 'global' or 'per_network', got {self.grad_clip!r}")
         if self.num_envs % self.num_minibatches:
             raise ValueError(f"num_envs {self.num_envs} must be divisible by num_minibatches {self.num_minibatches} "
                              f"(--num-envs, --num-minibatches)")
+
+
+# PBHC's PPO (HumanoidVerse's MHPPO and its motion-tracking config) where it differs from rsl_rl's
+# BeyondMimic values; docs/training.md, "Training as the authors train", has the table with sources
+PBHC_PPO = {
+    "entropy_cost": 0.01,
+    "init_noise_std": 0.8,
+    "value_hidden": (768, 512, 128),
+    "normalize_observations": False,   # PBHC scales its observation terms instead (ProprioObsConfig.scales)
+    "grad_clip": "per_network",        # an actor and a critic Adam, each with its own gradient clip
+}
+POLICY_PPO = {"psp": {}, "beyondmimic": {}, "pbhc": PBHC_PPO}
+
+
+def for_policy(policy: str) -> PPOConfig:
+    """The PPO defaults of a policy kind (``--policy``): rsl_rl's for psp and beyondmimic, PBHC's
+    (``PBHC_PPO`` over them) for pbhc."""
+    return dataclasses.replace(PPOConfig(), **POLICY_PPO[policy])

@@ -142,9 +142,24 @@ def strong_types(tree):
 
 
 def make_optimizer(cfg: PPOConfig):
-    return optax.inject_hyperparams(
-        lambda learning_rate: optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm),
-                                          optax.adam(learning_rate)))(learning_rate=cfg.learning_rate)
+    """Adam after a gradient-norm clip at ``cfg.max_grad_norm``, the learning rate a hyperparameter
+    (the KL-adaptive rule sets it). ``grad_clip="per_network"`` clips the policy's and the value's
+    gradients each by its own norm: PBHC's two Adams (actor and critic, each with its clip, their
+    rates set by the same rule from the same start, so always equal) are this one Adam, Adam being
+    elementwise (tested against two)."""
+    clip = optax.clip_by_global_norm(cfg.max_grad_norm)
+    if cfg.grad_clip == "per_network":
+        clip = per_network(clip)
+    return optax.inject_hyperparams(lambda learning_rate: optax.chain(clip, optax.adam(learning_rate)))(
+        learning_rate=cfg.learning_rate)
+
+
+def per_network(tx: optax.GradientTransformation) -> optax.GradientTransformation:
+    """The stateless ``tx`` applied to the ``policy`` and the ``value`` part of a
+    ``PPONetworkParams`` update separately."""
+    def update(updates, state, params=None):
+        return updates.replace(policy=tx.update(updates.policy, state)[0], value=tx.update(updates.value, state)[0]), state
+    return optax.GradientTransformation(tx.init, update)
 
 
 class Trainer:

@@ -185,6 +185,7 @@ class EnvConfig:
     pressure: PressureConfig = PressureConfig()
     state_estimation: bool = True   # False drops anchor position and base linear velocity (policy)
     extra_critic_terms: tuple = ()  # observation terms appended to the critic's (PBHC's privileged inputs)
+    critic_scales: dict = field(default_factory=dict)   # critic term -> scale (PBHC's obs_scales); others 1
     actor: ProprioObsConfig = ProprioObsConfig()   # PBHC's actor observation when enabled
     # PBHC's reward vectorisation (its ``use_vec_reward``): one value head per active reward term, GAE per
     # term, the advantages summed over the terms (pmx.rl.losses); False: one value head (Brax's loss)
@@ -284,13 +285,15 @@ def pbhc() -> EnvConfig:
     """PBHC (KungfuBot) as its released configuration defines it (docs/pbhc.md): PBHC's actor
     observation (proprioception with a 4-step history and the motion phase, no reference targets),
     its tracking terms, weights and termination penalty with adaptive tracking factors, a
-    privileged critic with the reference's body positions, and one value head per reward term."""
+    privileged critic with the reference's body positions (its terms scaled as the actor's, PBHC's one
+    obs_scales: PBHC trains without an observation normaliser, ``pmx.rl.ppo_config.PBHC_PPO``), and
+    one value head per reward term."""
     base = default()
     stds = dict(base.rewards.stds, **{k: v ** 0.5 for k, v in PBHC_SIGMA.items()})
     rewards = dataclasses.replace(base.rewards, weights=dict(PBHC_WEIGHTS), stds=stds)
     return dataclasses.replace(base, rewards=rewards, tracking=AdaptiveTrackingConfig(enabled=True),
                                extra_critic_terms=PBHC_CRITIC_TERMS, actor=ProprioObsConfig(enabled=True),
-                               vector_reward=True)
+                               critic_scales=dict(ProprioObsConfig().scales), vector_reward=True)
 
 
 def without_reset_noise(cfg: EnvConfig) -> EnvConfig:

@@ -212,9 +212,14 @@ def frame_size(cfg: ProprioObsConfig) -> int:
     return sum(TERM_SIZES[n] for n in cfg.terms)
 
 
+def term_scale(terms, scales: dict) -> np.ndarray:
+    """float32 of the concatenated ``terms``: each entry's scale (``scales[term]``, 1 where a term has none)."""
+    return np.concatenate([np.full(TERM_SIZES[n], scales.get(n, 1.0), np.float32) for n in terms])
+
+
 def frame_scale(cfg: ProprioObsConfig) -> np.ndarray:
     """(D,) float32: each frame entry's scale (``cfg.scales``, 1 where a term has none)."""
-    return np.concatenate([np.full(TERM_SIZES[n], cfg.scales.get(n, 1.0), np.float32) for n in cfg.terms])
+    return term_scale(cfg.terms, cfg.scales)
 
 
 def frame_noise(rng: jax.Array, cfg: ProprioObsConfig) -> jax.Array:

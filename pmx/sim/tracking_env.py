@@ -92,6 +92,9 @@ class TrackingEnv:
         self.action_scale = jnp.asarray([g1.action_scale(j) for j in g1.JOINT_NAMES], jnp.float32)
         self.jnt_soft_range = soft_joint_range(self.idx.jnt_range, cfg.rewards.soft_joint_limit_factor)
         self.critic_terms = observations.CRITIC_TERMS + tuple(cfg.extra_critic_terms)
+        # per-term scales of the critic's terms (PBHC's obs_scales, which it applies to actor and critic alike)
+        self.critic_scale = (observations.term_scale(self.critic_terms, cfg.critic_scales)
+                             if cfg.critic_scales else None)
         # PBHC's actor (cfg.actor.enabled): a frame of proprioceptive terms and its history, which the
         # env state carries (info["obs_history"]); otherwise BeyondMimic's policy terms
         self.proprio = cfg.actor if cfg.actor.enabled else None
@@ -136,6 +139,8 @@ class TrackingEnv:
         ctx = observations.context(view, frame_at(self.ref, frame, clip), self.idx, joint_default, last_action,
                                    o_ref, o_robot, phase)
         critic = observations.build(ctx, self.critic_terms)
+        if self.critic_scale is not None:
+            critic = critic * self.critic_scale
         if self.proprio is None:
             return {"state": observations.build(ctx, self.policy_terms, self.cfg.noise, rng),
                     "privileged_state": critic}, None
