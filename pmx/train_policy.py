@@ -170,8 +170,9 @@ PORTABLE_RESUME_KEYS = tuple(k for k in RESUME_KEYS if k not in ("motion", "impl
 
 
 # what a config.json entry written before one of its fields existed stands for: before issue 36
-# every run trained with Brax's PPO loss and one gradient clip (pmx.rl.ppo_config.PPOConfig)
-LEGACY_FIELDS = {"ppo": {"advantage": "brax", "grad_clip": "global"}}
+# every run trained with Brax's PPO loss, one gradient clip and a normaliser that never froze
+# (pmx.rl.ppo_config.PPOConfig)
+LEGACY_FIELDS = {"ppo": {"advantage": "brax", "grad_clip": "global", "normalizer_until": None}}
 
 
 def resume_mismatch(old: dict, new: dict, keys=RESUME_KEYS) -> str | None:

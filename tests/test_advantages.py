@@ -218,3 +218,31 @@ def test_advantage_field_is_checked():
     assert PPOConfig().advantage == "gae"
     with pytest.raises(ValueError, match="advantage must be one of gae, brax"):
         PPOConfig(advantage="vtrace")
+
+
+def test_observation_statistics_freeze_after_until_samples():
+    """rsl_rl's EmpiricalNormalization(until=1e8): the statistics stop changing once they count
+    ``until`` samples; the update that crosses the count still happens; None never freezes."""
+    from brax.training.acme import running_statistics
+    from pmx.rl.networks import init_normalizer
+    from pmx.rl.train import update_normalizer
+    rng = np.random.default_rng(0)
+    state = init_normalizer({"state": 3})
+    batches = [{"state": jnp.asarray(rng.normal(loc=k, size=(6, 3)), jnp.float32)} for k in range(4)]
+    counts = []
+    for b in batches:
+        new = update_normalizer(state, b, until=10)
+        counts.append(float(new.count.to_numpy()))
+        if float(state.count.to_numpy()) >= 10:
+            assert all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in
+                       zip(jax.tree_util.tree_leaves(new), jax.tree_util.tree_leaves(state)))
+        state = new
+    assert counts == [6.0, 12.0, 12.0, 12.0]
+    free = init_normalizer({"state": 3})
+    for b in batches:
+        free = update_normalizer(free, b, until=None)
+    ref = init_normalizer({"state": 3})
+    for b in batches:
+        ref = running_statistics.update(ref, b, std_min_value=1e-2)
+    assert float(free.count.to_numpy()) == 24.0
+    np.testing.assert_array_equal(np.asarray(free.mean["state"]), np.asarray(ref.mean["state"]))

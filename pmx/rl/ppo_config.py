@@ -57,6 +57,8 @@ class PPOConfig:
     """normalise the advantages (gae: once over the batch; brax: per minibatch)"""
     normalize_observations: bool = True
     """running mean / std observation normaliser"""
+    normalizer_until: float | None = 1e8
+    """the normaliser's statistics stop changing once they count this many samples (rsl_rl's until; None: never)"""
     policy_hidden: tuple[int, ...] = (512, 256, 128)
     """policy MLP hidden sizes"""
     value_hidden: tuple[int, ...] = (512, 256, 128)

@@ -391,7 +391,7 @@ class Trainer:
         # PPO epochs with the normaliser the rollout acted with (so the log-prob ratios and the KL
         # compare like with like), then fold this rollout's observations into the statistics.
         params, opt_state, lr, sgd_metrics = self._sgd(ts, data, k_sgd)
-        normalizer = running_statistics.update(ts.normalizer, data.observation, std_min_value=NORMALIZER_STD_MIN) \
+        normalizer = update_normalizer(ts.normalizer, data.observation, self.cfg.normalizer_until) \
             if self.cfg.normalize_observations else ts.normalizer
 
         n_done = jnp.sum(done)
@@ -433,6 +433,20 @@ class Trainer:
     def _valid_frames(self):
         """(C, T_max) bool: the frames each clip has (the rest is padding)."""
         return jnp.asarray(np.arange(self.env.num_frames)[None] < self.env.table.frames[:, None])
+
+
+def update_normalizer(state: running_statistics.RunningStatisticsState, observation, until: float | None):
+    """The observation statistics after folding in ``observation`` (std at least
+    ``NORMALIZER_STD_MIN``), unless they already count ``until`` samples: then frozen, as rsl_rl's
+    ``EmpiricalNormalization(until=1e8)`` stops (the update that crosses it still happens)."""
+    new = running_statistics.update(state, observation, std_min_value=NORMALIZER_STD_MIN)
+    if until is None:
+        return new
+    count = state.count   # Brax's UInt64 (two uint32 halves) or a number
+    if hasattr(count, "hi"):
+        count = jnp.float32(count.hi) * jnp.float32(2.0 ** 32) + jnp.float32(count.lo)
+    frozen = count >= until
+    return jax.tree_util.tree_map(lambda old, upd: jnp.where(frozen, old, upd), state, new)
 
 
 def episode_completion(done, completed_length, done_frame, num_frames, max_episode_steps: int, clip=None):
