@@ -249,39 +249,3 @@ def test_library_bundle_pads_o_ref_and_exports_any_clip(tmp_path, capsys):
     save_motion(short.replace(joint_pos=short.joint_pos + 0.01), files[1])   # the source changed since
     with pytest.raises(ValueError, match="not the run's clip 'short'"):
         ox.export_onnx(tmp_path / "run", tmp_path / "x.onnx", fmt="beyondmimic", clip="short")
-
-
-def test_pbhc_onnx_metadata_names_its_470_inputs(tmp_path):
-    """PBHC's actor vector (one frame's terms, the history blocks, the phase) is named piece by piece
-    in the pmx-format file, with spans that tile the whole input; the graph takes that many inputs."""
-    import jax
-    from pmx.motion import default_motion
-    from pmx.rl.networks import init_normalizer, make_networks
-    from pmx.rl.ppo_config import PPOConfig
-    from pmx.sim import config
-    from pmx.sim.tracking_env import TrackingEnv
-    from pmx.train_policy import bundle_metadata
-    m = default_motion(duration=1.0)
-    env = TrackingEnv(m, config.deterministic(config.pbhc()))
-    ppo = PPOConfig(num_envs=4, policy_hidden=(8,), value_hidden=(8,))
-    sizes = {"state": 470, "privileged_state": 8}
-    nets = make_networks(sizes, 29, ppo)
-    meta = dict(bundle_metadata(env, ppo, "pbhc", "default_motion"), reference_clip="motion")
-    save_bundle(tmp_path / "policy", nets.policy_network.init(jax.random.PRNGKey(0)), init_normalizer(sizes), meta,
-                np.zeros(m.num_frames), np.zeros(m.num_frames))
-    path = ox.export_onnx(tmp_path)
-    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-    props = sess.get_modelmeta().custom_metadata_map
-    names = props["observation_names"].split(",")
-    assert names == [n for n, _, _ in env.policy_layout()]
-    assert names[:4] == ["actions", "base_ang_vel", "joint_pos_rel", "joint_vel_rel"]
-    assert names[-2:] == ["projected_gravity", "motion_phase"] and "history/motion_phase" in names
-    spans = [p.split(":") for p in props["observation_layout"].split(",")]
-    assert [s[0] for s in spans] == names
-    ends = [(int(a), int(b)) for _, a, b in spans]
-    assert ends[0][0] == 0 and all(b == a2 for (_, b), (a2, _) in zip(ends, ends[1:])) and ends[-1][1] == 470
-    hist = dict((s[0], int(s[2]) - int(s[1])) for s in spans)
-    assert hist["history/actions"] == 4 * 29 and hist["history/motion_phase"] == 4 and hist["motion_phase"] == 1
-    assert props["observation_size"] == "470" and props["observation_history"] == "4"
-    assert props["observation_history_order"] == "newest first" and props["policy"] == "pbhc"
-    assert sess.get_inputs()[0].shape[1] == 470

@@ -183,10 +183,22 @@ def test_pbhc_iteration_adapts_the_factors_and_resumes_exactly(pbhc_trainer, tmp
         assert np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
     _check_history_and_phase(tr, ts1)
     _check_history_and_phase(tr, ts2, restarted=True)
+    # PBHC's control delay: each world's delay in [0, 2]; its queue's newest row is the last action
+    info = jax.device_get(ts1.env_state.info)
+    assert set(np.unique(info["action_delay"])) <= {0, 1, 2} and info["action_queue"].shape == (4, 2, 29)
+    np.testing.assert_array_equal(info["action_queue"][:, 0], info["last_action"])
     # one value head per reward term; the time-outs of these short episodes pay no termination penalty
     assert tr.reward_components == rewards.active_terms(tr.env.cfg.rewards) and "termination" in tr.reward_components
     assert np.asarray(ts1.params.value["params"]["hidden_2"]["bias"]).shape == (len(tr.reward_components),)
-    assert float(m2["termination/time_out"]) > 0 and float(m1["termination/anchor_height"]) == 0.0
+    assert float(m2["termination/time_out"]) > 0 and float(m1["termination/motion_far"]) == 0.0
+    assert "termination/anchor_height" not in m1 and "termination/gravity" in m1   # PBHC's terminations
+    # the length curriculum: nothing ended in the first 4 steps, so nothing moved; by step 8 every world
+    # timed out after 6 steps (short episodes: motion_far relaxes, the penalties soften)
+    lc0, lc1, lc2 = (ts.length_curriculum.values for ts in (ts0, ts1, ts2))
+    assert all(float(lc1[k]) == float(lc0[k]) for k in lc0)
+    assert 0 < float(lc2["average_length"]) <= 4 * 6 / 10000.0 * (1 + 1e-5)   # 4 worlds of at most 6 steps
+    assert float(lc2["motion_far"]) > float(lc0["motion_far"]) and float(lc2["penalty_scale"]) < float(lc0["penalty_scale"])
+    assert task_params(ts2).motion_far is lc2["motion_far"] and float(m2["length_curriculum/motion_far"]) > 1.5
     assert float(m1["reward/termination"]) == 0.0 == float(m2["reward/termination"])
     # a checkpoint of the older layout (the env's TaskParams stored too, the factors as copies at
     # .task.tracking_sigma[name]) resumes into the same state; a copy that is not one is refused
@@ -208,6 +220,7 @@ def test_pbhc_iteration_adapts_the_factors_and_resumes_exactly(pbhc_trainer, tmp
 
 
 @pytest.mark.slow   # three tiny pbhc runs of the command (one compilation, the others from the XLA cache)
+@pytest.mark.timeout(2400)   # 200 s on an idle 2-core box; over 900 s when other jobs share it
 def test_pbhc_cli_resume_equals_the_uninterrupted_run(tmp_path, capsys):
     """``python -m pmx.train_policy --policy pbhc``: 2 iterations in one go, and 1 then ``--resume`` to
     2, give the same rows (the adaptive factors and their moving averages included) and the same
@@ -344,6 +357,247 @@ def test_pbhc_critic_terms_carry_pbhcs_scales():
     for name in ("joint_vel_rel", "base_ang_vel"):
         rest[slice(*spans[name])] = False
     np.testing.assert_array_equal(a[rest], b[rest])
+
+
+def test_pbhc_terminations_gravity_and_motion_far():
+    """gravity: ||g_xy|| of the pelvis-frame gravity above 0.75 (a tilt of asin(0.75) ~ 48.6 deg);
+    motion_far: any body beyond the threshold from its reference, the curriculum's value when given."""
+    from pmx import rotations as R
+    from pmx.motion import default_motion
+    from pmx.sim import commands, terminations as T
+    from pmx.sim.quantities import relative_reference
+    env = _env(default_motion(duration=1.0))
+    cfg = env.cfg.terminations
+    assert cfg.terms == ("gravity", "motion_far") and cfg.gravity_xy == 0.75 and cfg.motion_far == 1.5
+    f = commands.frame_at(env.ref, 0, 0)
+    view = _view_of(f)
+
+    def falls(v, thr=None):
+        rel = relative_reference(v, f, env.idx.anchor)
+        return T.compute_falls(v, f, rel, env.idx.anchor, tuple(int(i) for i in env.idx.end_effectors), cfg, thr)
+
+    fell, flags = falls(view)
+    assert not bool(fell) and set(flags) == {"termination/gravity", "termination/motion_far"}
+
+    def tilted(deg):
+        q = R.quat_mul(R.axis_angle_to_quat(jnp.array([jnp.deg2rad(deg), 0.0, 0.0])),
+                       view.body_quat_w[0])
+        return view.replace(body_quat_w=view.body_quat_w.at[0].set(q))
+    g_xy = lambda v: float(jnp.linalg.norm(R.gravity_in_frame(v.body_quat_w[0])[:2]))  # noqa: E731
+    for deg in (45.0, 52.0):
+        v = tilted(deg)
+        assert bool(falls(v)[1]["termination/gravity"]) == (g_xy(v) > 0.75)
+    assert g_xy(tilted(45.0)) < 0.75 < g_xy(tilted(52.0))
+    hand = view.replace(body_pos_w=view.body_pos_w.at[-1].add(jnp.array([0.0, 1.0, 0.0])))   # one body 1 m off
+    assert not bool(falls(hand)[0]) and bool(falls(hand, jnp.float32(0.7))[1]["termination/motion_far"])
+    assert bool(falls(hand, jnp.float32(0.99))[0]) and not bool(falls(hand, jnp.float32(1.01))[0])
+
+
+def _numpy_length_curriculum(done, length, cfg, far0):
+    """HumanoidVerse's rule written out: per step with resets, the running mean then both factors."""
+    avg, far, pen = 0.0, far0, cfg.penalty_start
+    out = []
+    for d, l in zip(done, length):
+        n = int(d.sum())
+        if n:
+            w = n / cfg.average_over
+            avg = avg * (1 - w) + float(l[d].mean()) * w
+            if avg < cfg.level_down:
+                far, pen = far * (1 + cfg.motion_far_degree), pen * (1 - cfg.penalty_degree)
+            elif avg > cfg.level_up:
+                far, pen = far * (1 - cfg.motion_far_degree), pen * (1 + cfg.penalty_degree)
+            far = min(max(far, cfg.motion_far_range[0]), cfg.motion_far_range[1])
+            pen = min(max(pen, cfg.penalty_range[0]), cfg.penalty_range[1])
+        out.append((avg, far, pen))
+    return out
+
+
+def test_length_curriculum_follows_humanoidverses_rule():
+    """Short episodes relax motion_far and soften the penalties, long ones tighten and harden them,
+    within their ranges; steps without an ended episode (or only NaN resets) move nothing."""
+    from pmx.rl import length_curriculum as LC
+    cfg = replace(config.pbhc().length_curriculum, average_over=20.0, motion_far_degree=0.05, penalty_degree=0.1,
+                  motion_far_range=(0.3, 1.6))
+    tcfg = config.pbhc().terminations
+    rng = np.random.default_rng(0)
+    t_len, n = 60, 8
+    done = rng.uniform(size=(t_len, n)) < 0.3
+    done[5] = False                                   # a step without resets
+    length = np.where(np.arange(t_len)[:, None] < 30, rng.integers(5, 20, (t_len, n)),
+                      rng.integers(200, 400, (t_len, n)))   # short episodes, then long ones
+    valid = np.ones((t_len, n), bool)
+    valid[7, :] = False                               # NaN resets: left out
+    state = LC.init(cfg, tcfg)
+    for a, b in ((0, 25), (25, 60)):                  # two rollouts
+        state = LC.update(state, jnp.asarray(done[a:b]), jnp.asarray(length[a:b]), jnp.asarray(valid[a:b]), cfg)
+    want = _numpy_length_curriculum(done & valid, length, cfg, tcfg.motion_far)[-1]
+    got = tuple(float(state.values[k]) for k in LC.KEYS)
+    np.testing.assert_allclose(got, want, rtol=1e-5)
+    mid = _numpy_length_curriculum(done & valid, length, cfg, tcfg.motion_far)[29]
+    assert mid[1] == 1.6 and mid[2] < cfg.penalty_start    # relaxed to the ceiling, penalties softened
+    assert want[1] < mid[1] and want[2] > mid[2]            # then tightened and hardened
+    assert LC.init(config.beyondmimic().length_curriculum, tcfg).values == {}   # off: no leaves
+
+
+def test_penalty_curriculum_scales_only_the_penalty_terms():
+    """With the env's penalty scale, the penalties (action rate, joint limits, contacts) are
+    multiplied by it, the tracking terms and the termination penalty are not."""
+    from pmx.motion import default_motion
+    from pmx.sim import commands
+    from pmx.sim.quantities import relative_reference
+    env = _env(default_motion(duration=1.0))
+    cfg, dt = env.cfg.rewards, env.cfg.ctrl_dt
+    f = commands.frame_at(env.ref, 0, 0)
+    view = _view_of(f, push=0.3)
+
+    def terms(scale):
+        c = rewards.RewardContext(robot=view, ref=f, rel=relative_reference(view, f, env.idx.anchor),
+                                  anchor=env.idx.anchor, tracked=tuple(int(i) for i in env.idx.tracked),
+                                  action=jnp.full(29, 0.5), last_action=jnp.zeros(29),
+                                  jnt_soft_range=env.jnt_soft_range, o_robot=jnp.asarray(0.5), o_ref=jnp.asarray(0.5),
+                                  feet=tuple(int(i) for i in env.idx.feet), foot_contact=jnp.array([True, True]),
+                                  tracking_sigma=env.initial_params().tracking_sigma, terminated=jnp.asarray(True),
+                                  penalty_scale=scale, penalty_terms=env.cfg.length_curriculum.penalty_terms)
+        return rewards.compute_rewards(c, cfg, dt)
+    total_1, full = terms(None)
+    total_s, scaled = terms(jnp.float32(0.1))
+    pen = {f"reward/{k}" for k in env.cfg.length_curriculum.penalty_terms}
+    assert float(full["reward/action_rate_l2"]) < 0
+    for k in full:
+        want = 0.1 * float(full[k]) if k in pen else float(full[k])
+        np.testing.assert_allclose(float(scaled[k]), want, rtol=1e-6, err_msg=k)
+    np.testing.assert_allclose(float(total_s), sum(float(v) for v in scaled.values()), rtol=1e-5)
+    assert float(env.initial_params().penalty_scale) == pytest.approx(0.1) and float(env.initial_params().motion_far) == 1.5
+
+
+def _tiny_pbhc_bundle(tmp_path, m):
+    """A pbhc policy bundle of untrained 8-unit networks for motion ``m`` in ``tmp_path/policy``; its env."""
+    from pmx.rl.bundle import save_bundle
+    from pmx.rl.networks import init_normalizer, make_networks
+    from pmx.train_policy import bundle_metadata
+    env = _env(m)
+    ppo = PPOConfig(num_envs=4, policy_hidden=(8,), value_hidden=(8,))
+    sizes = {"state": 470, "privileged_state": 8}
+    nets = make_networks(sizes, 29, ppo)
+    meta = dict(bundle_metadata(env, ppo, "pbhc", "default_motion"), reference_clip="motion")
+    save_bundle(tmp_path / "policy", nets.policy_network.init(jax.random.PRNGKey(0)), init_normalizer(sizes), meta,
+                np.zeros(m.num_frames), np.zeros(m.num_frames))
+    return env
+
+
+def _tiny_pbhc_evaluator(tmp_path, m, **settings):
+    from pmx.eval.rollout import CpuEvaluator, EvalSettings
+    from pmx.rl.bundle import load_bundle
+    env = _tiny_pbhc_bundle(tmp_path, m)
+    return CpuEvaluator(load_bundle(tmp_path), m, EvalSettings(**settings)), env
+
+
+def test_pbhc_onnx_metadata_names_its_470_inputs(tmp_path):
+    """PBHC's actor vector (one frame's terms, the history blocks, the phase) is named piece by piece
+    in the pmx-format file, with spans that tile the whole input; the graph takes that many inputs."""
+    import onnxruntime as ort
+    from pmx.motion import default_motion
+    from pmx.rl import onnx_export as ox
+    env = _tiny_pbhc_bundle(tmp_path, default_motion(duration=1.0))
+    path = ox.export_onnx(tmp_path)
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    props = sess.get_modelmeta().custom_metadata_map
+    names = props["observation_names"].split(",")
+    assert names == [n for n, _, _ in env.policy_layout()]
+    assert names[:4] == ["actions", "base_ang_vel", "joint_pos_rel", "joint_vel_rel"]
+    assert names[-2:] == ["projected_gravity", "motion_phase"] and "history/motion_phase" in names
+    spans = [p.split(":") for p in props["observation_layout"].split(",")]
+    assert [s[0] for s in spans] == names
+    ends = [(int(a), int(b)) for _, a, b in spans]
+    assert ends[0][0] == 0 and all(b == a2 for (_, b), (a2, _) in zip(ends, ends[1:])) and ends[-1][1] == 470
+    width = {s[0]: int(s[2]) - int(s[1]) for s in spans}
+    assert width["history/actions"] == 4 * 29 and width["history/motion_phase"] == 4 and width["motion_phase"] == 1
+    assert props["observation_size"] == "470" and props["observation_history"] == "4"
+    assert props["observation_history_order"] == "newest first" and props["policy"] == "pbhc"
+    assert sess.get_inputs()[0].shape[1] == 470
+
+
+def test_completion_ratio_is_pbhcs_next_to_sr(tmp_path):
+    """SR and MC judge every policy by BeyondMimic's falls; CR is the fraction of the clip run before
+    PBHC's terminations (motion_far at its evaluation threshold 0.7) end the trial, which runs on,
+    unrecorded, after a BeyondMimic fall until then."""
+    from pmx.eval import metrics as M
+    from pmx.motion import default_motion
+    from pmx.sim import commands
+    m = default_motion(duration=1.0)
+    ev, env = _tiny_pbhc_evaluator(tmp_path, m, trials=1, obs_noise=False, init_noise=False)
+    T = ev.num_frames
+    assert ev._sr_falls.terms == config.BEYONDMIMIC_FALLS and ev._pbhc_falls.motion_far_eval == 0.7
+    view = _view_of(commands.frame_at(env.ref, 3, 0))
+    far = lambda d: view.replace(body_pos_w=view.body_pos_w.at[-1].add(jnp.array([d, 0.0, 0.0])))  # noqa: E731
+    v_np = lambda v: jax.tree_util.tree_map(np.asarray, v)  # noqa: E731
+    assert ev._falls(v_np(far(0.8)), 3, pbhc=True) and not ev._falls(v_np(far(0.6)), 3, pbhc=True)
+    assert not ev._falls(v_np(far(0.8)), 3)   # one hand off: no BeyondMimic fall
+
+    def scripted(bm_at, pbhc_at):
+        ev._falls = lambda v, t, pbhc=False: t >= (pbhc_at if pbhc else bm_at)
+        robot, fell = ev.run_trial(0)
+        return robot["body_pos_w"].shape[0], robot["pbhc_completed"], fell
+    assert scripted(5, 9) == (6, 10, True)        # falls at 5, PBHC would end at 9: recorded to 5, CR 10 / T
+    assert scripted(7, 3) == (8, 4, True)
+    assert scripted(T + 5, T + 5) == (T, T, False)
+    robot = {"body_pos_w": np.zeros((6, 3, 3)), "joint_pos": np.zeros((6, 29)), "fps": 50.0, "pbhc_completed": 10}
+    ref = {"body_pos_w": np.zeros((T, 3, 3)), "joint_pos": np.zeros((T, 29)), "fps": 50.0}
+    t = M.trial_metrics(robot, ref, True, n_reference=T)
+    assert t["CR"] == pytest.approx(10 / T) and t["MC"] == pytest.approx(6 / T)
+    assert M.aggregate([t, dict(t, CR=1.0)])["CR"] == pytest.approx((10 / T + 1) / 2)
+
+
+def test_pbhc_randomisation_draws_masses_gains_and_keeps_the_other_draws():
+    """PBHC's model draws per world: each link's mass and inertia times one factor in [0.9, 1.1];
+    each joint's Kp (gain and the bias's position term) and Kd times their own factors in
+    [0.9, 1.1]; the friction and CoM draws are the ones without them (bit for bit)."""
+    from pmx.motion import default_motion
+    from pmx.sim import randomize
+    from pmx.sim.tracking_env import TrackingEnv
+    cfg = config.pbhc()
+    rc = cfg.randomization
+    assert (rc.link_mass_scale, rc.pd_gain_scale, rc.action_delay_steps) == ((0.9, 1.1), (0.9, 1.1), (0, 2))
+    assert (rc.push_interval_s, rc.push_lin_vel, rc.torso_com_offset) == ((5.0, 10.0), (0.1, 0.1, 0.0),
+                                                                          (0.05, 0.05, 0.01))
+    env = TrackingEnv(default_motion(duration=1.0), cfg)
+    m0, n = env.mjx_model, 6
+    key = jax.random.PRNGKey(3)
+    model, axes = randomize.randomize_model(m0, key, n, rc, env._torso_body)
+    plain, _ = randomize.randomize_model(m0, key, n, replace(rc, link_mass_scale=None, pd_gain_scale=None),
+                                         env._torso_body)
+    np.testing.assert_array_equal(np.asarray(model.pair_friction), np.asarray(plain.pair_friction))
+    np.testing.assert_array_equal(np.asarray(model.body_ipos), np.asarray(plain.body_ipos))
+    mass0, inertia0 = np.asarray(m0.body_mass), np.asarray(m0.body_inertia)
+    s = np.asarray(model.body_mass)[:, 1:] / mass0[1:]
+    assert s.shape == (n, len(mass0) - 1) and (s >= 0.9).all() and (s <= 1.1).all() and s.std() > 0.02
+    np.testing.assert_allclose(np.asarray(model.body_inertia)[:, 1:], inertia0[None, 1:] * s[..., None], rtol=1e-5)
+    g0, b0 = np.asarray(m0.actuator_gainprm), np.asarray(m0.actuator_biasprm)
+    kp = np.asarray(model.actuator_gainprm)[:, :, 0] / g0[:, 0]
+    kd = np.asarray(model.actuator_biasprm)[:, :, 2] / b0[:, 2]
+    np.testing.assert_allclose(np.asarray(model.actuator_biasprm)[:, :, 1], b0[None, :, 1] * kp, rtol=1e-6)
+    for f in (kp, kd):
+        assert (f >= 0.9).all() and (f <= 1.1).all() and f.std() > 0.02
+    assert not np.allclose(kp, kd)
+    assert axes.body_mass == 0 and axes.actuator_gainprm == 0 and axes.geom_size is None
+    beyond, _ = randomize.randomize_model(m0, key, n, config.beyondmimic().randomization, env._torso_body)
+    assert np.asarray(beyond.body_mass).shape == mass0.shape   # BeyondMimic's: masses and gains not drawn
+
+
+def test_control_delay_applies_the_action_of_n_steps_before():
+    """delay 0: this step's action; 1, 2: the one or two steps before (zeros before the episode's
+    first); each episode draws its delay in [0, 2]."""
+    from pmx.sim import randomize
+    actions = [jnp.full(3, float(t + 1)) for t in range(5)]
+    for delay in (0, 1, 2):
+        queue = jnp.zeros((2, 3))
+        got = []
+        for a in actions:
+            applied, queue = randomize.delayed_action(a, queue, jnp.int32(delay))
+            got.append(float(applied[0]))
+        assert got == [max(t + 1 - delay, 0) if t >= delay else 0.0 for t in range(5)], (delay, got)
+    draws = {int(randomize.action_delay(jax.random.PRNGKey(k), config.pbhc().randomization)) for k in range(40)}
+    assert draws == {0, 1, 2}
 
 
 def test_eval_table_lists_pbhc_first_in_each_reference(tmp_path):

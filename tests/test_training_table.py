@@ -47,3 +47,21 @@ def test_rows_marked_equal_are_the_defaults(policy, want):
     for field, value in want.items():
         assert getattr(cfg, field) == value, (policy, field)
     assert ppo_config.for_policy("beyondmimic") == PPOConfig()
+
+
+def test_pbhc_environment_rows_are_pbhcs_preset():
+    """The PBHC column's environment values (terminations and their curriculum, penalty curriculum,
+    randomisation, evaluation threshold, termination penalty) are config.pbhc()'s."""
+    from pmx.sim import config
+    c = config.pbhc()
+    t, lc, r = c.terminations, c.length_curriculum, c.randomization
+    assert t.terms == ("gravity", "motion_far") and (t.gravity_xy, t.motion_far, t.motion_far_eval) == (0.75, 1.5, 0.7)
+    assert lc.enabled and (lc.level_down, lc.level_up, lc.motion_far_degree, lc.motion_far_range) == (40, 42, 2.5e-5,
+                                                                                                    (0.3, 2.0))
+    assert (lc.penalty_start, lc.penalty_range, lc.penalty_degree) == (0.1, (0.0, 1.0), 1e-5)
+    assert (r.push_interval_s, r.push_lin_vel[:2], r.torso_com_offset) == ((5.0, 10.0), (0.1, 0.1), (0.05, 0.05, 0.01))
+    assert (r.link_mass_scale, r.pd_gain_scale, r.action_delay_steps) == ((0.9, 1.1), (0.9, 1.1), (0, 2))
+    assert r.friction[1] == 1.2 and c.rewards.weights["termination"] == -200.0
+    bm = config.beyondmimic()
+    assert bm.terminations.terms == config.BEYONDMIMIC_FALLS and not bm.length_curriculum.enabled
+    assert (bm.randomization.link_mass_scale, bm.randomization.pd_gain_scale) == (None, None)

@@ -63,7 +63,7 @@ from pmx.motion.kinematics import make_qpos  # noqa: E402
 from pmx.motion.library import load_library  # noqa: E402
 from pmx.rl.bundle import load_bundle  # noqa: E402
 
-COLUMNS = ("SR", "MC", "FCA", "RPE", "RVE", "WMPJPE", "MJAE", "PMPJPE")
+COLUMNS = ("SR", "CR", "MC", "FCA", "RPE", "RVE", "WMPJPE", "MJAE", "PMPJPE")   # CR: PBHC's completion ratio
 GT_COLUMNS = ("WMPJPE_gt", "FCA_gt")
 ROWS = tyro.conf.create_mutex_group(required=False)   # table: --aggregate or --per-clip (default: the mean)
 

@@ -391,6 +391,9 @@ def trial_metrics(robot: Any, ref: Any, fell: bool, n_reference: int | None = No
         "n_completed": n_completed, "n_reference": n_ref,
         "max_root_dev": float(dev.max()) if dev.size else float("nan"),
     }
+    pbhc = _field(robot, "pbhc_completed")
+    if pbhc is not None:   # PBHC's completion ratio: frames run before its terminations, over the clip's
+        out["CR"] = motion_completion(int(pbhc), n_ref)
     for k, v in raw.items():
         out[k + "_raw"] = v
         out[k] = normalize_by_mc(v, mc)
@@ -419,6 +422,8 @@ def aggregate(trials: list[dict], per_trial_normalization: bool = False) -> dict
         "MC": float(np.mean([t["MC"] for t in trials])),
         "FCA": _mean_available(t.get("FCA") for t in trials),
     }
+    if any("CR" in t for t in trials):
+        out["CR"] = _mean_available(t.get("CR") for t in trials)
     if any("FCA_gt" in t for t in trials):
         out["FCA_gt"] = _mean_available(t.get("FCA_gt") for t in trials)
     errors = IMITATION_ERRORS + tuple(k for k in GROUND_TRUTH_ERRORS if any(k + "_raw" in t for t in trials))
@@ -448,6 +453,7 @@ def duration_weighted(summaries: list[dict], durations) -> dict:
     out: dict = {"n_clips": len(summaries), "n_trials": int(sum(int(s.get("n_trials", 0)) for s in summaries)),
                  "duration_s": float(sum(d))}
     keys = ["SR", "MC", "FCA"] + [k + sfx for k in IMITATION_ERRORS for sfx in ("", "_raw")]
+    keys += ["CR"] if any("CR" in s for s in summaries) else []
     keys += [k for k in GROUND_TRUTH_RATES if any(k in s for s in summaries)]
     keys += [k + sfx for k in GROUND_TRUTH_ERRORS for sfx in ("", "_raw") if any(k + sfx in s for s in summaries)]
     for k in keys:

@@ -11,8 +11,12 @@ the same functions: the robot's view of the simulator state
 the pelvis IMU's velocimeter and gyro, as the env reads them), the observation terms named in the
 bundle (``pmx.sim.observations``, jitted once per evaluator) and the reference-state start
 (``pmx.sim.reference_state``). No MJX model is built. Falls are
-``pmx.sim.terminations.compute_falls`` (anchor height, anchor orientation, end effector height) or
-a diverged physics state, exactly as the training terminations.
+``pmx.sim.terminations.compute_falls`` with BeyondMimic's terms (anchor height, anchor orientation,
+end effector height; those psp and beyondmimic train with, and the criterion of SR for every
+policy) or a diverged physics state. PBHC's completion ratio (``CR``, its ``ratio_eps.py``) is the
+fraction of the clip's frames run before PBHC's terminations (gravity, motion_far held at
+``TerminationConfig.motion_far_eval``) would have ended the trial: a trial that falls by
+BeyondMimic's terms runs on, unrecorded, until PBHC's end too.
 
 Trials differ by seed: reference-state initialisation noise (training's reset noise at the first
 frame), observation noise (training's) and, optionally, pushes: training's push process
@@ -194,6 +198,10 @@ class CpuEvaluator:
         soft = soft_joint_range(idx.jnt_range, cfg.rewards.soft_joint_limit_factor)
         self._ref_np = jax.tree_util.tree_map(np.asarray, ref)   # per-step lookups in numpy
         self._ee = tuple(int(i) for i in idx.end_effectors)
+        # SR's falls are BeyondMimic's for every policy (the paper's table compares them on one
+        # criterion); PBHC's terminations, motion_far held at its evaluation threshold, give CR
+        self._sr_falls = dataclasses.replace(cfg.terminations, terms=env_config.BEYONDMIMIC_FALLS)
+        self._pbhc_falls = dataclasses.replace(cfg.terminations, terms=env_config.PBHC_FALLS)
         terms, noise = self.policy_terms, cfg.noise
         self.obs_dim = observations.layout(terms)[-1][2]
         self._clip_one_hot = None
@@ -235,10 +243,14 @@ class CpuEvaluator:
         if self.proprio is not None:
             self._history = np.zeros_like(self._history)
 
-    def _falls(self, view: RobotView, t: int) -> bool:
+    def _falls(self, view: RobotView, t: int, pbhc: bool = False) -> bool:
+        """BeyondMimic's falls (SR, MC) at frame ``t``; ``pbhc``: PBHC's terminations with motion_far
+        at ``TerminationConfig.motion_far_eval`` (its evaluation, CR)."""
         f = self._frame(t)
         rel = relative_reference(view, f, self.idx.anchor)
-        return bool(terminations.compute_falls(view, f, rel, self.idx.anchor, self._ee, self.cfg.terminations)[0])
+        cfg = self._pbhc_falls if pbhc else self._sr_falls
+        return bool(terminations.compute_falls(view, f, rel, self.idx.anchor, self._ee, cfg,
+                                               cfg.motion_far_eval if pbhc else None)[0])
 
     def _view(self) -> RobotView:
         """The robot's view of the current MuJoCo state (float64 numpy), as the env reads MJX's."""
@@ -269,18 +281,23 @@ class CpuEvaluator:
         last = np.zeros(g1.NUM_JOINTS, np.float32)
         pos, quat, jpos, rootv, contact, qpos_log = [], [], [], [], [], []
         fell = False
+        pbhc_end = None   # the frame at which PBHC's terminations end the trial (CR); None: never
         view = self._view()
         for t in range(T):
-            pos.append(view.body_pos_w)
-            qpos_log.append(d.qpos.copy())
-            quat.append(view.body_quat_w)
-            jpos.append(view.joint_pos)
-            rootv.append(d.qvel[:3].copy())
-            _, c = robot_pressure(view.foot_force, cfg.pressure.contact_force, cfg.pressure.k)
-            contact.append(c)
-            if t > 0 and not fell and self._falls(view, t):
-                fell = True
-                if s.stop_on_fall:
+            if not (fell and s.stop_on_fall):   # the record ends at a fall; the trial runs on for CR
+                pos.append(view.body_pos_w)
+                qpos_log.append(d.qpos.copy())
+                quat.append(view.body_quat_w)
+                jpos.append(view.joint_pos)
+                rootv.append(d.qvel[:3].copy())
+                _, c = robot_pressure(view.foot_force, cfg.pressure.contact_force, cfg.pressure.k)
+                contact.append(c)
+            if t > 0:
+                if not fell and self._falls(view, t):
+                    fell = True
+                if pbhc_end is None and self._falls(view, t, pbhc=True):
+                    pbhc_end = t
+                if fell and s.stop_on_fall and pbhc_end is not None:
                     break
             if t == T - 1:
                 break
@@ -297,11 +314,12 @@ class CpuEvaluator:
             mujoco.mj_comVel(m, d)
             if not (np.isfinite(d.qpos).all() and np.abs(d.qvel).max() < terminations.MAX_ABS_QVEL):
                 fell = True
+                pbhc_end = t if pbhc_end is None else pbhc_end
                 break   # a diverged state cannot be continued
             view = self._view()
         robot = {"body_pos_w": np.stack(pos), "body_quat_w": np.stack(quat), "joint_pos": np.stack(jpos),
                  "root_lin_vel": np.stack(rootv), "foot_contact": np.stack(contact), "fps": self.fps,
-                 "qpos": np.stack(qpos_log)}
+                 "qpos": np.stack(qpos_log), "pbhc_completed": T if pbhc_end is None else pbhc_end + 1}
         return robot, fell
 
     def reference(self) -> dict:

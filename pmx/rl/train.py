@@ -28,6 +28,7 @@ from flax import struct
 
 from pmx.rl import adaptive_tracking as adapt
 from pmx.rl import advantages
+from pmx.rl import length_curriculum as lengthcur
 from pmx.rl import curriculum as cur
 from pmx.rl import losses as vec_losses
 from pmx.rl.networks import init_normalizer, make_networks
@@ -57,12 +58,17 @@ class TrainingState:
     # fixed-factor runs)
     tracking: adapt.AdaptiveTrackingState = None
     clip_failed: jax.Array = None       # (C,) EMA of each clip's failure rate (the clip draw)
+    # PBHC's length curriculum, owner of the motion_far threshold and the penalty scale the env reads
+    # (empty, no leaves, when off)
+    length_curriculum: lengthcur.LengthCurriculumState = None
 
 
 def task_params(ts: TrainingState) -> commands.TaskParams:
     """The environment's ``TaskParams`` of a training state: views of the owned arrays, no copies."""
+    lc = ts.length_curriculum.values if ts.length_curriculum is not None else {}
     return commands.TaskParams(o_ref=ts.curriculum.o_ref, bin_failed=ts.bin_failed,
-                               tracking_sigma=dict(ts.tracking.sigma), clip_failed=ts.clip_failed)
+                               tracking_sigma=dict(ts.tracking.sigma), clip_failed=ts.clip_failed,
+                               motion_far=lc.get("motion_far"), penalty_scale=lc.get("penalty_scale"))
 
 
 # Checkpoints written before o_ref had one owner also stored the environment's TaskParams
@@ -223,7 +229,8 @@ class Trainer:
             rng=k_run, iteration=jnp.zeros((), jnp.int32),
             learning_rate=jnp.asarray(self.cfg.learning_rate, jnp.float32),
             tracking=adapt.init(self.env.cfg.rewards, self.env.cfg.tracking, self.env.adaptive_terms),
-            clip_failed=task.clip_failed)))
+            clip_failed=task.clip_failed,
+            length_curriculum=lengthcur.init(self.env.cfg.length_curriculum, self.env.cfg.terminations))))
 
     def reset_worlds(self, key, task: commands.TaskParams) -> State:
         """Every world reset (clips and start frames sampled with ``task``), jitted once per trainer
@@ -407,9 +414,14 @@ class Trainer:
         valid = ex["nan_reset"] < 0.5
         tracking = adapt.update(ts.tracking, {k: adapt.env_mean(step_metrics[f"error/{k}"], valid)
                                               for k in ts.tracking.sigma}, self.env.cfg.tracking.alpha)
+        # PBHC's length curriculum: the running mean episode length, the motion_far threshold and the
+        # penalty scale, step by step over the rollout's ended episodes
+        length_curriculum = lengthcur.update(ts.length_curriculum, done, ex["completed_length"], valid,
+                                             self.env.cfg.length_curriculum)
 
         metrics = {k: jnp.mean(v) for k, v in step_metrics.items()}
         metrics.update(adapt.metrics(tracking))
+        metrics.update(lengthcur.metrics(length_curriculum))
         metrics.update({f"ppo/{k}": v for k, v in sgd_metrics.items()})
         metrics.update({
             "episode/return": ep_return, "episode/length": ep_length, "episode/count": n_done.astype(jnp.float32),
@@ -426,7 +438,8 @@ class Trainer:
         })
         new = ts.replace(params=params, opt_state=opt_state, normalizer=normalizer, env_state=env_state,
                          bin_failed=bin_failed, curriculum=curriculum, rng=key, iteration=ts.iteration + 1,
-                         learning_rate=lr, tracking=tracking, clip_failed=clip_failed)
+                         learning_rate=lr, tracking=tracking, clip_failed=clip_failed,
+                         length_curriculum=length_curriculum)
         return strong_types(new), metrics
 
     @property

@@ -79,6 +79,10 @@ class TaskParams:
     # pmx.rl.adaptive_tracking); empty for fixed factors (the reward then uses std**2)
     tracking_sigma: dict = struct.field(default_factory=dict)
     clip_failed: jax.Array | None = None   # (C,) EMA of each clip's failure rate (clip sampling); None: zeros
+    # PBHC's length curriculum (pmx.rl.length_curriculum): the motion_far threshold and the penalty
+    # scale; None: TerminationConfig.motion_far and no scaling
+    motion_far: jax.Array | None = None
+    penalty_scale: jax.Array | None = None
 
 
 def frame_at(ref: MotionRef, t, clip=None) -> Frame:

@@ -132,14 +132,53 @@ class RandomizationConfig:
     push_interval_s: tuple = (1.0, 3.0)
     push_lin_vel: tuple = (0.5, 0.5, 0.2)
     push_ang_vel: tuple = (0.52, 0.52, 0.78)
+    # PBHC's (None / (0, 0): off): every link's mass and inertia times one U(lo, hi) draw per link and
+    # world; each joint's Kp and Kd times their own U(lo, hi); the applied action that of 0..n steps
+    # before, n drawn per episode (pmx.sim.randomize)
+    link_mass_scale: tuple | None = None
+    pd_gain_scale: tuple | None = None
+    action_delay_steps: tuple = (0, 0)
+
+
+BEYONDMIMIC_FALLS = ("anchor_height", "anchor_orientation", "end_effector_height")
 
 
 @dataclasses.dataclass(frozen=True)
 class TerminationConfig:
+    """The falls (``terms``, ``pmx.sim.terminations.FALL_FNS``) and their thresholds. BeyondMimic's
+    three by default; PBHC's ``gravity`` (the robot's projected gravity tilted: ||g_xy|| > gravity_xy)
+    and ``motion_far`` (any body farther than a threshold from its reference position: motion_far,
+    moved by the length curriculum during training, ``LengthCurriculumConfig``; motion_far_eval in
+    PBHC's evaluation, ``pmx.eval``'s completion ratio)."""
     anchor_height: float = 0.25          # |z_ref - z_robot| of the anchor body
     anchor_gravity_z: float = 0.8        # |g_z(ref) - g_z(robot)| of the projected gravity
     end_effector_height: float = 0.25    # any end effector |z_ref - z_robot|
     episode_length_s: float = 10.0
+    terms: tuple = BEYONDMIMIC_FALLS
+    gravity_xy: float = 0.75             # PBHC: ||(g_x, g_y)|| of the gravity in the pelvis frame
+    motion_far: float = 1.5              # PBHC: m, any body's |p_ref - p_robot| (the curriculum's start)
+    motion_far_eval: float = 0.7         # PBHC's evaluation (ratio_eps.py): the threshold held fixed
+
+
+@dataclasses.dataclass(frozen=True)
+class LengthCurriculumConfig:
+    """PBHC's curricula on the running mean episode length L (HumanoidVerse's episode manager): at
+    every control step in which episodes end (n of them, mean length l), L <- L (1 - n / average_over)
+    + l n / average_over, from L = 0; then the motion_far threshold is multiplied by
+    (1 + motion_far_degree) when L < level_down and by (1 - motion_far_degree) when L > level_up,
+    clipped to motion_far_range, and the penalty scale (it multiplies the ``penalty_terms``, from
+    penalty_start) by (1 - penalty_degree) when L < level_down and (1 + penalty_degree) when
+    L > level_up, clipped to penalty_range (``pmx.rl.length_curriculum``)."""
+    enabled: bool = False
+    average_over: float = 10000.0        # HumanoidVerse's num_compute_average_epl
+    level_down: float = 40.0             # control steps
+    level_up: float = 42.0
+    motion_far_degree: float = 2.5e-5
+    motion_far_range: tuple = (0.3, 2.0)
+    penalty_start: float = 0.1
+    penalty_degree: float = 1e-5
+    penalty_range: tuple = (0.0, 1.0)
+    penalty_terms: tuple = ("action_rate_l2", "joint_limit", "undesired_contacts")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -181,6 +220,7 @@ class EnvConfig:
     reset: ResetConfig = ResetConfig()
     randomization: RandomizationConfig = RandomizationConfig()
     terminations: TerminationConfig = TerminationConfig()
+    length_curriculum: LengthCurriculumConfig = LengthCurriculumConfig()   # PBHC's
     sampling: SamplingConfig = SamplingConfig()
     pressure: PressureConfig = PressureConfig()
     state_estimation: bool = True   # False drops anchor position and base linear velocity (policy)
@@ -279,21 +319,34 @@ PBHC_WEIGHTS = {
 # PBHC's critic beyond pmx's critic terms: the reference's body positions (local_ref_rigid_body_pos),
 # projected gravity and the motion phase; the actor's history frames are appended too
 PBHC_CRITIC_TERMS = ("ref_body_pos_b", "projected_gravity", "motion_phase")
+PBHC_FALLS = ("gravity", "motion_far")   # PBHC's terminations (its motion_tracking termination config)
+# PBHC's domain randomisation (its motion-tracking domain_rand config). Friction: PBHC draws 0.2-1.2;
+# the lower bound stays at pmx's MJX floor (RandomizationConfig.friction: below ~0.5 standing feet
+# chatter in MJX's float32 solver), the upper is PBHC's
+PBHC_RANDOMIZATION = {
+    "push_interval_s": (5.0, 10.0), "push_lin_vel": (0.1, 0.1, 0.0), "push_ang_vel": (0.0, 0.0, 0.0),
+    "torso_com_offset": (0.05, 0.05, 0.01), "link_mass_scale": (0.9, 1.1), "pd_gain_scale": (0.9, 1.1),
+    "friction": (0.6, 1.2), "action_delay_steps": (0, 2),
+}
 
 
 def pbhc() -> EnvConfig:
     """PBHC (KungfuBot) as its released configuration defines it (docs/pbhc.md): PBHC's actor
     observation (proprioception with a 4-step history and the motion phase, no reference targets),
-    its tracking terms, weights and termination penalty with adaptive tracking factors, a
-    privileged critic with the reference's body positions (its terms scaled as the actor's, PBHC's one
-    obs_scales: PBHC trains without an observation normaliser, ``pmx.rl.ppo_config.PBHC_PPO``), and
-    one value head per reward term."""
+    its terminations (gravity, motion_far) with the length curriculum of the motion_far threshold
+    and of the penalties, its tracking terms, weights and termination penalty with adaptive tracking
+    factors, a privileged critic with the reference's body positions (its terms scaled as the
+    actor's, PBHC's one obs_scales: PBHC trains without an observation normaliser,
+    ``pmx.rl.ppo_config.PBHC_PPO``), and one value head per reward term."""
     base = default()
     stds = dict(base.rewards.stds, **{k: v ** 0.5 for k, v in PBHC_SIGMA.items()})
     rewards = dataclasses.replace(base.rewards, weights=dict(PBHC_WEIGHTS), stds=stds)
     return dataclasses.replace(base, rewards=rewards, tracking=AdaptiveTrackingConfig(enabled=True),
                                extra_critic_terms=PBHC_CRITIC_TERMS, actor=ProprioObsConfig(enabled=True),
-                               critic_scales=dict(ProprioObsConfig().scales), vector_reward=True)
+                               critic_scales=dict(ProprioObsConfig().scales), vector_reward=True,
+                               terminations=dataclasses.replace(base.terminations, terms=PBHC_FALLS),
+                               length_curriculum=LengthCurriculumConfig(enabled=True),
+                               randomization=dataclasses.replace(base.randomization, **PBHC_RANDOMIZATION))
 
 
 def without_reset_noise(cfg: EnvConfig) -> EnvConfig:

@@ -1,6 +1,8 @@
 """Domain randomisation (ranges in ``RandomizationConfig``; BeyondMimic's, except friction, see its
-comment): the per-environment draw of the MJX model (floor friction of every contact pair and the
-torso's centre-of-mass offset, ``randomize_model``) and the push process (root-velocity kicks at
+comment; PBHC's in ``pmx.sim.config.PBHC_RANDOMIZATION``): the per-environment draw of the MJX
+model (floor friction of every contact pair and the torso's centre-of-mass offset; PBHC's link
+masses and inertias and PD gains, ``randomize_model``), PBHC's control delay (``action_delay``,
+``delayed_action``) and the push process (root-velocity kicks at
 random intervals, ``push_interval`` / ``push_velocity`` / ``push_step``), which the training env
 steps and the CPU evaluation replays for a whole trial (``push_schedule``): one definition of both.
 The per-episode default joint offsets are drawn in the environment's reset."""
@@ -26,10 +28,51 @@ def randomize_model(mjx_model, rng: jax.Array, num_envs: int, cfg: Randomization
         return friction, ipos
 
     friction, ipos = jax.vmap(one)(jax.random.split(k_f, num_envs), jax.random.split(k_c, num_envs))
-    model = mjx_model.tree_replace({"pair_friction": friction, "body_ipos": ipos})
+    fields = {"pair_friction": friction, "body_ipos": ipos}
+    fields.update(_pbhc_draws(mjx_model, rng, num_envs, cfg))
+    model = mjx_model.tree_replace(fields)
     in_axes = jax.tree_util.tree_map(lambda _: None, mjx_model)
-    in_axes = in_axes.tree_replace({"pair_friction": 0, "body_ipos": 0})
+    in_axes = in_axes.tree_replace({k: 0 for k in fields})
     return model, in_axes
+
+
+# folded into the model key (and the episode's key): the other draws are the same with or without these
+MASS_STREAM, GAIN_STREAM, DELAY_STREAM = 11, 12, 13
+
+
+def _pbhc_draws(mjx_model, rng, num_envs: int, cfg: RandomizationConfig) -> dict:
+    """PBHC's model draws, per world: each link's mass and inertia times one U(link_mass_scale)
+    factor; each actuator's Kp (gain, and the bias's position term) and Kd (the bias's velocity
+    term) times their own U(pd_gain_scale) factors. Empty when both are off."""
+    out = {}
+    if cfg.link_mass_scale is not None:
+        lo, hi = cfg.link_mass_scale
+        s = jax.random.uniform(jax.random.fold_in(rng, MASS_STREAM), (num_envs,) + mjx_model.body_mass.shape,
+                               minval=lo, maxval=hi)
+        out["body_mass"] = mjx_model.body_mass[None] * s
+        out["body_inertia"] = mjx_model.body_inertia[None] * s[..., None]
+    if cfg.pd_gain_scale is not None:
+        lo, hi = cfg.pd_gain_scale
+        nu = mjx_model.actuator_gainprm.shape[0]
+        kp, kd = jax.random.uniform(jax.random.fold_in(rng, GAIN_STREAM), (2, num_envs, nu), minval=lo, maxval=hi)
+        out["actuator_gainprm"] = jnp.broadcast_to(mjx_model.actuator_gainprm, (num_envs,) + mjx_model.actuator_gainprm.shape
+                                                   ).at[:, :, 0].multiply(kp)
+        out["actuator_biasprm"] = (jnp.broadcast_to(mjx_model.actuator_biasprm, (num_envs,) + mjx_model.actuator_biasprm.shape)
+                                   .at[:, :, 1].multiply(kp).at[:, :, 2].multiply(kd))
+    return out
+
+
+def action_delay(rng: jax.Array, cfg: RandomizationConfig) -> jax.Array:
+    """The episode's control delay in steps: uniform over the integers of ``action_delay_steps``."""
+    lo, hi = cfg.action_delay_steps
+    return jax.random.randint(rng, (), lo, hi + 1)
+
+
+def delayed_action(action, queue, delay):
+    """``(applied, queue)``: the action of ``delay`` steps before (``queue`` (D, A): the last D
+    actions, newest first; 0 = this one) and the queue with ``action`` pushed in."""
+    applied = jnp.where(delay == 0, action, queue[jnp.maximum(delay - 1, 0)])
+    return applied, jnp.concatenate([action[None], queue[:-1]], axis=0)
 
 
 # --- pushes: a kick added to the free joint's velocity (qvel[:6]: linear, world frame; angular, the

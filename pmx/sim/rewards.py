@@ -32,6 +32,9 @@ class RewardContext:
     foot_contact: jax.Array = None     # (2,) robot foot contact [left, right]
     tracking_sigma: dict = None        # name -> adaptive tracking factor (PBHC); None / {}: fixed std**2
     terminated: jax.Array = None       # () bool: this step ends the episode by a fall (not a time-out)
+    # PBHC's penalty curriculum: these terms are multiplied by penalty_scale (None: not at all)
+    penalty_scale: jax.Array = None
+    penalty_terms: tuple = struct.field(pytree_node=False, default=())
 
 
 def _exp(err, std):
@@ -179,12 +182,15 @@ def active_terms(cfg: RewardConfig) -> tuple:
 
 def compute_rewards(c: RewardContext, cfg: RewardConfig, dt: float) -> tuple[jax.Array, dict]:
     """Weighted sum of the active terms (weight != 0) and the per-term values ``reward/<name>``
-    (weighted, dt-scaled: the contribution of each term to the total)."""
+    (weighted, dt-scaled, the ``penalty_terms`` times ``penalty_scale``: the contribution of each
+    term to the total)."""
     unknown = set(cfg.weights) - set(REWARD_FNS)
     if unknown:
         raise KeyError(f"reward weights name unknown terms {sorted(unknown)}; known: {sorted(REWARD_FNS)}")
     scale = dt if cfg.scale_by_dt else 1.0
     terms = {name: w * REWARD_FNS[name](c, cfg) * scale for name, w in cfg.weights.items() if w != 0.0}
+    if c.penalty_scale is not None:
+        terms = {k: v * c.penalty_scale if k in c.penalty_terms else v for k, v in terms.items()}
     total = sum(terms.values()) if terms else jnp.zeros(())
     return total, {f"reward/{k}": v for k, v in terms.items()}
 

@@ -1,6 +1,7 @@
-"""Termination terms (booleans), BeyondMimic's definitions. Fall detection in pmx IS this set:
-a fall is any of ``anchor_height``, ``anchor_orientation``, ``end_effector_height`` (and a
-non-finite physics state); the CPU evaluation (``pmx.eval.rollout``) uses the same functions, on numpy
+"""Termination terms (booleans). Fall detection in pmx IS this set: a fall is any of the configured
+terms (``TerminationConfig.terms``: BeyondMimic's ``anchor_height``, ``anchor_orientation``,
+``end_effector_height``, or PBHC's ``gravity``, ``motion_far``) or a non-finite physics state;
+the CPU evaluation (``pmx.eval.rollout``) uses the same functions, on numpy
 arrays (the fall terms take numpy or jax arrays, ``pmx.xp``). ``time_out`` is a truncation, not a failure."""
 
 from __future__ import annotations
@@ -32,15 +33,39 @@ def end_effector_height(robot: RobotView, ref: Frame, rel: Relative, anchor: int
     return xp.any(xp.abs(rel.body_pos_w[ee, 2] - robot.body_pos_w[ee, 2]) > cfg.end_effector_height)
 
 
+def gravity(robot: RobotView, ref: Frame, rel: Relative, anchor: int, ee, cfg: TerminationConfig):
+    """PBHC's: the gravity in the pelvis frame tilted, ||(g_x, g_y)|| > ``cfg.gravity_xy``."""
+    g = R.gravity_in_frame(robot.body_quat_w[0])
+    return xp_of(g).sqrt(g[0] ** 2 + g[1] ** 2) > cfg.gravity_xy
+
+
+def motion_far(robot: RobotView, ref: Frame, rel: Relative, anchor: int, ee, cfg: TerminationConfig,
+               threshold=None):
+    """PBHC's: any body (hands and head among them) farther than ``threshold`` (default
+    ``cfg.motion_far``) from its reference position, in the world frame."""
+    xp = xp_of(robot.body_pos_w, ref.body_pos_w)
+    dist = xp.sqrt(xp.sum((ref.body_pos_w - robot.body_pos_w) ** 2, axis=-1))
+    return xp.any(dist > (cfg.motion_far if threshold is None else threshold))
+
+
 FALL_FNS = {
     "anchor_height": anchor_height,
     "anchor_orientation": anchor_orientation,
     "end_effector_height": end_effector_height,
+    "gravity": gravity,
+    "motion_far": motion_far,
 }
 
 
-def compute_falls(robot, ref, rel, anchor, ee, cfg: TerminationConfig) -> tuple[jax.Array, dict]:
-    terms = {name: fn(robot, ref, rel, anchor, ee, cfg) for name, fn in FALL_FNS.items()}
+def compute_falls(robot, ref, rel, anchor, ee, cfg: TerminationConfig, motion_far_threshold=None
+                  ) -> tuple[jax.Array, dict]:
+    """``(fell, {"termination/<term>": 0/1})`` of the configured falls (``cfg.terms``);
+    ``motion_far_threshold`` replaces ``cfg.motion_far`` (the length curriculum's current value)."""
+    def one(name):
+        if name == "motion_far":
+            return motion_far(robot, ref, rel, anchor, ee, cfg, motion_far_threshold)
+        return FALL_FNS[name](robot, ref, rel, anchor, ee, cfg)
+    terms = {name: one(name) for name in cfg.terms}
     xp = xp_of(*terms.values())
     fell = xp.zeros((), bool)
     for v in terms.values():

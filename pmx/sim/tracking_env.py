@@ -46,7 +46,8 @@ from pmx.sim.commands import (MotionRef, TaskParams, clip_table, frame_at, initi
 from pmx.sim.config import EnvConfig
 from pmx.sim.physics import Physics
 from pmx.sim.quantities import SceneIndex, relative_reference, robot_pressure, robot_view
-from pmx.sim.randomize import push_interval, push_step, randomize_model
+from pmx.sim.randomize import (DELAY_STREAM, action_delay, delayed_action, push_interval, push_step,
+                               randomize_model)
 from pmx.sim.reference_state import check_motion, reference_state, reset_keys, soft_joint_range
 
 
@@ -88,6 +89,8 @@ class TrackingEnv:
                                  for m in library.motions])
         self.n_substeps = cfg.n_substeps
         self.max_episode_steps = int(round(cfg.terminations.episode_length_s / cfg.ctrl_dt))
+        # PBHC's control delay: the most steps an action waits (0: none, no queue in the env state)
+        self.max_delay = int(cfg.randomization.action_delay_steps[1]) if cfg.randomization.enabled else 0
         self.default_joint_pos = jnp.asarray([g1.DEFAULT_JOINT_POS[j] for j in g1.JOINT_NAMES], jnp.float32)
         self.action_scale = jnp.asarray([g1.action_scale(j) for j in g1.JOINT_NAMES], jnp.float32)
         self.jnt_soft_range = soft_joint_range(self.idx.jnt_range, cfg.rewards.soft_joint_limit_factor)
@@ -115,7 +118,12 @@ class TrackingEnv:
     def initial_params(self) -> TaskParams:
         """The motion's o_ref, empty sampling statistics and (PBHC) the initial tracking factors."""
         params = initial_task_params(self.o_human, self.table, self.cfg.sampling)
-        return params.replace(tracking_sigma=rewards.initial_tracking_sigma(self.cfg.rewards, self.adaptive_terms))
+        params = params.replace(tracking_sigma=rewards.initial_tracking_sigma(self.cfg.rewards, self.adaptive_terms))
+        lc = self.cfg.length_curriculum
+        if lc.enabled:   # PBHC's length curriculum: its starting values (pmx.rl.length_curriculum moves them)
+            params = params.replace(motion_far=jnp.float32(self.cfg.terminations.motion_far),
+                                    penalty_scale=jnp.float32(lc.penalty_start))
+        return params
 
     def _reference_state(self, model, rng, params: TaskParams, frame=None, clip=None):
         """Reference-state initialisation with noise at a sampled (or given) clip and start frame."""
@@ -193,6 +201,9 @@ class TrackingEnv:
         }
         if history is not None:
             info["obs_history"] = history
+        if self.max_delay:   # PBHC's control delay: this episode's, and the actions before (none yet)
+            info["action_delay"] = action_delay(jax.random.fold_in(k_next, DELAY_STREAM), rc)
+            info["action_queue"] = jnp.zeros((self.max_delay, g1.NUM_JOINTS), jnp.float32)
         return data, obs, info
 
     # --------------------------------------------------------------------------------- interface
@@ -209,7 +220,7 @@ class TrackingEnv:
 
     def _zero_metrics(self):
         m = {f"reward/{k}": jnp.zeros(()) for k, w in self.cfg.rewards.weights.items() if w != 0.0}
-        m.update({f"termination/{k}": jnp.zeros(()) for k in terminations.FALL_FNS})
+        m.update({f"termination/{k}": jnp.zeros(()) for k in self.cfg.terminations.terms})
         m.update({f"error/{k}": jnp.zeros(()) for k in self.adaptive_terms})
         m.update({"termination/time_out": jnp.zeros(()), "termination/nan": jnp.zeros(()),
                   "pressure/o_robot": jnp.zeros(()), "pressure/o_ref": jnp.zeros(()),
@@ -222,7 +233,10 @@ class TrackingEnv:
         rng, k_push, k_push_t, k_obs, k_reset = jax.random.split(info["rng"], 5)
         data = state.pipeline_state
         joint_default = self.default_joint_pos + info["joint_offset"]
-        ctrl = joint_default + self.action_scale * action
+        applied = action
+        if self.max_delay:   # the joints get the action of info["action_delay"] steps before
+            applied, queue = delayed_action(action, info["action_queue"], info["action_delay"])
+        ctrl = joint_default + self.action_scale * applied
 
         # pushes (root velocity kicks, linear and angular, every 1-3 s: pmx.sim.randomize.push_step)
         if cfg.randomization.enabled:
@@ -246,12 +260,14 @@ class TrackingEnv:
         tracked = tuple(int(i) for i in self.idx.tracked)
         fell, term_flags = terminations.compute_falls(view, ref, rel, self.idx.anchor,
                                                       tuple(int(i) for i in self.idx.end_effectors),
-                                                      cfg.terminations)
+                                                      cfg.terminations, params.motion_far)
         rctx = rewards.RewardContext(robot=view, ref=ref, rel=rel, anchor=self.idx.anchor, tracked=tracked,
                                      action=action, last_action=info["last_action"],
                                      jnt_soft_range=self.jnt_soft_range, o_robot=o_robot, o_ref=o_ref,
                                      feet=tuple(int(i) for i in self.idx.feet), foot_contact=contact,
-                                     tracking_sigma=params.tracking_sigma, terminated=fell)
+                                     tracking_sigma=params.tracking_sigma, terminated=fell,
+                                     penalty_scale=params.penalty_scale,
+                                     penalty_terms=tuple(cfg.length_curriculum.penalty_terms))
         reward, reward_terms = rewards.compute_rewards(rctx, cfg.rewards, cfg.ctrl_dt)
         reward_terms.update(rewards.tracking_errors(rctx, self.adaptive_terms))
         finite = terminations.physics_ok(data) & jnp.isfinite(reward)
@@ -268,6 +284,8 @@ class TrackingEnv:
                         episode_return=episode_return)
         if history is not None:
             new_info["obs_history"] = history
+        if self.max_delay:
+            new_info["action_queue"] = queue
 
         # auto-reset: a fresh reference-state initialisation replaces finished worlds
         r_data, r_obs, r_info = self._fresh(model, k_reset, params)
