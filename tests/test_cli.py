@@ -146,9 +146,11 @@ def test_committed_run_configs_still_resume(run):
     """The config.json of the committed runs equals what the same command writes today in every entry
     --resume compares, and a changed flag is caught."""
     old = json.loads((ROOT / "experiments/results/psp_vs_beyondmimic_gpu" / run / "config.json").read_text())
-    # a run from before issue 36 trained with Brax's loss (its ppo entry has no "advantage"), so it continues with it
+    # a run from before issue 36 trained with Brax's loss and a normaliser that never froze (its ppo entry has no
+    # "advantage", no "normalizer_until"), so it continues with them
     argv = ["--out", "unused", "--policy", old["policy"], "--num-envs", str(old["ppo"]["num_envs"]),
-            "--advantage", old["ppo"].get("advantage", "brax")]
+            "--advantage", old["ppo"].get("advantage", "brax"),
+            "--normalizer-until", str(old["ppo"].get("normalizer_until", None))]
     alpha = old.get("adaptive_tracking", {}).get("alpha", env_config.AdaptiveTrackingConfig.alpha)
     if alpha != env_config.AdaptiveTrackingConfig.alpha:
         argv += ["--tracking-alpha", str(alpha)]
