@@ -30,7 +30,7 @@ import numpy as np
 import tyro
 
 from pmx.control_rate import CONTROL_FPS
-from pmx.flag_types import OptionalPositiveFloat, PositiveInt
+from pmx.flag_types import OptionalPositiveFloat, PositiveInt, flag_value
 from pmx.g1 import constants as g1
 from pmx.motion import MotionFileError
 from pmx.motion.library import DEFAULT_MOTION_SOURCE, MotionLibrary, load_library
@@ -40,6 +40,7 @@ from pmx.rl.bundle import save_bundle
 from pmx.rl.compare import load_rows
 from pmx.rl.logging import PolicyLogger, write_plots
 from pmx.rl.onnx_export import export_onnx
+from pmx.rl import ppo_config
 from pmx.rl.ppo_config import PPOConfig
 from pmx.rl.train import (LIBRARY_FILE, Trainer, check_library, env_steps_per_iteration, resume,
     save_library_record)
@@ -88,7 +89,7 @@ class TrainPolicyArgs:
         metavar="FLOAT", help_behavior_hint="(default: pmx.sim.config.AdaptiveTrackingConfig.alpha)")] = None
     """pbhc: EMA rate of the adaptive tracking factors in [0, 1]; 0 keeps them at their start values (ablation)"""
     ppo: tyro.conf.OmitArgPrefixes[PPOConfig] = PPOConfig()
-    """PPO (pmx.rl.ppo_config.PPOConfig)"""
+    """PPO (pmx.rl.ppo_config.PPOConfig; under --policy pbhc its defaults are PBHC's, ppo_config.PBHC_PPO)"""
     curriculum: tyro.conf.OmitArgPrefixes[cur.CurriculumConfig] = cur.CurriculumConfig()
     """PSP curriculum (pmx.rl.curriculum.CurriculumConfig)"""
 
@@ -102,10 +103,19 @@ def usage_error(message: str) -> SystemExit:
     return SystemExit(2)
 
 
+def policy_defaults(argv) -> TrainPolicyArgs:
+    """The command's defaults for the ``--policy`` among ``argv``: the PPO settings of that policy
+    (``pmx.rl.ppo_config.for_policy``: PBHC's under pbhc), so ``--help`` shows them and a flag given
+    overrides them."""
+    policy = flag_value(argv, "--policy", TrainPolicyArgs.policy, ppo_config.POLICY_PPO)
+    return TrainPolicyArgs(out=tyro.MISSING, ppo=ppo_config.for_policy(policy))
+
+
 def parse_args(argv=None) -> TrainPolicyArgs:
     """The command's options (``--help``: print them and exit 0); a bad value or a rule between flags
     broken: a message naming the flag on stderr and SystemExit(2)."""
-    args = tyro.cli(TrainPolicyArgs, args=argv, prog=PROG, description=__doc__)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = tyro.cli(TrainPolicyArgs, args=argv, prog=PROG, description=__doc__, default=policy_defaults(argv))
     if args.tracking_alpha is not None and (args.policy != "pbhc" or not 0.0 <= args.tracking_alpha <= 1.0):
         raise usage_error(f"--tracking-alpha {args.tracking_alpha:g} needs --policy pbhc and a value in [0, 1]")
     if not args.state_estimation and args.policy == "pbhc":
@@ -149,14 +159,15 @@ def build(args):
 
 # the config.json entries that --resume requires to be unchanged (the library is compared clip by
 # clip first, pmx.rl.train.check_library); "impl": a checkpoint holds the worlds' physics data of
-# one implementation
+# one implementation; "adaptive_tracking": PBHC's factors continue under the rule they followed
 RESUME_KEYS = ("motion", "policy", "num_frames", "ppo", "curriculum", "rewards", "scene", "impl", "actor",
-               "vector_reward", "state_estimation")
+               "vector_reward", "state_estimation", "adaptive_tracking")
 # what a config.json written before an entry existed stands for: every run before --impl ran MJX-JAX;
 # before PBHC's actor and reward vectorisation (issue 30) every run had BeyondMimic's actor and one
 # value head, so a pbhc run of then cannot continue as today's pbhc
 LEGACY_CONFIG = {"impl": "jax", "actor": dataclasses.asdict(env_config.ProprioObsConfig()), "vector_reward": False,
-                 "state_estimation": True}   # (before --state-estimation every run observed both terms)
+                 "state_estimation": True,   # (before --state-estimation every run observed both terms)
+                 "adaptive_tracking": dataclasses.asdict(env_config.AdaptiveTrackingConfig())}   # (off before PBHC)
 
 
 # --resume-portable: the same but the motion's paths, which differ between machines (the library
@@ -166,13 +177,21 @@ LEGACY_CONFIG = {"impl": "jax", "actor": dataclasses.asdict(env_config.ProprioOb
 PORTABLE_RESUME_KEYS = tuple(k for k in RESUME_KEYS if k not in ("motion", "impl"))
 
 
+# what a config.json entry written before one of its fields existed stands for: before issue 36
+# every run trained with Brax's PPO loss, one gradient clip and a normaliser that never froze
+# (pmx.rl.ppo_config.PPOConfig)
+LEGACY_FIELDS = {"ppo": {"advantage": "brax", "grad_clip": "global", "normalizer_until": None}}
+
+
 def resume_mismatch(old: dict, new: dict, keys=RESUME_KEYS) -> str | None:
     """The first of ``keys`` in which a run's saved config.json ``old`` (an entry it lacks: its
-    ``LEGACY_CONFIG`` value) and the config of the resuming command ``new`` (``run_config``) differ
-    (compared as JSON), else None."""
+    ``LEGACY_CONFIG`` value; a field an entry lacks: its ``LEGACY_FIELDS`` value) and the config of
+    the resuming command ``new`` (``run_config``) differ (compared as JSON), else None."""
     for key in keys:
-        if (json.dumps(old.get(key, LEGACY_CONFIG.get(key)), sort_keys=True)
-                != json.dumps(json.loads(json.dumps(new[key])), sort_keys=True)):
+        was = old.get(key, LEGACY_CONFIG.get(key))
+        if isinstance(was, dict) and key in LEGACY_FIELDS:
+            was = {**LEGACY_FIELDS[key], **was}
+        if json.dumps(was, sort_keys=True) != json.dumps(json.loads(json.dumps(new[key])), sort_keys=True):
             return key
     return None
 
@@ -214,6 +233,7 @@ def bundle_metadata(env: TrackingEnv, ppo: PPOConfig, policy: str, motion_src, i
         "observation_history": env.cfg.actor.history if env.proprio is not None else 0,
         "state_estimation": env.cfg.state_estimation,
         "activation": ppo.activation, "policy_hidden": list(ppo.policy_hidden),
+        "advantage": ppo.advantage,   # the PPO update it trained under (PPOConfig.advantage)
         # the run's whole environment config (scene, pressure, noise, reset, randomisation and pushes,
         # terminations): what pmx.eval rebuilds its evaluation from (pmx.eval.rollout.bundle_env_config)
         "env_config": env_config.to_record(env.cfg),

@@ -174,7 +174,11 @@ def test_committed_run_configs_still_resume(run):
     """The config.json of the committed runs equals what the same command writes today in every entry
     --resume compares, and a changed flag is caught."""
     old = json.loads((ROOT / "experiments/results/psp_vs_beyondmimic_gpu" / run / "config.json").read_text())
-    argv = ["--out", "unused", "--policy", old["policy"], "--num-envs", str(old["ppo"]["num_envs"])]
+    # a run from before issue 36 trained with Brax's loss and a normaliser that never froze (its ppo entry has no
+    # "advantage", no "normalizer_until"), so it continues with them
+    argv = ["--out", "unused", "--policy", old["policy"], "--num-envs", str(old["ppo"]["num_envs"]),
+            "--advantage", old["ppo"].get("advantage", "brax"),
+            "--normalizer-until", str(old["ppo"].get("normalizer_until", None))]
     alpha = old.get("adaptive_tracking", {}).get("alpha", env_config.AdaptiveTrackingConfig.alpha)
     if alpha != env_config.AdaptiveTrackingConfig.alpha:
         argv += ["--tracking-alpha", str(alpha)]
@@ -189,15 +193,19 @@ def test_committed_run_configs_still_resume(run):
 
     new = written(argv)
     if old["policy"] == "pbhc" and "actor" not in old:
-        # a pbhc run from before PBHC as PBHC (issue 30): no termination term, BeyondMimic's actor and one
-        # value head, which today's pbhc is not; it cannot resume, and the named entries say why
-        assert resume_mismatch(old, new) == "rewards"
-        assert resume_mismatch(dict(old, rewards=new["rewards"]), new) == "actor"
+        # a pbhc run from before PBHC as PBHC (issues 30, 36): rsl_rl's PPO values, no termination term,
+        # BeyondMimic's actor and one value head, which today's pbhc is not; it cannot resume, and the
+        # named entries say why
+        assert resume_mismatch(old, new) == "ppo"
+        assert resume_mismatch(dict(old, ppo=new["ppo"]), new) == "rewards"
+        assert resume_mismatch(dict(old, ppo=new["ppo"], rewards=new["rewards"]), new) == "actor"
         return
     assert resume_mismatch(old, new) is None
     if "adaptive_tracking" in old:
         assert new["adaptive_tracking"] == old["adaptive_tracking"]
     assert resume_mismatch(old, written(argv + ["--seed", "1"])) == "ppo"
+    if "advantage" not in old["ppo"]:   # today's default, rsl_rl's update, is not the run's
+        assert resume_mismatch(old, written(argv + ["--advantage", "gae"])) == "ppo"
     assert resume_mismatch(old, written(argv + ["--kappa", "0.5"])) == "curriculum"
     if old["policy"] == "psp":
         assert resume_mismatch(old, written(argv + ["--pressure-std", "0.5"])) == "rewards"

@@ -8,6 +8,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+from dataclasses import replace
 import orbax.checkpoint as ocp
 import pytest
 
@@ -15,6 +16,7 @@ from pmx.motion import build, stats
 from pmx.rl import adaptive_tracking as adapt
 from pmx.rl import curriculum as cur
 from pmx.run.checkpoint import Checkpointer, CheckpointError
+from pmx.rl import ppo_config
 from pmx.rl.ppo_config import PPOConfig
 from pmx.rl.train import Trainer, restore, task_params
 from pmx.sim import config, rewards
@@ -146,8 +148,9 @@ def pbhc_trainer():
     # episodes of 6 steps: within the test's 8 steps every world has timed out and started again
     cfg = replace(cfg, terminations=replace(cfg.terminations, episode_length_s=6 * cfg.ctrl_dt))
     env = TrackingEnv(default_motion(duration=2.0), cfg)
-    ppo = PPOConfig(num_envs=4, unroll_length=4, num_minibatches=2, num_epochs=1,
-                    policy_hidden=(16, 16), value_hidden=(16, 16))
+    # PBHC's PPO (its two optimisers' clips, no normaliser, std 0.8, entropy 0.01), smaller networks
+    ppo = replace(ppo_config.for_policy("pbhc"), num_envs=4, unroll_length=4, num_minibatches=2, num_epochs=1,
+                  policy_hidden=(16, 16), value_hidden=(16, 16))
     return Trainer(env, ppo, cur.CurriculumConfig(enabled=False))
 
 
@@ -180,10 +183,22 @@ def test_pbhc_iteration_adapts_the_factors_and_resumes_exactly(pbhc_trainer, tmp
         assert np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
     _check_history_and_phase(tr, ts1)
     _check_history_and_phase(tr, ts2, restarted=True)
+    # PBHC's control delay: each world's delay in [0, 2]; its queue's newest row is the last action
+    info = jax.device_get(ts1.env_state.info)
+    assert set(np.unique(info["action_delay"])) <= {0, 1, 2} and info["action_queue"].shape == (4, 2, 29)
+    np.testing.assert_array_equal(info["action_queue"][:, 0], info["last_action"])
     # one value head per reward term; the time-outs of these short episodes pay no termination penalty
     assert tr.reward_components == rewards.active_terms(tr.env.cfg.rewards) and "termination" in tr.reward_components
     assert np.asarray(ts1.params.value["params"]["hidden_2"]["bias"]).shape == (len(tr.reward_components),)
-    assert float(m2["termination/time_out"]) > 0 and float(m1["termination/anchor_height"]) == 0.0
+    assert float(m2["termination/time_out"]) > 0 and float(m1["termination/motion_far"]) == 0.0
+    assert "termination/anchor_height" not in m1 and "termination/gravity" in m1   # PBHC's terminations
+    # the length curriculum: nothing ended in the first 4 steps, so nothing moved; by step 8 every world
+    # timed out after 6 steps (short episodes: motion_far relaxes, the penalties soften)
+    lc0, lc1, lc2 = (ts.length_curriculum.values for ts in (ts0, ts1, ts2))
+    assert all(float(lc1[k]) == float(lc0[k]) for k in lc0)
+    assert 0 < float(lc2["average_length"]) <= 4 * 6 / 10000.0 * (1 + 1e-5)   # 4 worlds of at most 6 steps
+    assert float(lc2["motion_far"]) > float(lc0["motion_far"]) and float(lc2["penalty_scale"]) < float(lc0["penalty_scale"])
+    assert task_params(ts2).motion_far is lc2["motion_far"] and float(m2["length_curriculum/motion_far"]) > 1.5
     assert float(m1["reward/termination"]) == 0.0 == float(m2["reward/termination"])
     # a checkpoint of the older layout (the env's TaskParams stored too, the factors as copies at
     # .task.tracking_sigma[name]) resumes into the same state; a copy that is not one is refused
@@ -202,6 +217,387 @@ def test_pbhc_iteration_adapts_the_factors_and_resumes_exactly(pbhc_trainer, tmp
     with pytest.raises(CheckpointError, match=rf"old/2: .*\.task\.tracking_sigma\['{n}'\] is not a copy of "
                                               rf"\.tracking\.sigma\['{n}'\]"):
         restore(Checkpointer(tmp_path / "old"), ts0, step=2)
+
+
+@pytest.mark.slow   # three tiny pbhc runs of the command (one compilation, the others from the XLA cache)
+@pytest.mark.timeout(2400)   # 200 s on an idle 2-core box; over 900 s when other jobs share it
+def test_pbhc_cli_resume_equals_the_uninterrupted_run(tmp_path, capsys):
+    """``python -m pmx.train_policy --policy pbhc``: 2 iterations in one go, and 1 then ``--resume`` to
+    2, give the same rows (the adaptive factors and their moving averages included) and the same
+    policy; a resume under another ``--tracking-alpha`` is refused, naming the entry."""
+    import json
+    from pmx.train_policy import main
+    small = ["--policy", "pbhc", "--num-envs", "4", "--unroll-length", "4", "--num-minibatches", "2", "--num-epochs",
+             "1", "--policy-hidden", "16", "16", "--value-hidden", "16", "16", "--checkpoint-every", "1"]
+    one, two = tmp_path / "one", tmp_path / "two"
+    assert main(small + ["--out", str(one), "--iterations", "2"]) == 0
+    assert main(small + ["--out", str(two), "--iterations", "1"]) == 0
+    assert main(small + ["--out", str(two), "--iterations", "2", "--resume", "--tracking-alpha", "0.5"]) == 2
+    assert "--resume with a different 'adaptive_tracking'" in capsys.readouterr().err
+    assert main(small + ["--out", str(two), "--iterations", "2", "--resume"]) == 0
+
+    def rows(run):
+        return [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+    a, b = rows(one), rows(two)
+    assert [r["iteration"] for r in a] == [r["iteration"] for r in b] == [1, 2]
+    learnt = [k for k in a[1] if k.startswith(("tracking/", "episode/", "reward/", "ppo/", "error/"))]
+    assert any(k.startswith("tracking/error_ema/") for k in learnt)
+    for k in learnt:
+        assert a[1][k] == b[1][k] or (a[1][k] != a[1][k] and b[1][k] != b[1][k]), k   # equal (or both NaN)
+    assert a[1]["tracking/error_ema/motion_body_pos"] != a[0]["tracking/error_ema/motion_body_pos"]
+    pa, pb = np.load(one / "policy" / "policy.npz"), np.load(two / "policy" / "policy.npz")
+    assert sorted(pa.files) == sorted(pb.files)
+    for k in pa.files:
+        np.testing.assert_array_equal(pa[k], pb[k], err_msg=k)
+
+
+def test_pbhc_ppo_defaults_are_pbhcs_and_flags_override_them(capsys):
+    """--policy pbhc: PBHC_PPO over rsl_rl's values (--help shows them); a flag still wins; the other
+    policies keep PPOConfig's own defaults."""
+    from pmx.train_policy import parse_args
+    pbhc = ppo_config.for_policy("pbhc")
+    assert (pbhc.entropy_cost, pbhc.init_noise_std, pbhc.value_hidden, pbhc.policy_hidden) == (
+        0.01, 0.8, (768, 512, 128), (512, 256, 128))
+    assert not pbhc.normalize_observations and pbhc.grad_clip == "per_network"
+    assert {k for k in PPOConfig.__dataclass_fields__ if getattr(pbhc, k) != getattr(PPOConfig(), k)} == set(
+        ppo_config.PBHC_PPO)
+    assert parse_args(["--out", "x", "--policy", "pbhc"]).ppo == pbhc
+    assert parse_args(["--out", "x", "--policy=pbhc", "--entropy-cost", "0.005"]).ppo == replace(pbhc, entropy_cost=0.005)
+    for policy in ("psp", "beyondmimic"):
+        assert parse_args(["--out", "x", "--policy", policy]).ppo == PPOConfig() == ppo_config.for_policy(policy)
+    with pytest.raises(SystemExit):
+        parse_args(["--out", "x", "--policy", "pbhc", "--help"])
+    assert "value MLP hidden sizes (default: 768 512 128)" in " ".join(capsys.readouterr().out.split())
+
+
+def test_pbhc_networks_std_and_no_normaliser():
+    """PBHC's critic 768-512-128 (one output per reward head), actor 512-256-128, the action std
+    starting at 0.8, and without the normaliser the networks read the observation as it is (the
+    normaliser state has no effect)."""
+    from brax.training.acme import running_statistics
+    from pmx.rl.networks import init_normalizer, make_networks
+    ppo = ppo_config.for_policy("pbhc")
+    sizes = {"state": 470, "privileged_state": 710}
+    nets = make_networks(sizes, 29, ppo, value_heads=14)
+    pol = nets.policy_network.init(jax.random.PRNGKey(0))
+    val = nets.value_network.init(jax.random.PRNGKey(1))
+    kernel = lambda p, i: p["params"][f"hidden_{i}"]["kernel"].shape  # noqa: E731
+    assert [kernel(val, i) for i in range(4)] == [(710, 768), (768, 512), (512, 128), (128, 14)]
+    assert [pol["params"]["MLP_0"][f"hidden_{i}"]["kernel"].shape[1] for i in range(3)] == [512, 256, 128]
+    obs = {"state": jnp.ones((2, 470)) * 3.0, "privileged_state": jnp.ones((2, 710)) * 3.0}
+    norm = init_normalizer(sizes)
+    moved = running_statistics.update(norm, jax.tree_util.tree_map(lambda x: x * 7.0 + 1.0, obs))
+    loc, std = nets.policy_network.apply(norm, pol, obs)
+    np.testing.assert_allclose(np.asarray(std), 0.8, rtol=1e-6)
+    for net, p in ((nets.policy_network, pol), (nets.value_network, val)):
+        a = jax.tree_util.tree_leaves(net.apply(norm, p, obs))
+        b = jax.tree_util.tree_leaves(net.apply(moved, p, obs))
+        assert all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(a, b))
+    with_norm = make_networks(sizes, 29, PPOConfig(policy_hidden=(8,), value_hidden=(8,)))
+    p8 = with_norm.value_network.init(jax.random.PRNGKey(1))
+    assert not np.array_equal(np.asarray(with_norm.value_network.apply(norm, p8, obs)),
+                              np.asarray(with_norm.value_network.apply(moved, p8, obs)))
+
+
+def test_per_network_clip_is_pbhcs_two_adams():
+    """One Adam after clipping the actor's and the critic's gradients each by its own norm equals two
+    Adams (clip + Adam on each network) stepped with the same rate, rate changes included; a global
+    clip does not (a large critic gradient shrinks the actor's step)."""
+    import optax
+    from brax.training.agents.ppo.losses import PPONetworkParams
+    from pmx.rl.train import make_optimizer
+    rng = np.random.default_rng(0)
+    params = PPONetworkParams(policy={"w": jnp.asarray(rng.normal(size=(3, 4)), jnp.float32)},
+                              value={"w": jnp.asarray(rng.normal(size=(5,)), jnp.float32)})
+    grads = [PPONetworkParams(policy={"w": jnp.asarray(0.3 * rng.normal(size=(3, 4)), jnp.float32)},
+                              value={"w": jnp.asarray(50.0 * rng.normal(size=(5,)), jnp.float32)}) for _ in range(4)]
+    rates = [1e-3, 1.5e-3, 1e-3 / 1.5, 1e-3]
+    cfg = ppo_config.for_policy("pbhc")
+
+    def run(opt, p, part=None):
+        state = opt.init(p)
+        for g, lr in zip(grads, rates):
+            state.hyperparams["learning_rate"] = jnp.float32(lr)
+            g = g if part is None else getattr(g, part)
+            upd, state = opt.update(g, state, p)
+            p = optax.apply_updates(p, upd)
+        return p
+
+    one = run(make_optimizer(cfg), params)
+    two = PPONetworkParams(policy=run(make_optimizer(cfg.__class__(grad_clip="global")), params.policy, "policy"),
+                           value=run(make_optimizer(cfg.__class__(grad_clip="global")), params.value, "value"))
+    for a, b in zip(jax.tree_util.tree_leaves(one), jax.tree_util.tree_leaves(two)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6, atol=1e-7)
+    glob = run(make_optimizer(replace(cfg, grad_clip="global")), params)
+    assert not np.allclose(np.asarray(glob.policy["w"]), np.asarray(one.policy["w"]), atol=1e-6)
+    with pytest.raises(ValueError, match="grad_clip"):
+        PPOConfig(grad_clip="adam2")
+
+
+def test_pbhc_critic_terms_carry_pbhcs_scales():
+    """pbhc's critic: its joint-velocity and angular-velocity terms scaled as the actor's (0.05,
+    0.25; PBHC's one obs_scales), the rest as they are; without critic_scales nothing is scaled."""
+    from pmx.motion import default_motion
+    from pmx.sim import commands
+    from pmx.sim import observations as O
+    m = default_motion(duration=1.0)
+    scaled, plain = _env(m), _env(m, replace(config.deterministic(config.pbhc()), critic_scales={}))
+    assert scaled.cfg.critic_scales == {"base_ang_vel": 0.25, "joint_vel_rel": 0.05}
+    views = [_view_of(commands.frame_at(scaled.ref, t, 0), 0.01 * t) for t in range(2)]
+    views = [v.replace(joint_vel=jnp.linspace(-3.0, 3.0, 29), base_ang_vel_b=jnp.array([0.5, -1.0, 2.0]))
+             for v in views]
+    acts = [np.zeros(29, np.float32)] * 2
+    a = np.asarray(_env_obs_sequence(scaled, views, acts)[1]["privileged_state"])
+    b = np.asarray(_env_obs_sequence(plain, views, acts)[1]["privileged_state"])
+    spans = {n: (s, e) for n, s, e in O.layout(scaled.critic_terms)}
+    for name, k in (("joint_vel_rel", 0.05), ("base_ang_vel", 0.25)):
+        np.testing.assert_allclose(a[slice(*spans[name])], k * b[slice(*spans[name])], rtol=1e-6)
+        assert np.any(b[slice(*spans[name])] != 0)
+    rest = np.ones(len(a), bool)
+    for name in ("joint_vel_rel", "base_ang_vel"):
+        rest[slice(*spans[name])] = False
+    np.testing.assert_array_equal(a[rest], b[rest])
+
+
+def test_pbhc_terminations_gravity_and_motion_far():
+    """gravity: ||g_xy|| of the pelvis-frame gravity above 0.75 (a tilt of asin(0.75) ~ 48.6 deg);
+    motion_far: any body beyond the threshold from its reference, the curriculum's value when given."""
+    from pmx import rotations as R
+    from pmx.motion import default_motion
+    from pmx.sim import commands, terminations as T
+    from pmx.sim.quantities import relative_reference
+    env = _env(default_motion(duration=1.0))
+    cfg = env.cfg.terminations
+    assert cfg.terms == ("gravity", "motion_far") and cfg.gravity_xy == 0.75 and cfg.motion_far == 1.5
+    f = commands.frame_at(env.ref, 0, 0)
+    view = _view_of(f)
+
+    def falls(v, thr=None):
+        rel = relative_reference(v, f, env.idx.anchor)
+        return T.compute_falls(v, f, rel, env.idx.anchor, tuple(int(i) for i in env.idx.end_effectors), cfg, thr)
+
+    fell, flags = falls(view)
+    assert not bool(fell) and set(flags) == {"termination/gravity", "termination/motion_far"}
+
+    def tilted(deg):
+        q = R.quat_mul(R.axis_angle_to_quat(jnp.array([jnp.deg2rad(deg), 0.0, 0.0])),
+                       view.body_quat_w[0])
+        return view.replace(body_quat_w=view.body_quat_w.at[0].set(q))
+    g_xy = lambda v: float(jnp.linalg.norm(R.gravity_in_frame(v.body_quat_w[0])[:2]))  # noqa: E731
+    for deg in (45.0, 52.0):
+        v = tilted(deg)
+        assert bool(falls(v)[1]["termination/gravity"]) == (g_xy(v) > 0.75)
+    assert g_xy(tilted(45.0)) < 0.75 < g_xy(tilted(52.0))
+    hand = view.replace(body_pos_w=view.body_pos_w.at[-1].add(jnp.array([0.0, 1.0, 0.0])))   # one body 1 m off
+    assert not bool(falls(hand)[0]) and bool(falls(hand, jnp.float32(0.7))[1]["termination/motion_far"])
+    assert bool(falls(hand, jnp.float32(0.99))[0]) and not bool(falls(hand, jnp.float32(1.01))[0])
+
+
+def _numpy_length_curriculum(done, length, cfg, far0):
+    """HumanoidVerse's rule written out: per step with resets, the running mean then both factors."""
+    avg, far, pen = 0.0, far0, cfg.penalty_start
+    out = []
+    for d, l in zip(done, length):
+        n = int(d.sum())
+        if n:
+            w = n / cfg.average_over
+            avg = avg * (1 - w) + float(l[d].mean()) * w
+            if avg < cfg.level_down:
+                far, pen = far * (1 + cfg.motion_far_degree), pen * (1 - cfg.penalty_degree)
+            elif avg > cfg.level_up:
+                far, pen = far * (1 - cfg.motion_far_degree), pen * (1 + cfg.penalty_degree)
+            far = min(max(far, cfg.motion_far_range[0]), cfg.motion_far_range[1])
+            pen = min(max(pen, cfg.penalty_range[0]), cfg.penalty_range[1])
+        out.append((avg, far, pen))
+    return out
+
+
+def test_length_curriculum_follows_humanoidverses_rule():
+    """Short episodes relax motion_far and soften the penalties, long ones tighten and harden them,
+    within their ranges; steps without an ended episode (or only NaN resets) move nothing."""
+    from pmx.rl import length_curriculum as LC
+    cfg = replace(config.pbhc().length_curriculum, average_over=20.0, motion_far_degree=0.05, penalty_degree=0.1,
+                  motion_far_range=(0.3, 1.6))
+    tcfg = config.pbhc().terminations
+    rng = np.random.default_rng(0)
+    t_len, n = 60, 8
+    done = rng.uniform(size=(t_len, n)) < 0.3
+    done[5] = False                                   # a step without resets
+    length = np.where(np.arange(t_len)[:, None] < 30, rng.integers(5, 20, (t_len, n)),
+                      rng.integers(200, 400, (t_len, n)))   # short episodes, then long ones
+    valid = np.ones((t_len, n), bool)
+    valid[7, :] = False                               # NaN resets: left out
+    state = LC.init(cfg, tcfg)
+    for a, b in ((0, 25), (25, 60)):                  # two rollouts
+        state = LC.update(state, jnp.asarray(done[a:b]), jnp.asarray(length[a:b]), jnp.asarray(valid[a:b]), cfg)
+    want = _numpy_length_curriculum(done & valid, length, cfg, tcfg.motion_far)[-1]
+    got = tuple(float(state.values[k]) for k in LC.KEYS)
+    np.testing.assert_allclose(got, want, rtol=1e-5)
+    mid = _numpy_length_curriculum(done & valid, length, cfg, tcfg.motion_far)[29]
+    assert mid[1] == 1.6 and mid[2] < cfg.penalty_start    # relaxed to the ceiling, penalties softened
+    assert want[1] < mid[1] and want[2] > mid[2]            # then tightened and hardened
+    assert LC.init(config.beyondmimic().length_curriculum, tcfg).values == {}   # off: no leaves
+
+
+def test_penalty_curriculum_scales_only_the_penalty_terms():
+    """With the env's penalty scale, the penalties (action rate, joint limits, contacts) are
+    multiplied by it, the tracking terms and the termination penalty are not."""
+    from pmx.motion import default_motion
+    from pmx.sim import commands
+    from pmx.sim.quantities import relative_reference
+    env = _env(default_motion(duration=1.0))
+    cfg, dt = env.cfg.rewards, env.cfg.ctrl_dt
+    f = commands.frame_at(env.ref, 0, 0)
+    view = _view_of(f, push=0.3)
+
+    def terms(scale):
+        c = rewards.RewardContext(robot=view, ref=f, rel=relative_reference(view, f, env.idx.anchor),
+                                  anchor=env.idx.anchor, tracked=tuple(int(i) for i in env.idx.tracked),
+                                  action=jnp.full(29, 0.5), last_action=jnp.zeros(29),
+                                  jnt_soft_range=env.jnt_soft_range, o_robot=jnp.asarray(0.5), o_ref=jnp.asarray(0.5),
+                                  feet=tuple(int(i) for i in env.idx.feet), foot_contact=jnp.array([True, True]),
+                                  tracking_sigma=env.initial_params().tracking_sigma, terminated=jnp.asarray(True),
+                                  penalty_scale=scale, penalty_terms=env.cfg.length_curriculum.penalty_terms)
+        return rewards.compute_rewards(c, cfg, dt)
+    total_1, full = terms(None)
+    total_s, scaled = terms(jnp.float32(0.1))
+    pen = {f"reward/{k}" for k in env.cfg.length_curriculum.penalty_terms}
+    assert float(full["reward/action_rate_l2"]) < 0
+    for k in full:
+        want = 0.1 * float(full[k]) if k in pen else float(full[k])
+        np.testing.assert_allclose(float(scaled[k]), want, rtol=1e-6, err_msg=k)
+    np.testing.assert_allclose(float(total_s), sum(float(v) for v in scaled.values()), rtol=1e-5)
+    assert float(env.initial_params().penalty_scale) == pytest.approx(0.1) and float(env.initial_params().motion_far) == 1.5
+
+
+def _tiny_pbhc_bundle(tmp_path, m):
+    """A pbhc policy bundle of untrained 8-unit networks for motion ``m`` in ``tmp_path/policy``; its env."""
+    from pmx.rl.bundle import save_bundle
+    from pmx.rl.networks import init_normalizer, make_networks
+    from pmx.train_policy import bundle_metadata
+    env = _env(m)
+    ppo = PPOConfig(num_envs=4, policy_hidden=(8,), value_hidden=(8,))
+    sizes = {"state": 470, "privileged_state": 8}
+    nets = make_networks(sizes, 29, ppo)
+    meta = dict(bundle_metadata(env, ppo, "pbhc", "default_motion"), reference_clip="motion")
+    save_bundle(tmp_path / "policy", nets.policy_network.init(jax.random.PRNGKey(0)), init_normalizer(sizes), meta,
+                np.zeros(m.num_frames), np.zeros(m.num_frames))
+    return env
+
+
+def _tiny_pbhc_evaluator(tmp_path, m, **settings):
+    from pmx.eval.rollout import CpuEvaluator, EvalSettings
+    from pmx.rl.bundle import load_bundle
+    env = _tiny_pbhc_bundle(tmp_path, m)
+    return CpuEvaluator(load_bundle(tmp_path), m, EvalSettings(**settings)), env
+
+
+def test_pbhc_onnx_metadata_names_its_470_inputs(tmp_path):
+    """PBHC's actor vector (one frame's terms, the history blocks, the phase) is named piece by piece
+    in the pmx-format file, with spans that tile the whole input; the graph takes that many inputs."""
+    import onnxruntime as ort
+    from pmx.motion import default_motion
+    from pmx.rl import onnx_export as ox
+    env = _tiny_pbhc_bundle(tmp_path, default_motion(duration=1.0))
+    path = ox.export_onnx(tmp_path)
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    props = sess.get_modelmeta().custom_metadata_map
+    names = props["observation_names"].split(",")
+    assert names == [n for n, _, _ in env.policy_layout()]
+    assert names[:4] == ["actions", "base_ang_vel", "joint_pos_rel", "joint_vel_rel"]
+    assert names[-2:] == ["projected_gravity", "motion_phase"] and "history/motion_phase" in names
+    spans = [p.split(":") for p in props["observation_layout"].split(",")]
+    assert [s[0] for s in spans] == names
+    ends = [(int(a), int(b)) for _, a, b in spans]
+    assert ends[0][0] == 0 and all(b == a2 for (_, b), (a2, _) in zip(ends, ends[1:])) and ends[-1][1] == 470
+    width = {s[0]: int(s[2]) - int(s[1]) for s in spans}
+    assert width["history/actions"] == 4 * 29 and width["history/motion_phase"] == 4 and width["motion_phase"] == 1
+    assert props["observation_size"] == "470" and props["observation_history"] == "4"
+    assert props["observation_history_order"] == "newest first" and props["policy"] == "pbhc"
+    assert sess.get_inputs()[0].shape[1] == 470
+
+
+def test_completion_ratio_is_pbhcs_next_to_sr(tmp_path):
+    """SR and MC judge every policy by BeyondMimic's falls; CR is the fraction of the clip run before
+    PBHC's terminations (motion_far at its evaluation threshold 0.7) end the trial, which runs on,
+    unrecorded, after a BeyondMimic fall until then."""
+    from pmx.eval import metrics as M
+    from pmx.motion import default_motion
+    from pmx.sim import commands
+    m = default_motion(duration=1.0)
+    ev, env = _tiny_pbhc_evaluator(tmp_path, m, trials=1, obs_noise=False, init_noise=False)
+    T = ev.num_frames
+    assert ev._sr_falls.terms == config.BEYONDMIMIC_FALLS and ev._pbhc_falls.motion_far_eval == 0.7
+    view = _view_of(commands.frame_at(env.ref, 3, 0))
+    far = lambda d: view.replace(body_pos_w=view.body_pos_w.at[-1].add(jnp.array([d, 0.0, 0.0])))  # noqa: E731
+    v_np = lambda v: jax.tree_util.tree_map(np.asarray, v)  # noqa: E731
+    assert ev._falls(v_np(far(0.8)), 3, pbhc=True) and not ev._falls(v_np(far(0.6)), 3, pbhc=True)
+    assert not ev._falls(v_np(far(0.8)), 3)   # one hand off: no BeyondMimic fall
+
+    def scripted(bm_at, pbhc_at):
+        ev._falls = lambda v, t, pbhc=False: t >= (pbhc_at if pbhc else bm_at)
+        robot, fell = ev.run_trial(0)
+        return robot["body_pos_w"].shape[0], robot["pbhc_completed"], fell
+    assert scripted(5, 9) == (6, 10, True)        # falls at 5, PBHC would end at 9: recorded to 5, CR 10 / T
+    assert scripted(7, 3) == (8, 4, True)
+    assert scripted(T + 5, T + 5) == (T, T, False)
+    robot = {"body_pos_w": np.zeros((6, 3, 3)), "joint_pos": np.zeros((6, 29)), "fps": 50.0, "pbhc_completed": 10}
+    ref = {"body_pos_w": np.zeros((T, 3, 3)), "joint_pos": np.zeros((T, 29)), "fps": 50.0}
+    t = M.trial_metrics(robot, ref, True, n_reference=T)
+    assert t["CR"] == pytest.approx(10 / T) and t["MC"] == pytest.approx(6 / T)
+    assert M.aggregate([t, dict(t, CR=1.0)])["CR"] == pytest.approx((10 / T + 1) / 2)
+
+
+def test_pbhc_randomisation_draws_masses_gains_and_keeps_the_other_draws():
+    """PBHC's model draws per world: each link's mass and inertia times one factor in [0.9, 1.1];
+    each joint's Kp (gain and the bias's position term) and Kd times their own factors in
+    [0.9, 1.1]; the friction and CoM draws are the ones without them (bit for bit)."""
+    from pmx.motion import default_motion
+    from pmx.sim import randomize
+    from pmx.sim.tracking_env import TrackingEnv
+    cfg = config.pbhc()
+    rc = cfg.randomization
+    assert (rc.link_mass_scale, rc.pd_gain_scale, rc.action_delay_steps) == ((0.9, 1.1), (0.9, 1.1), (0, 2))
+    assert (rc.push_interval_s, rc.push_lin_vel, rc.torso_com_offset) == ((5.0, 10.0), (0.1, 0.1, 0.0),
+                                                                          (0.05, 0.05, 0.01))
+    env = TrackingEnv(default_motion(duration=1.0), cfg)
+    m0, n = env.mjx_model, 6
+    key = jax.random.PRNGKey(3)
+    model, axes = randomize.randomize_model(m0, key, n, rc, env._torso_body)
+    plain, _ = randomize.randomize_model(m0, key, n, replace(rc, link_mass_scale=None, pd_gain_scale=None),
+                                         env._torso_body)
+    np.testing.assert_array_equal(np.asarray(model.pair_friction), np.asarray(plain.pair_friction))
+    np.testing.assert_array_equal(np.asarray(model.body_ipos), np.asarray(plain.body_ipos))
+    mass0, inertia0 = np.asarray(m0.body_mass), np.asarray(m0.body_inertia)
+    s = np.asarray(model.body_mass)[:, 1:] / mass0[1:]
+    assert s.shape == (n, len(mass0) - 1) and (s >= 0.9).all() and (s <= 1.1).all() and s.std() > 0.02
+    np.testing.assert_allclose(np.asarray(model.body_inertia)[:, 1:], inertia0[None, 1:] * s[..., None], rtol=1e-5)
+    g0, b0 = np.asarray(m0.actuator_gainprm), np.asarray(m0.actuator_biasprm)
+    kp = np.asarray(model.actuator_gainprm)[:, :, 0] / g0[:, 0]
+    kd = np.asarray(model.actuator_biasprm)[:, :, 2] / b0[:, 2]
+    np.testing.assert_allclose(np.asarray(model.actuator_biasprm)[:, :, 1], b0[None, :, 1] * kp, rtol=1e-6)
+    for f in (kp, kd):
+        assert (f >= 0.9).all() and (f <= 1.1).all() and f.std() > 0.02
+    assert not np.allclose(kp, kd)
+    assert axes.body_mass == 0 and axes.actuator_gainprm == 0 and axes.geom_size is None
+    beyond, _ = randomize.randomize_model(m0, key, n, config.beyondmimic().randomization, env._torso_body)
+    assert np.asarray(beyond.body_mass).shape == mass0.shape   # BeyondMimic's: masses and gains not drawn
+
+
+def test_control_delay_applies_the_action_of_n_steps_before():
+    """delay 0: this step's action; 1, 2: the one or two steps before (zeros before the episode's
+    first); each episode draws its delay in [0, 2]."""
+    from pmx.sim import randomize
+    actions = [jnp.full(3, float(t + 1)) for t in range(5)]
+    for delay in (0, 1, 2):
+        queue = jnp.zeros((2, 3))
+        got = []
+        for a in actions:
+            applied, queue = randomize.delayed_action(a, queue, jnp.int32(delay))
+            got.append(float(applied[0]))
+        assert got == [max(t + 1 - delay, 0) if t >= delay else 0.0 for t in range(5)], (delay, got)
+    draws = {int(randomize.action_delay(jax.random.PRNGKey(k), config.pbhc().randomization)) for k in range(40)}
+    assert draws == {0, 1, 2}
 
 
 def test_eval_table_lists_pbhc_first_in_each_reference(tmp_path):
@@ -459,7 +855,8 @@ def observations_frame(env):
 # ------------------------------------------------------------------ reward vectorisation
 
 def _numpy_gae(r, v, boot, trunc, term, lam, gamma):
-    """GAE written out per component (Brax's convention: a truncated step contributes nothing)."""
+    """Brax's compute_gae written out per component (its lambda-return targets vs and its one-step
+    advantage; a truncated step contributes nothing). rsl_rl's GAE: tests/test_advantages.py."""
     t_len = r.shape[0]
     adv = np.zeros_like(r)
     acc = np.zeros_like(boot)

@@ -1,8 +1,10 @@
 """The PSP / BeyondMimic PPO loop: one jitted training iteration (rollout under ``scan``, the pressure
 curriculum and adaptive-sampling updates, observation statistics, PPO epochs over minibatches with
-a KL-adaptive learning rate). Brax provides the networks, the PPO loss with GAE, the running
-statistics and the acting step; the loop is ours because the curriculum acts between iterations.
-The host only logs and checkpoints.
+a KL-adaptive learning rate). Brax provides the networks, the running statistics and the acting
+step; the update is rsl_rl's (``PPOConfig.advantage = "gae"``: GAE once over the rollout,
+``pmx.rl.advantages``, ``pmx.rl.losses.compute_rsl_rl_loss``) or Brax's ``compute_ppo_loss``
+(``"brax"``). The loop is ours because the curriculum acts between iterations. The host only logs
+and checkpoints.
 
 Each value that the reward reads and training changes has one owner in ``TrainingState``: o_ref
 (C, T) is ``curriculum.o_ref`` (the pressure curriculum moves it), the tracking factors are
@@ -25,6 +27,8 @@ from brax.envs.base import State
 from flax import struct
 
 from pmx.rl import adaptive_tracking as adapt
+from pmx.rl import advantages
+from pmx.rl import length_curriculum as lengthcur
 from pmx.rl import curriculum as cur
 from pmx.rl import losses as vec_losses
 from pmx.rl.networks import init_normalizer, make_networks
@@ -54,12 +58,17 @@ class TrainingState:
     # fixed-factor runs)
     tracking: adapt.AdaptiveTrackingState = None
     clip_failed: jax.Array = None       # (C,) EMA of each clip's failure rate (the clip draw)
+    # PBHC's length curriculum, owner of the motion_far threshold and the penalty scale the env reads
+    # (empty, no leaves, when off)
+    length_curriculum: lengthcur.LengthCurriculumState = None
 
 
 def task_params(ts: TrainingState) -> commands.TaskParams:
     """The environment's ``TaskParams`` of a training state: views of the owned arrays, no copies."""
+    lc = ts.length_curriculum.values if ts.length_curriculum is not None else {}
     return commands.TaskParams(o_ref=ts.curriculum.o_ref, bin_failed=ts.bin_failed,
-                               tracking_sigma=dict(ts.tracking.sigma), clip_failed=ts.clip_failed)
+                               tracking_sigma=dict(ts.tracking.sigma), clip_failed=ts.clip_failed,
+                               motion_far=lc.get("motion_far"), penalty_scale=lc.get("penalty_scale"))
 
 
 # Checkpoints written before o_ref had one owner also stored the environment's TaskParams
@@ -145,9 +154,24 @@ def strong_types(tree):
 
 
 def make_optimizer(cfg: PPOConfig):
-    return optax.inject_hyperparams(
-        lambda learning_rate: optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm),
-                                          optax.adam(learning_rate)))(learning_rate=cfg.learning_rate)
+    """Adam after a gradient-norm clip at ``cfg.max_grad_norm``, the learning rate a hyperparameter
+    (the KL-adaptive rule sets it). ``grad_clip="per_network"`` clips the policy's and the value's
+    gradients each by its own norm: PBHC's two Adams (actor and critic, each with its clip, their
+    rates set by the same rule from the same start, so always equal) are this one Adam, Adam being
+    elementwise (tested against two)."""
+    clip = optax.clip_by_global_norm(cfg.max_grad_norm)
+    if cfg.grad_clip == "per_network":
+        clip = per_network(clip)
+    return optax.inject_hyperparams(lambda learning_rate: optax.chain(clip, optax.adam(learning_rate)))(
+        learning_rate=cfg.learning_rate)
+
+
+def per_network(tx: optax.GradientTransformation) -> optax.GradientTransformation:
+    """The stateless ``tx`` applied to the ``policy`` and the ``value`` part of a
+    ``PPONetworkParams`` update separately."""
+    def update(updates, state, params=None):
+        return updates.replace(policy=tx.update(updates.policy, state)[0], value=tx.update(updates.value, state)[0]), state
+    return optax.GradientTransformation(tx.init, update)
 
 
 class Trainer:
@@ -211,7 +235,8 @@ class Trainer:
             rng=k_run, iteration=jnp.zeros((), jnp.int32),
             learning_rate=jnp.asarray(self.cfg.learning_rate, jnp.float32),
             tracking=adapt.init(self.env.cfg.rewards, self.env.cfg.tracking, self.env.adaptive_terms),
-            clip_failed=task.clip_failed)))
+            clip_failed=task.clip_failed,
+            length_curriculum=lengthcur.init(self.env.cfg.length_curriculum, self.env.cfg.terminations))))
 
     def reset_worlds(self, key, task: commands.TaskParams) -> State:
         """Every world reset (clips and start frames sampled with ``task``), jitted once per trainer
@@ -247,7 +272,8 @@ class Trainer:
             clipping_epsilon_value=self.cfg.clipping_epsilon_value)
 
     def _approx_kl(self, params, normalizer, batch):
-        """KL(old || current) estimated from log-probs of the rollout actions (k3 estimator)."""
+        """KL(old || current) estimated from log-probs of the rollout actions (k3 estimator; the
+        ``"brax"`` update's)."""
         dist = self.networks.parametric_action_distribution
         logits = self.networks.policy_network.apply(normalizer, params.policy, batch.observation)
         logp = dist.log_prob(logits, batch.extras["policy_extras"]["raw_action"])
@@ -255,6 +281,69 @@ class Trainer:
         return jnp.mean(jnp.expm1(log_ratio) - log_ratio)
 
     def _sgd(self, ts: TrainingState, data, key):
+        """``(params, opt_state, learning_rate, metrics)`` after the epochs over the rollout ``data``
+        [T, N] by the configured update (``PPOConfig.advantage``)."""
+        return self._sgd_gae(ts, data, key) if self.cfg.advantage == "gae" else self._sgd_brax(ts, data, key)
+
+    def gae_samples(self, params, normalizer, data) -> vec_losses.Samples:
+        """The ``Samples`` [T, N] of a rollout for rsl_rl's update: returns and advantages by
+        ``pmx.rl.advantages.gae`` from the values of acting time and the value of the observation
+        after the last step (``params``, ``normalizer``: the rollout's), the advantage summed over
+        the reward heads (PBHC) and normalised once over the batch."""
+        cfg = self.cfg
+        pe = data.extras["policy_extras"]
+        last_obs = jax.tree_util.tree_map(lambda x: x[-1], data.next_observation)
+        bootstrap = self.networks.value_network.apply(normalizer, params.value, last_obs)
+        returns, adv = advantages.gae(data.reward * cfg.reward_scaling, pe["value"], 1.0 - data.discount,
+                                      data.extras["state_extras"]["truncation"], bootstrap, cfg.discounting,
+                                      cfg.gae_lambda)
+        if self.reward_components:
+            adv = jnp.sum(adv, axis=-1)
+        if cfg.normalize_advantage:
+            adv = advantages.normalize(adv)
+        loc, scale = pe["distribution_params"]
+        return vec_losses.Samples(observation=data.observation, raw_action=pe["raw_action"], log_prob=pe["log_prob"],
+                                  loc=loc, scale=scale, value=pe["value"], returns=returns, advantage=adv)
+
+    def _rsl_rl_loss(self, params, normalizer, samples, key):
+        cfg = self.cfg
+        return vec_losses.compute_rsl_rl_loss(params, normalizer, samples, key, self.networks, cfg.entropy_cost,
+                                              cfg.clipping_epsilon, cfg.vf_coefficient, cfg.clipping_epsilon_value)
+
+    def _sgd_gae(self, ts: TrainingState, data, key):
+        """rsl_rl's epochs: the samples computed once (``gae_samples``), one permutation of the
+        T * N transitions per iteration cut into the minibatches that every epoch visits in the same
+        order; per minibatch the KL at the parameters before its step sets the learning rate
+        (``losses.adapt_learning_rate``), then one Adam step."""
+        cfg = self.cfg
+        samples = self.gae_samples(ts.params, ts.normalizer, data)
+        flat = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), samples)
+        k_perm, k_loss = jax.random.split(key)
+        n = cfg.unroll_length * cfg.num_envs
+        order = jax.random.permutation(k_perm, n).reshape(cfg.num_minibatches, -1)
+        grad_fn = jax.value_and_grad(self._rsl_rl_loss, has_aux=True)
+
+        def minibatch(carry, idx):
+            params, opt_state, lr, k = carry
+            k, k_ent = jax.random.split(k)
+            batch = jax.tree_util.tree_map(lambda x: x[idx], flat)
+            (loss, metrics), grads = grad_fn(params, ts.normalizer, batch, k_ent)
+            lr = vec_losses.adapt_learning_rate(lr, metrics["approx_kl"], cfg.desired_kl, cfg.lr_bounds)
+            opt_state.hyperparams["learning_rate"] = lr
+            updates, opt_state = self.optimizer.update(grads, opt_state, params)
+            params = optax.apply_updates(params, updates)
+            return (params, opt_state, lr, k), dict(metrics, loss=loss, learning_rate=lr)
+
+        def epoch(carry, _):
+            return jax.lax.scan(minibatch, carry, order)
+
+        carry = (ts.params, ts.opt_state, ts.learning_rate, k_loss)
+        (params, opt_state, lr, _), metrics = jax.lax.scan(epoch, carry, None, length=cfg.num_epochs)
+        return params, opt_state, lr, jax.tree_util.tree_map(jnp.mean, metrics)
+
+    def _sgd_brax(self, ts: TrainingState, data, key):
+        """pmx's epochs before issue 36 (``advantage = "brax"``): per epoch a permutation of the
+        worlds, minibatches of whole trajectories, Brax's loss (its GAE with the current parameters)."""
         cfg = self.cfg
         # [T, N, ...] -> [N, T, ...]: minibatches are sets of whole env trajectories
         data = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), data)
@@ -264,9 +353,7 @@ class Trainer:
             params, opt_state, lr, k = carry
             k, k_loss = jax.random.split(k)
             kl = self._approx_kl(params, ts.normalizer, batch)
-            lo, hi = cfg.lr_bounds
-            lr = jnp.where(kl > 2.0 * cfg.desired_kl, jnp.maximum(lr / 1.5, lo),
-                           jnp.where(kl < 0.5 * cfg.desired_kl, jnp.minimum(lr * 1.5, hi), lr))
+            lr = vec_losses.adapt_learning_rate(lr, kl, cfg.desired_kl, cfg.lr_bounds, positive_kl_only=False)
             opt_state.hyperparams["learning_rate"] = lr
             (loss, metrics), grads = grad_fn(params, ts.normalizer, batch, k_loss)
             updates, opt_state = self.optimizer.update(grads, opt_state, params)
@@ -317,7 +404,7 @@ class Trainer:
         # PPO epochs with the normaliser the rollout acted with (so the log-prob ratios and the KL
         # compare like with like), then fold this rollout's observations into the statistics.
         params, opt_state, lr, sgd_metrics = self._sgd(ts, data, k_sgd)
-        normalizer = running_statistics.update(ts.normalizer, data.observation, std_min_value=NORMALIZER_STD_MIN) \
+        normalizer = update_normalizer(ts.normalizer, data.observation, self.cfg.normalizer_until) \
             if self.cfg.normalize_observations else ts.normalizer
 
         n_done = jnp.sum(done)
@@ -333,9 +420,14 @@ class Trainer:
         valid = ex["nan_reset"] < 0.5
         tracking = adapt.update(ts.tracking, {k: adapt.env_mean(step_metrics[f"error/{k}"], valid)
                                               for k in ts.tracking.sigma}, self.env.cfg.tracking.alpha)
+        # PBHC's length curriculum: the running mean episode length, the motion_far threshold and the
+        # penalty scale, step by step over the rollout's ended episodes
+        length_curriculum = lengthcur.update(ts.length_curriculum, done, ex["completed_length"], valid,
+                                             self.env.cfg.length_curriculum)
 
         metrics = {k: jnp.mean(v) for k, v in step_metrics.items()}
         metrics.update(adapt.metrics(tracking))
+        metrics.update(lengthcur.metrics(length_curriculum))
         metrics.update({f"ppo/{k}": v for k, v in sgd_metrics.items()})
         metrics.update({
             "episode/return": ep_return, "episode/length": ep_length, "episode/count": n_done.astype(jnp.float32),
@@ -352,13 +444,28 @@ class Trainer:
         })
         new = ts.replace(params=params, opt_state=opt_state, normalizer=normalizer, env_state=env_state,
                          bin_failed=bin_failed, curriculum=curriculum, rng=key, iteration=ts.iteration + 1,
-                         learning_rate=lr, tracking=tracking, clip_failed=clip_failed)
+                         learning_rate=lr, tracking=tracking, clip_failed=clip_failed,
+                         length_curriculum=length_curriculum)
         return strong_types(new), metrics
 
     @property
     def _valid_frames(self):
         """(C, T_max) bool: the frames each clip has (the rest is padding)."""
         return jnp.asarray(np.arange(self.env.num_frames)[None] < self.env.table.frames[:, None])
+
+
+def update_normalizer(state: running_statistics.RunningStatisticsState, observation, until: float | None):
+    """The observation statistics after folding in ``observation`` (std at least
+    ``NORMALIZER_STD_MIN``), unless they already count ``until`` samples: then frozen, as rsl_rl's
+    ``EmpiricalNormalization(until=1e8)`` stops (the update that crosses it still happens)."""
+    new = running_statistics.update(state, observation, std_min_value=NORMALIZER_STD_MIN)
+    if until is None:
+        return new
+    count = state.count   # Brax's UInt64 (two uint32 halves) or a number
+    if hasattr(count, "hi"):
+        count = jnp.float32(count.hi) * jnp.float32(2.0 ** 32) + jnp.float32(count.lo)
+    frozen = count >= until
+    return jax.tree_util.tree_map(lambda old, upd: jnp.where(frozen, old, upd), state, new)
 
 
 def episode_completion(done, completed_length, done_frame, num_frames, max_episode_steps: int, clip=None):
