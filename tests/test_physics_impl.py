@@ -153,7 +153,7 @@ def test_cli_warp_without_warp_exits_2_naming_the_package(tmp_path, no_warp, cap
 def test_resume_keeps_the_impl_and_a_portable_state_may_change_it():
     old = {"motion": "m", "policy": "psp", "num_frames": 10, "ppo": {}, "curriculum": {}, "rewards": {},
            "scene": {}}                                   # a config.json written before --impl: MJX-JAX
-    new = dict(old, **tp.LEGACY_CONFIG)                 # what today's command records for such a run
+    new = dict(old, ppo=dict(tp.LEGACY_FIELDS["ppo"]), **tp.LEGACY_CONFIG)   # what today's command records for it
     assert new["impl"] == "jax"
     assert tp.resume_mismatch(old, new) is None
     assert tp.resume_mismatch(old, dict(new, impl="warp")) == "impl"

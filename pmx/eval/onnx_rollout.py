@@ -624,13 +624,14 @@ class OnnxEvaluator(CpuEvaluator):
             raise ValueError(f"{onnx_path}: the motion's joint angles differ from the file's reference by up to "
                              f"{err:.3g} rad: not the clip it was exported with")
 
-    def _falls(self, view, t):
-        """The falls judged in the clip's frame (the reference is the clip's)."""
+    def _falls(self, view, t, pbhc: bool = False):
+        """The falls judged in the clip's frame (the reference is the clip's); ``pbhc`` as the bundle
+        evaluator's (PBHC's terminations, for CR)."""
         a = self.alignment
         view = view.replace(body_pos_w=a.pos_to_clip(view.body_pos_w), body_quat_w=a.quat_to_clip(view.body_quat_w),
                             body_lin_vel_w=a.vec_to_clip(view.body_lin_vel_w),
                             body_ang_vel_w=a.vec_to_clip(view.body_ang_vel_w))
-        return super()._falls(view, t)
+        return super()._falls(view, t, pbhc)
 
     def _obs(self, view, t, last, noise):
         """The controller's observation of the current MuJoCo state plus this evaluator's noise row

@@ -256,7 +256,7 @@ def to_record(cfg: EnvConfig) -> dict:
 
 def from_record(record: dict, cls=EnvConfig):
     """The ``cls`` instance (default ``EnvConfig``) of a ``to_record`` dict, also after a JSON round
-    trip (lists back to tuples where the field's default is a tuple). A field the record lacks (a
+    trip (lists back to tuples where the field is a tuple). A field the record lacks (a
     record older than the field) takes its default; a key the config has no field for is an error."""
     if not isinstance(record, dict):
         raise ValueError(f"{cls.__name__}: expected a dict, got {type(record).__name__}")
@@ -273,8 +273,8 @@ def from_record(record: dict, cls=EnvConfig):
                 value = from_record(value, type(default))
             except ValueError as e:
                 raise ValueError(f"{name}: {e}") from None
-        elif isinstance(default, tuple):
-            value = tuple(value)
+        elif isinstance(default, tuple) or (isinstance(value, list) and "tuple" in str(f.type)):
+            value = tuple(value)   # (also a field whose default is None, e.g. ``tuple | None``)
         values[name] = value
     return cls(**values)
 
