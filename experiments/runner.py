@@ -11,6 +11,10 @@ every command of the unit exited 0 -- the convention of ``experiments/pipeline.s
   ``out`` folder, as Table 3 and Table 5 share their data and two estimators); a stamp of another
   code version (``code_version``: a hash of pmx's and the runners' sources) is reused with a note
   saying so (delete the folder to redo it: a fix may or may not change a stage's output);
+* a stamped unit whose stamp records settings that this config only carries further (``continues``:
+  a policy's ``iterations`` raised, everything else equal; an evaluation or table of such a policy)
+  loses its stamp and runs again: a policy from its checkpoint (``--resume``: ``--iterations`` is the
+  total to reach), an evaluation or table from scratch, on the continued policy;
 * a unit without one is run again: a *resumable* unit (training with checkpoints: the estimator, a
   policy) keeps its folder and its commands are given ``--resume`` when a checkpoint exists; any other
   unit's partial folder is deleted first, so an interrupted stage's output is never taken as done;
@@ -124,7 +128,8 @@ class Unit:
     a resumable unit's folder already holds a checkpoint); ``after()`` (optional) runs in-process once
     the commands succeeded (e.g. writing a table), before the stamp. ``spec`` (JSON-able): the
     settings the output depends on, kept in the stamp and compared when the unit is skipped;
-    ``needs``: names of units of the same stage that must be done first (parallel runs only: in order,
+    ``continues(have, want)`` (optional): True when a stamp's spec ``have`` is one that ``spec``
+    carries further (the unit runs again instead of being skipped or refused); ``needs``: names of units of the same stage that must be done first (parallel runs only: in order,
     they are)."""
     name: str
     stage: str
@@ -135,6 +140,7 @@ class Unit:
     after: Callable[[], None] | None = None
     spec: dict | None = None
     needs: tuple[str, ...] = ()
+    continues: Callable[[dict | None, dict], bool] | None = None
 
 
 def is_done(unit_out: Path) -> bool:
@@ -189,6 +195,20 @@ def check_stamp_spec(u: Unit) -> str | None:
         raise StageError(f"{u.name}: {u.out} was made with other settings ({diff}); delete it to redo the "
                          f"unit with these, or give this config another 'out'")
     return note
+
+
+def stamped_spec(unit_out: Path):
+    """The spec a unit's stamp records (None when it records none or cannot be read)."""
+    try:
+        return json.loads((Path(unit_out) / STAMP).read_text()).get("spec")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def continued(u: Unit) -> bool:
+    """Whether the stamped unit ``u`` is one that its spec carries further (``Unit.continues``)."""
+    return (u.continues is not None and u.spec is not None and is_done(u.out)
+            and stamped_spec(u.out) != _jsonable(u.spec) and u.continues(stamped_spec(u.out), _jsonable(u.spec)))
 
 
 def stamp_seconds(unit_out: Path) -> float | None:
@@ -267,6 +287,10 @@ class Runner:
 
     def run_unit(self, u: Unit) -> None:
         tag = f"[{self.name}] {u.name}"
+        if continued(u):
+            self.log(f"{tag}: made with settings that this config carries further (stamp {u.out / STAMP}: "
+                     f"{stamped_spec(u.out)}); running it again from there")
+            (u.out / STAMP).unlink()
         if is_done(u.out):
             note = check_stamp_spec(u)
             self.log(f"{tag}: done ({u.out / STAMP}), skipped{'; ' + note if note else ''}")

@@ -114,6 +114,24 @@ def write_table_json(eval_files: list[Path], dest: Path, sources: dict[str, str]
     return out
 
 
+def more_iterations(have: dict | None, want: dict) -> bool:
+    """A policy unit stamped at fewer iterations, its other settings this config's: it continues
+    from its checkpoint (``Unit.continues``)."""
+    if not have or "policy" not in have:
+        return False
+    strip = lambda spec: dict(spec, policy=dict(spec["policy"], iterations=None))   # noqa: E731
+    return strip(have) == strip(want) and have["policy"].get("iterations", 0) < want["policy"]["iterations"]
+
+
+def policy_continued(have: dict | None, want: dict) -> bool:
+    """An evaluation or table made of policies trained for another number of iterations (or stamped
+    before stamps recorded it): redone on the policies as they are now (``Unit.continues``)."""
+    if have is None:
+        return True
+    return (dict(have, policy_iterations=None) == dict(want, policy_iterations=None)
+            and have.get("policy_iterations") != want["policy_iterations"])
+
+
 def build_units(cfg: dict, out: Path, results: Path) -> list[Unit]:
     py = python()
     data = out / "data"
@@ -178,7 +196,7 @@ def build_units(cfg: dict, out: Path, results: Path) -> list[Unit]:
                     return [cmd + ["--resume"]]
                 return [cmd + (["--resume-portable", port] if port.is_file() else [])]
             add("policies", f"policy.{src}_{kind}", run, pol_cmds, resumable=True, has_checkpoint=has_checkpoint,
-                spec={"policy": dict(pol, kinds=None), "kind": kind, "source": src})
+                spec={"policy": dict(pol, kinds=None), "kind": kind, "source": src}, continues=more_iterations)
     evals = out / "eval"
     for src in SOURCES:
         for kind in pol["kinds"]:
@@ -189,7 +207,8 @@ def build_units(cfg: dict, out: Path, results: Path) -> list[Unit]:
                     "--motion", out / "motions" / src, "--ground-truth", out / "motions" / "gt",
                     "--trials", ev["trials"], "--seed", ev["seed"], "--jobs", ev["jobs"],
                     "--reference-label", cfg["labels"][src], "--json", dest / "result.json", "--quiet"]],
-                spec={"eval": dict(ev, jobs=None), "label": cfg["labels"][src]})
+                spec={"eval": dict(ev, jobs=None), "label": cfg["labels"][src], "policy_iterations": pol["iterations"]},
+                continues=policy_continued)
     labels = {cfg["labels"][s]: s for s in SOURCES}
 
     def table_files() -> list[Path]:
@@ -210,7 +229,8 @@ def build_units(cfg: dict, out: Path, results: Path) -> list[Unit]:
         for name in ("table.txt", "table.md", "table.json"):
             shutil.copyfile(tdir / name, results / name)
         print((tdir / "table.txt").read_text(), flush=True)
-    add("table", "table", out / "table", lambda r: [], after=table_after)
+    add("table", "table", out / "table", lambda r: [], after=table_after,
+        spec={"policy_iterations": pol["iterations"]}, continues=policy_continued)
     return units
 
 

@@ -4,6 +4,7 @@ results, and ``pmx.eval policy``'s ``--ground-truth`` judging (plain CPU MuJoCo,
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import sys
@@ -15,7 +16,7 @@ import pytest
 
 from experiments import table3, table5
 from experiments.runner import (STAMP, ConfigError, DeadlineReached, Runner, StageError, Unit, check_config, code_version,
-                                is_done, load_config, main_wrapper)
+                                continued, is_done, load_config, main_wrapper, stamped_spec, write_stamp)
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
@@ -165,12 +166,19 @@ def test_config_errors_name_the_file(tmp_path):
 
 
 def test_the_shipped_configs_are_valid():
-    for name in ("table5_cpu", "table5_gpu"):
+    for name in ("table5_cpu", "table5_gpu", "table5_gpu_seed1", "table5_gpu_1200"):
         cfg = load_config(ROOT / "experiments" / f"{name}.json", table5.SCHEMA, table5.STAGES)
         units = table5.build_units(cfg, Path("/tmp/out"), Path("/tmp/res"))
         kinds = cfg["policy"]["kinds"]
-        assert len(units) == 1 + 4 + 3 + 1 + 2 * 3 * len(kinds) + 1   # data, 2 x (train, infer), 3 retargets, compare, ...
+        upstream = 1 + 4 + 3 + 1 if "data" in cfg["stages"] else 0   # data, 2 x (train, infer), 3 retargets, compare
+        assert len(units) == upstream + 2 * 3 * len(kinds) + 1    # ..., policies and evaluations, the table
         assert len({u.out for u in units}) == len(units)          # every unit owns its folder
+    # the continuation and the second seed train as the committed seed-0 policies did
+    base, *others = (json.loads((ROOT / "experiments" / f"{n}.json").read_text())
+                     for n in ("table5_gpu", "table5_gpu_1200", "table5_gpu_seed1"))
+    for other in others:
+        assert other["policy"]["extra_args"] == base["policy"]["extra_args"] == ["--advantage", "brax"]
+        assert other["eval"] == base["eval"] and other["labels"] == base["labels"]
     every = {"full", "no_pressure", "no_spe", "no_tcam", "frappe_baseline"}
     for name, ablations in (("table3_cpu", every), ("table3_gpu", every), ("table3_headline", {"full", "no_pressure"})):
         cfg = load_config(ROOT / "experiments" / f"{name}.json", table3.SCHEMA, table3.STAGES)
@@ -424,3 +432,37 @@ def test_table3_done_rows_are_the_stamped_ones(tmp_path):
             (tmp_path / part / name).mkdir(parents=True)
             (tmp_path / part / name / STAMP).write_text("{}")
     assert table3.rows_done(rows, tmp_path) == [("full", 0), ("no_pressure", 0)]   # full_s1: no inference yet
+
+
+def test_raised_iterations_continue_the_policies_from_their_checkpoints_and_redo_their_evaluations(tmp_path):
+    """A config that raises policy.iterations over a stamped run carries it further: each policy unit
+    loses its stamp and resumes its checkpoint with --resume and the new total, and the evaluations
+    and the table, stamped for the old policies, run again; fewer iterations, or another setting
+    beside more iterations, is still the error of other settings."""
+    cfg = load_config(ROOT / "experiments" / "table5_gpu.json", table5.SCHEMA, table5.STAGES)
+    units = {u.name: u for u in table5.build_units(cfg, tmp_path, tmp_path / "res")}
+    pol, ev, tab = units["d.policy.full_psp"], units["e.eval.full_psp"], units["f.table"]
+    for u in (pol, ev, tab):
+        u.out.mkdir(parents=True, exist_ok=True)
+        write_stamp(u.out, u.name, 1.0, u.spec)
+    (pol.out / "checkpoints" / "400").mkdir(parents=True)
+    more = dict(cfg, policy=dict(cfg["policy"], iterations=1200))
+    units2 = {u.name: u for u in table5.build_units(more, tmp_path, tmp_path / "res")}
+    pol2, ev2, tab2 = units2["d.policy.full_psp"], units2["e.eval.full_psp"], units2["f.table"]
+    assert continued(pol2) and continued(ev2) and continued(tab2)
+    assert not continued(units2["a.data"])
+    argv = [str(a) for a in pol2.commands(True)[0]]
+    assert "--resume" in argv and argv[argv.index("--iterations") + 1] == "1200"
+    ran = []
+    runner, lines = _runner(tmp_path)
+    runner.run([dataclasses.replace(pol2, commands=lambda r: ran.append(r) or [_writer(pol2.out / "w", "1")])])
+    assert ran == [True] and is_done(pol2.out) and any("carries further" in line for line in lines)
+    assert stamped_spec(pol2.out)["policy"]["iterations"] == 1200
+    runner.run([dataclasses.replace(ev2, commands=lambda r: ran.append(r) or [_writer(ev2.out / "w", "1")])])
+    assert ran == [True, False] and stamped_spec(ev2.out)["policy_iterations"] == 1200
+    for changed in (dict(cfg, policy=dict(cfg["policy"], iterations=200)),
+                    dict(cfg, policy=dict(cfg["policy"], iterations=2400, num_envs=4096))):
+        u = {x.name: x for x in table5.build_units(changed, tmp_path, tmp_path / "res")}["d.policy.full_psp"]
+        assert not continued(u)
+        with pytest.raises(StageError, match="other settings"):
+            runner.run([u])
