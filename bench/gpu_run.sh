@@ -17,6 +17,10 @@
 #                                                  carry .devmjlab/site.tar.xz, bench/pack_mjlab_site.sh, with
 #                                                  .devsite): $OUT/bench_mjlab.txt, .json (both stacks' table) and
 #                                                  each stack's own bench_mjlab_{pmx,mjlab}.{txt,json}
+#   bench/gpu_run.sh bench-iteration [ENVS...]     a training iteration under MJX-Warp against the env alone, piece by
+#                                                  piece (rollout, PPO update, the rest; pipelined and host-synced
+#                                                  loops), default 4096 worlds (bench.iteration_ratio; after
+#                                                  warp-install): $OUT/bench_iteration.txt, bench_iteration_N.json
 #   bench/gpu_run.sh estimator                     FRAPPE++ train-step time (CPU preset; paper preset in SPE
 #                                                  chunks of 512 and 256 frames) and inference frames/s
 #   bench/gpu_run.sh train POLICY SECONDS MOTION [NAME [FLAGS...]]
@@ -139,6 +143,15 @@ case "${1:-}" in
     shift; envs=("$@"); [ ${#envs[@]} -gt 0 ] || envs=(1024 4096 8192)
     python3 -m bench.env_throughput --envs "${envs[@]}" --steps 100 --impl jax warp --json "$OUT/bench_impl.json" \
       > "$OUT/bench_impl.txt" 2>&1
+    ;;
+  bench-iteration)
+    python3 -c "import warp" > /dev/null 2>&1 || { echo "no warp in /tmp/site: run warp-install first" >&2; exit 1; }
+    shift; envs=("$@"); [ ${#envs[@]} -gt 0 ] || envs=(4096)
+    # issue 34 item 5: the whole training iteration against the environment, piece by piece, per world count
+    for n in "${envs[@]}"; do
+      python3 -m bench.iteration_ratio --envs "$n" --iterations 20 --impl warp --json "$OUT/bench_iteration_$n.json" \
+        >> "$OUT/bench_iteration.txt" 2>&1
+    done
     ;;
   bench-mjlab)
     python3 -c "import warp" > /dev/null 2>&1 || { echo "no warp in /tmp/site: run warp-install first" >&2; exit 1; }

@@ -347,11 +347,17 @@ def main(argv=None) -> int:
     stop = StopRequest("iteration").install()
     where = f"iteration {it + 1}"
     try:
-        while it < args.iterations and not stop:
+        # the next iteration is dispatched before this one's metrics are read, so that the device computes
+        # it while the host logs and checkpoints (no idle device between iterations, no host sync inside
+        # one); a stop request ends the run after the iteration being read, logged and saved, and the
+        # one dispatched ahead of it is dropped (as if it had not started)
+        pending = trainer.iteration(ts) if it < args.iterations and not stop else None
+        while pending is not None:
             where = f"iteration {it + 1}"
-            ts, metrics = trainer.iteration(ts)
-            metrics = jax.device_get(metrics)
+            ts, metrics = pending
             it += 1
+            pending = trainer.iteration(ts) if it < args.iterations and not stop else None
+            metrics = jax.device_get(metrics)
             if it == start + 1:
                 print(f"[pmx] first iteration (compile + run) took {time.perf_counter() - t0:.1f} s", flush=True)
             msg = ""
@@ -362,6 +368,8 @@ def main(argv=None) -> int:
             if it % args.checkpoint_every == 0 or it == args.iterations:
                 where = f"the checkpoint of iteration {it}"
                 ckpt.save(it, ts)
+            if stop:
+                pending = None
         logger.close()
         if stop and it == start:
             print(f"\n[pmx] {stop.name}: stopped before iteration {it + 1} finished, nothing new to save; "
