@@ -101,6 +101,7 @@ def test_its_beyondmimic_and_holosoma_files_agree_with_the_bundle_in_pmx_eval_on
     names, JSON metadata) load in ``pmx.eval onnx``'s evaluator, whose own observation of them gives the
     bundle's actions on the states of a noiseless bundle rollout."""
     from pmx.eval.onnx_rollout import AGREEMENT_TOL, OnnxEvaluator, action_agreement
+    from pmx.eval.rollout import EvalSettings
     from pmx.rl.onnx_export import export_onnx
     bundle, motion = nose
     for fmt, names in [("beyondmimic", ["command", "motion_anchor_ori_b", "base_ang_vel", "joint_pos", "joint_vel",
@@ -113,6 +114,9 @@ def test_its_beyondmimic_and_holosoma_files_agree_with_the_bundle_in_pmx_eval_on
         assert ev.bundle.meta["state_estimation"] is False
         agreement = action_agreement(path, bundle, motion, steps=60)
         assert agreement["steps"] == 60 and agreement["max_abs"] < AGREEMENT_TOL / 100, (fmt, agreement)
+    # a file without base_lin_vel reads no base velocity, so its evaluation reports no pelvis-vs-IMU gap
+    s = OnnxEvaluator(path, settings=EvalSettings(trials=1)).evaluate(progress=False)["summary"]
+    assert s["n_trials"] == 1 and not any(k.startswith("base_lin_vel_gap") for k in s)
 
 
 def test_reference_lag_feeds_the_frame_n_steps_back_and_judges_against_the_current_one(nose):

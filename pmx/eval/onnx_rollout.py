@@ -645,9 +645,10 @@ class OnnxEvaluator(CpuEvaluator):
             a, ra = self.obs_builder.robot_anchor, self.obs_builder.ref_anchor
             self.alignment = (Alignment.of(d.xpos[a], d.xquat[a], ref["body_pos_w"][ra], ref["body_quat_w"][ra])
                               if self.align_mode == "controller" else Alignment.identity())
-        pelvis = self.obs_builder.base_velocities(m, d, "pelvis")[0]
-        imu = self.obs_builder.base_velocities(m, d, "imu")[0]
-        self._gaps.append(float(np.linalg.norm(pelvis - imu)))
+        if "base_lin_vel" in self.obs_builder.names:   # (a file without the term reads no base velocity)
+            pelvis = self.obs_builder.base_velocities(m, d, "pelvis")[0]
+            imu = self.obs_builder.base_velocities(m, d, "imu")[0]
+            self._gaps.append(float(np.linalg.norm(pelvis - imu)))
         return self.obs_builder(m, d, self.policy.ref, self.alignment, self.policy.last_action, noise)
 
     def run_trial(self, trial: int):
