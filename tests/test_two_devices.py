@@ -13,11 +13,12 @@ from conftest import RECORDING_TRAINER, TRAIN_CLI_ARGS, run_trainer_script
 
 @pytest.mark.slow
 @pytest.mark.timeout(1500)   # two trainer subprocesses of up to 900 s each (each compiles a training iteration)
-def test_two_devices_train_like_one(tmp_path, uninterrupted_training):
-    _, one_record = uninterrupted_training
+def test_two_devices_train_like_one(tmp_path, request):
     record = tmp_path / "record"
     proc = run_trainer_script(RECORDING_TRAINER, record, "--out", tmp_path / "two", *TRAIN_CLI_ARGS, devices=2)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    # the one-device run only now: if the other worker is still making it, the wait overlaps this run
+    _, one_record = request.getfixturevalue("uninterrupted_training")
     for rec, ndev in ((one_record, 1), (record, 2)):
         lines = (rec / "sharding.txt").read_text().splitlines()
         assert len(lines) == 4 and all(line.startswith(f"{ndev} ") for line in lines), lines   # 4 iterations
