@@ -20,7 +20,8 @@
 #   bench/gpu_run.sh bench-iteration [ENVS...]     a training iteration under MJX-Warp against the env alone, piece by
 #                                                  piece (rollout, PPO update, the rest; pipelined and host-synced
 #                                                  loops), default 4096 worlds (bench.iteration_ratio; after
-#                                                  warp-install): $OUT/bench_iteration.txt, bench_iteration_N.json
+#                                                  warp-install): $OUT/bench_iteration.txt, bench_iteration_N.json,
+#                                                  iteration_N.trace.json.gz (jax.profiler, the first count's)
 #   bench/gpu_run.sh estimator                     FRAPPE++ train-step time (CPU preset; paper preset in SPE
 #                                                  chunks of 512 and 256 frames) and inference frames/s
 #   bench/gpu_run.sh train POLICY SECONDS MOTION [NAME [FLAGS...]]
@@ -150,8 +151,11 @@ case "${1:-}" in
     # issue 34 item 5: the whole training iteration against the environment, piece by piece, per world count
     for n in "${envs[@]}"; do
       python3 -m bench.iteration_ratio --envs "$n" --iterations 20 --impl warp --json "$OUT/bench_iteration_$n.json" \
-        >> "$OUT/bench_iteration.txt" 2>&1
+        --profile "/tmp/profile_$n" >> "$OUT/bench_iteration.txt" 2>&1
     done
+    # the Perfetto trace of the first count's iteration (the TensorBoard .xplane.pb stays: it is larger)
+    t=$(find "/tmp/profile_${envs[0]}" -name 'perfetto_trace.json.gz' | head -n 1)
+    [ -n "$t" ] && cp "$t" "$OUT/iteration_${envs[0]}.trace.json.gz"
     ;;
   bench-mjlab)
     python3 -c "import warp" > /dev/null 2>&1 || { echo "no warp in /tmp/site: run warp-install first" >&2; exit 1; }

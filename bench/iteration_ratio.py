@@ -2,6 +2,7 @@
 
     python -m bench.iteration_ratio --envs 4096 --iterations 20 [--policy psp] [--impl auto] [--json OUT]
     python -m bench.iteration_ratio --envs 64 --iterations 3 --hidden 64 --impl jax   # a CPU check
+    python -m bench.iteration_ratio --envs 4096 --profile OUT/profile   # also a jax.profiler trace
 
 The trainer is the one ``pmx.train_policy`` builds (``build``, the command's own flags after ``--``
 are passed on: ``-- --advantage brax``), on the default motion or ``--motion``. In one process on
@@ -18,7 +19,10 @@ one device it times, each program compiled first and timed over ``--iterations``
 It prints milliseconds per iteration of each piece, the rest of the iteration (curriculum, sampling
 statistics, normaliser, metrics: the iteration less rollout and update), env-steps/s, and the ratio
 of the pipelined iteration's env-steps/s to the environment's, which issue 34 wants at >= 0.9 on the
-GPU. Figures are this machine's; the JSON row names it.
+GPU. Figures are this machine's; the JSON row names it. ``--profile DIR`` also records one
+pipelined iteration with ``jax.profiler`` into DIR (a Perfetto trace, ``perfetto_trace.json.gz``,
+that ui.perfetto.dev opens, beside TensorBoard's ``*.xplane.pb``): which kernels the rest of the iteration
+spends its time in.
 """
 
 from __future__ import annotations
@@ -47,7 +51,7 @@ def _timed(fn, calls: int) -> float:
     return (time.perf_counter() - t0) / calls
 
 
-def measure(trainer: Trainer, iterations: int) -> dict:
+def measure(trainer: Trainer, iterations: int, profile: str | None = None) -> dict:
     ts = trainer.init()
     n, t = trainer.cfg.num_envs, trainer.cfg.unroll_length
     key = jax.random.PRNGKey(7)
@@ -79,6 +83,9 @@ def measure(trainer: Trainer, iterations: int) -> dict:
 
     iteration_s = _timed(pipelined, iterations)
     synced_s = _timed(synced, iterations)
+    if profile:
+        with jax.profiler.trace(profile, create_perfetto_trace=True):
+            jax.block_until_ready(pipelined())
 
     env_compile, env_run, _, _ = bench_env(trainer.env, n, t * iterations)
     env_s = env_run / iterations
@@ -109,6 +116,9 @@ def report(row: dict) -> str:
                         ("iteration", "iteration, pipelined"), ("iteration_host_sync", "iteration, host sync")):
         rate = f"{sps[name]:>14,.0f}" if name in sps else f"{'':>14}"
         lines.append(f"{label:<28}{ms[name]:>16.2f}{rate}")
+    if ms["rest"] < 0:
+        lines.append("(the rest is negative: the rollout and the update, each timed as a program of its own, took "
+                     "longer than the whole iteration's one program, so here their difference is not the rest's cost)")
     lines.append(f"iteration / env env-steps/s: {row['ratio_iteration_to_env']:.3f} pipelined, "
                  f"{row['ratio_host_sync_to_env']:.3f} with a host sync per iteration (issue 34 wants >= 0.9)")
     return "\n".join(lines)
@@ -123,6 +133,7 @@ def main(argv=None) -> int:
     p.add_argument("--motion", nargs="*", default=None, help="motion files (default: the bundled default motion)")
     p.add_argument("--hidden", type=int, default=None, help="one width for every layer of both networks (CPU checks)")
     p.add_argument("--json", default=None, help="also write the row to this file")
+    p.add_argument("--profile", default=None, help="also trace one iteration with jax.profiler into this folder")
     p.add_argument("train_flags", nargs="*", help="after --: further pmx.train_policy flags")
     a = p.parse_args(argv)
     if a.envs < 1 or a.iterations < 1:
@@ -134,7 +145,7 @@ def main(argv=None) -> int:
         flags += ["--policy-hidden", *[str(a.hidden)] * 3, "--value-hidden", *[str(a.hidden)] * 3]
     args = train_policy.parse_args(flags + a.train_flags)
     _, _, env, ppo, ccfg = train_policy.build(args)
-    row = measure(Trainer(env, ppo, ccfg), a.iterations)
+    row = measure(Trainer(env, ppo, ccfg), a.iterations, a.profile)
     print(report(row), flush=True)
     if a.json:
         with open(a.json, "w") as f:
