@@ -149,13 +149,15 @@ case "${1:-}" in
     python3 -c "import warp" > /dev/null 2>&1 || { echo "no warp in /tmp/site: run warp-install first" >&2; exit 1; }
     shift; envs=("$@"); [ ${#envs[@]} -gt 0 ] || envs=(4096)
     # issue 34 item 5: the whole training iteration against the environment, piece by piece, per world count
+    # the first count's iteration also traced (its Perfetto trace comes back; the larger .xplane.pb stays)
+    prof=(--profile "/tmp/profile_${envs[0]}")
     for n in "${envs[@]}"; do
       python3 -m bench.iteration_ratio --envs "$n" --iterations 20 --impl warp --json "$OUT/bench_iteration_$n.json" \
-        --profile "/tmp/profile_$n" >> "$OUT/bench_iteration.txt" 2>&1
+        "${prof[@]}" >> "$OUT/bench_iteration.txt" 2>&1
+      prof=()
     done
-    # the Perfetto trace of the first count's iteration (the TensorBoard .xplane.pb stays: it is larger)
-    t=$(find "/tmp/profile_${envs[0]}" -name 'perfetto_trace.json.gz' | head -n 1)
-    [ -n "$t" ] && cp "$t" "$OUT/iteration_${envs[0]}.trace.json.gz"
+    t=$(find "/tmp/profile_${envs[0]}" -name 'perfetto_trace.json.gz' 2>/dev/null | head -n 1)
+    if [ -n "$t" ]; then cp "$t" "$OUT/iteration_${envs[0]}.trace.json.gz"; fi
     ;;
   bench-mjlab)
     python3 -c "import warp" > /dev/null 2>&1 || { echo "no warp in /tmp/site: run warp-install first" >&2; exit 1; }

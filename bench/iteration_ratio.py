@@ -71,10 +71,13 @@ def measure(trainer: Trainer, iterations: int, profile: str | None = None) -> di
     rollout_s = _timed(lambda: rollout(ts, key), iterations)
     sgd_s = _timed(lambda: sgd(ts, data, key), iterations)
 
-    state = {"ts": ts}
+    state = {"ts": ts, "last": None}
 
-    def pipelined():
+    def pipelined():   # as pmx.train_policy's loop: this one dispatched, then the last one's metrics read
         state["ts"], metrics = trainer.iteration(state["ts"])
+        if state["last"] is not None:
+            jax.device_get(state["last"])
+        state["last"] = metrics
         return metrics
 
     def synced():

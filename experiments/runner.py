@@ -129,8 +129,8 @@ class Unit:
     the commands succeeded (e.g. writing a table), before the stamp. ``spec`` (JSON-able): the
     settings the output depends on, kept in the stamp and compared when the unit is skipped;
     ``continues(have, want)`` (optional): True when a stamp's spec ``have`` is one that ``spec``
-    carries further (the unit runs again instead of being skipped or refused); ``needs``: names of units of the same stage that must be done first (parallel runs only: in order,
-    they are)."""
+    carries further (the unit runs again instead of being skipped or refused); ``needs``: names of
+    units of the same stage that must be done first (parallel runs only: in order, they are)."""
     name: str
     stage: str
     out: Path
@@ -207,8 +207,10 @@ def stamped_spec(unit_out: Path):
 
 def continued(u: Unit) -> bool:
     """Whether the stamped unit ``u`` is one that its spec carries further (``Unit.continues``)."""
-    return (u.continues is not None and u.spec is not None and is_done(u.out)
-            and stamped_spec(u.out) != _jsonable(u.spec) and u.continues(stamped_spec(u.out), _jsonable(u.spec)))
+    if u.continues is None or u.spec is None or not is_done(u.out):
+        return False
+    have, want = stamped_spec(u.out), _jsonable(u.spec)
+    return have != want and u.continues(have, want)
 
 
 def stamp_seconds(unit_out: Path) -> float | None:
