@@ -149,7 +149,8 @@ case "${1:-}" in
     python3 -c "import warp" > /dev/null 2>&1 || { echo "no warp in /tmp/site: run warp-install first" >&2; exit 1; }
     shift; envs=("$@"); [ ${#envs[@]} -gt 0 ] || envs=(4096)
     # issue 34 item 5: the whole training iteration against the environment, piece by piece, per world count
-    # the first count's iteration also traced (its Perfetto trace comes back; the larger .xplane.pb stays)
+    # the first count's iteration also traced, after its row is written (its Perfetto trace comes back; the larger
+    # .xplane.pb stays); on an H100 2026-12-23 the traced MJX-Warp iteration failed (results/iteration_ratio_h100/)
     prof=(--profile "/tmp/profile_${envs[0]}")
     for n in "${envs[@]}"; do
       python3 -m bench.iteration_ratio --envs "$n" --iterations 20 --impl warp --json "$OUT/bench_iteration_$n.json" \

@@ -22,12 +22,15 @@ of the pipelined iteration's env-steps/s to the environment's, which issue 34 wa
 GPU. Figures are this machine's; the JSON row names it. ``--profile DIR`` also records one
 pipelined iteration with ``jax.profiler`` into DIR (a Perfetto trace, ``perfetto_trace.json.gz``,
 that ui.perfetto.dev opens, beside TensorBoard's ``*.xplane.pb``): which kernels the rest of the iteration
-spends its time in.
+spends its time in. The trace is taken after the row is printed and written, so a failing trace
+(an H100 run of MJX-Warp under the profiler failed with a CUDA launch failure, 2026-12-23) leaves
+the timings.
 """
 
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 import json
 import platform
 import time
@@ -51,7 +54,8 @@ def _timed(fn, calls: int) -> float:
     return (time.perf_counter() - t0) / calls
 
 
-def measure(trainer: Trainer, iterations: int, profile: str | None = None) -> dict:
+def measure(trainer: Trainer, iterations: int) -> tuple[dict, Callable]:
+    """The row of timings, and the pipelined iteration (to trace one more after the row is out)."""
     ts = trainer.init()
     n, t = trainer.cfg.num_envs, trainer.cfg.unroll_length
     key = jax.random.PRNGKey(7)
@@ -86,9 +90,6 @@ def measure(trainer: Trainer, iterations: int, profile: str | None = None) -> di
 
     iteration_s = _timed(pipelined, iterations)
     synced_s = _timed(synced, iterations)
-    if profile:
-        with jax.profiler.trace(profile, create_perfetto_trace=True):
-            jax.block_until_ready(pipelined())
 
     env_compile, env_run, _, _ = bench_env(trainer.env, n, t * iterations)
     env_s = env_run / iterations
@@ -106,7 +107,7 @@ def measure(trainer: Trainer, iterations: int, profile: str | None = None) -> di
                          "iteration": compile_iteration},
            "device": str(jax.devices()[0].device_kind), "backend": jax.default_backend(),
            "machine": platform.processor() or platform.machine(), "jax": jax.__version__}
-    return row
+    return row, pipelined
 
 
 def report(row: dict) -> str:
@@ -148,11 +149,16 @@ def main(argv=None) -> int:
         flags += ["--policy-hidden", *[str(a.hidden)] * 3, "--value-hidden", *[str(a.hidden)] * 3]
     args = train_policy.parse_args(flags + a.train_flags)
     _, _, env, ppo, ccfg = train_policy.build(args)
-    row = measure(Trainer(env, ppo, ccfg), a.iterations, a.profile)
+    row, pipelined = measure(Trainer(env, ppo, ccfg), a.iterations)
     print(report(row), flush=True)
     if a.json:
         with open(a.json, "w") as f:
             json.dump(row, f, indent=1)
+    if a.profile:   # after the row is out: on an H100 a traced MJX-Warp iteration failed with a CUDA launch
+        # failure (experiments/results/iteration_ratio_h100/), which must not take the timings with it
+        with jax.profiler.trace(a.profile, create_perfetto_trace=True):
+            jax.block_until_ready(pipelined())
+        print(f"traced one pipelined iteration into {a.profile}", flush=True)
     return 0
 
 
