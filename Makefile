@@ -7,7 +7,7 @@ EXTRAS  ?= dev
 # (EXTRAS=dev,cuda on an NVIDIA box: jax's CUDA build; docs/installation.md)
 export PYTHONUNBUFFERED := 1
 
-.PHONY: setup test test-fast test-warp bench bench-first-hour train-policy eval see-policy train-estimator assets clean-venv
+.PHONY: setup test test-long test-fast test-warp bench bench-first-hour train-policy eval see-policy train-estimator assets clean-venv
 
 $(STAMP): pyproject.toml
 	@test -x $(PYTHON) || $(PY) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -25,11 +25,16 @@ assets: $(STAMP)
 # so its module-scoped compiled envs and trainers are still built once (docs/testing.md).
 TEST_JOBS ?= 2
 # The tests marked `warp` need the optional warp extra (MJX-Warp): `make test-warp` installs it and runs them.
+# The tests marked `long` run the trainer command end to end in several processes (interrupted and resumed
+# runs, two devices, PBHC's resume): `make test-long` runs them; CI (.ci/run) runs all three targets.
 test: $(STAMP)
-	$(PYTHON) -m pytest -q -n $(TEST_JOBS) --dist loadfile -m "not warp" tests
+	$(PYTHON) -m pytest -q -n $(TEST_JOBS) --dist loadfile -m "not warp and not long" tests
+
+test-long: $(STAMP)
+	$(PYTHON) -m pytest -q -n $(TEST_JOBS) --dist loadfile -m "long and not warp" tests
 
 test-fast: $(STAMP)
-	$(PYTHON) -m pytest -q -n $(TEST_JOBS) --dist loadfile -m "not slow and not warp" tests
+	$(PYTHON) -m pytest -q -n $(TEST_JOBS) --dist loadfile -m "not slow and not warp and not long" tests
 
 test-warp: $(STAMP)
 	$(PYTHON) -m pip install -q -e ".[$(EXTRAS),warp]"

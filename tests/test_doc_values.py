@@ -187,7 +187,15 @@ def test_the_test_targets_as_docs_testing_quotes_them():
     text = _doc("docs/testing.md")
     quoted = re.search(r"`make test` runs `([^`]*)`", text).group(1)
     assert _makefile_recipe("test") == "$(PYTHON) -m " + quoted
-    assert "-m warp" in _makefile_recipe("test-warp") and '-m "not slow and not warp"' in _makefile_recipe("test-fast")
+    quoted_long = re.search(r"`make test-long` runs `([^`]*)`", text).group(1)
+    assert _makefile_recipe("test-long") == "$(PYTHON) -m " + quoted_long
+    assert "-m warp" in _makefile_recipe("test-warp")
+    assert '-m "not slow and not warp and not long"' in _makefile_recipe("test-fast")
+    # every test runs in CI: make test and make test-long split the suite by the `long` marker, and CI runs
+    # both and the warp tests
+    assert '"not warp and not long"' in quoted and '"long and not warp"' in quoted_long
+    ci = _doc(".ci/run")
+    assert all(re.search(rf"^make {t}(\s|$)", ci, re.M) for t in ("test", "test-long", "test-warp"))
 
 
 def test_the_video_stride_the_docs_quote():

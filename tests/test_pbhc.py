@@ -220,6 +220,7 @@ def test_pbhc_iteration_adapts_the_factors_and_resumes_exactly(pbhc_trainer, tmp
 
 
 @pytest.mark.slow   # three tiny pbhc runs of the command (one compilation, the others from the XLA cache)
+@pytest.mark.long   # (about 170 s on the 2-core box): `make test-long`, not `make test`
 @pytest.mark.timeout(2400)   # 200 s on an idle 2-core box; over 900 s when other jobs share it
 def test_pbhc_cli_resume_equals_the_uninterrupted_run(tmp_path, capsys):
     """``python -m pmx.train_policy --policy pbhc``: 2 iterations in one go, and 1 then ``--resume`` to

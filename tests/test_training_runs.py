@@ -21,6 +21,9 @@ from pmx.rl import portable
 from pmx.rl.bundle import load_bundle
 from pmx.run.checkpoint import Checkpointer
 
+# trainer subprocesses end to end (minutes each on the 2-core box): `make test-long`, not `make test`
+pytestmark = pytest.mark.long
+
 
 # the policy trainer in a subprocess, with SIGTERMs sent during chosen checkpoint saves
 # (tests/stop_signals.py) and, with "log:N", while iteration N is logged (between iterations)
@@ -120,7 +123,6 @@ def _rows(run):
                        sort_keys=True) for line in (run / "metrics.jsonl").read_text().splitlines()]
 
 
-@pytest.mark.slow
 def tb_scalars(tb_dir, tag):
     """(step, value) of ``tag`` in the TensorBoard event files of ``tb_dir``, in step order (the
     TFRecord framing read by hand: length, its CRC, the Event proto, its CRC)."""

@@ -12,6 +12,7 @@ from conftest import RECORDING_TRAINER, TRAIN_CLI_ARGS, run_trainer_script
 
 
 @pytest.mark.slow
+@pytest.mark.long   # two trainer subprocesses: `make test-long`, not `make test`
 @pytest.mark.timeout(1500)   # two trainer subprocesses of up to 900 s each (each compiles a training iteration)
 def test_two_devices_train_like_one(tmp_path, request):
     record = tmp_path / "record"
