@@ -51,9 +51,10 @@
 #                                                  policy's bundle, config, metrics, per-clip falls, plots, stamp;
 #                                                  (table3: each estimator's config, metrics, split, stamp and pred/);
 #                                                  (in 15-MiB parts .tgz.partNN when larger than that);
-#                                                  PORTABLE=1: $OUT/portable/*.npz, the policies' portable states
-#                                                  (carry them as <out>/portable on a fresh machine: the runner
-#                                                  goes on from them)
+#                                                  PORTABLE=1: $OUT/portable.tar.partNN, the policies' portable
+#                                                  states in one tar (`cat portable.tar.part* | tar xf - -C <out>`,
+#                                                  then carry <out>/portable on a fresh machine: the runner goes
+#                                                  on from them)
 #   bench/gpu_run.sh parallel "SUBCOMMAND" "SUBCOMMAND" ...
 #                                                  several subcommands at once, the GPU memory split between them
 # Carry .whl (or .devsite, the same packages in 6.2 MB: bench/pack_device_site.sh) and assets/g1/generated
@@ -130,10 +131,12 @@ case "${1:-}" in
     if [ "$(stat -c %s "$OUT/experiment_${module}.tgz")" -gt 15728640 ]; then
       split -b 15M -d "$OUT/experiment_${module}.tgz" "$OUT/experiment_${module}.tgz.part" && rm "$OUT/experiment_${module}.tgz"
     fi
-    # PORTABLE=1: also the policies' portable states, one file each (a later machine continues from them:
-    # carry <out>/portable); off by default, since six of about 6 MiB pass the 8 files and 64 MiB that come back
+    # PORTABLE=1: also the policies' portable states (a later machine continues from them: carry <out>/portable),
+    # as one tar in parts of 15 MiB, since one file each passed the 8 files that come back (six states of about
+    # 6 MiB beside the archive: two were left out on 2026-12-23); join them with
+    # `cat portable.tar.part* | tar xf - -C <out>`. Off by default: with the archive about 60 of the 64 MiB
     if [ "${PORTABLE:-0}" = 1 ] && ls "$out"/portable/*.npz > /dev/null 2>&1; then   # (table3 has none)
-      mkdir -p "$OUT/portable" && cp "$out"/portable/*.npz "$OUT/portable/"
+      tar cf - -C "$out" portable | split -b 15M -d - "$OUT/portable.tar.part"
     fi
     ;;
   bench)
