@@ -16,7 +16,7 @@ from pmx.g1 import constants as g1
 from pmx.motion import __main__ as motion_cli
 from pmx.motion import load, readers
 from pmx.motion.format import MotionFileError
-from pmx.motion.library import (MotionLibrary, MotionLibraryError, clip_sha256, load_library,
+from pmx.motion.library import (MotionLibrary, MotionLibraryError, clip_sha256, float32_clip_sha256, load_library,
                                 motion_files)
 
 REPO = Path(__file__).resolve().parents[1]
@@ -375,12 +375,15 @@ def test_load_library_clips_names_record_index(tmp_path, csv_rows, hands_up):
     assert a.index("karate/short") == 1 and a.index(a.hashes[1]) == 1
     with pytest.raises(KeyError, match="library of 3 clips"):
         a.index("nope")
-    # hashes: the same clips loaded again hash the same; different clips differ; the npz of the CSV
-    # at 60 fps round-trips through float32, resampled from those values: FK inputs differ in the
-    # last bits, so its content (and hash) is its own
+    # hashes: the same clips loaded again hash the same; different clips differ. The npz of the CSV at
+    # 60 fps round-trips through float32 and is resampled from those values: about a quarter of its
+    # values differ from the CSV clip's in their last float32 bit, so its exact-bytes hash is its own;
+    # whether its grid hash is the CSV's depends on whether one of those values crosses a grid boundary
+    # (a chance of about 1e-3 each), so it is not asserted
     b = load_library([lib], input_fps=60, progress=False)
     assert a.hashes == b.hashes
-    assert len(set(a.hashes)) == 3
+    assert a.hashes[0] != a.hashes[1] != a.hashes[2]
+    assert float32_clip_sha256(a.motions[0]) != float32_clip_sha256(a.motions[2])
     assert clip_sha256(a.motions[0]) == a.hashes[0]
     m = a.motions[0]
     assert clip_sha256(m.replace(joint_pos=m.joint_pos + np.float32(1e-3))) != a.hashes[0]

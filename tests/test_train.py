@@ -388,6 +388,15 @@ def test_library_mismatch_names_the_clips():
         check_library(a, b, "run")
     with pytest.raises(LibraryMismatchError, match="another order"):
         check_library(a, {"clips": a["clips"][::-1]}, "run")
+    # a run recorded before clip_sha256 (its sha256 is the older float32 hash) matches today's record
+    # of the same clips, which holds that hash as sha256_float32 beside the new one
+    today = {"clips": [dict(c, sha256="a" * 64, sha256_float32=c["sha256"]) for c in a["clips"]]}
+    check_library(a, today, "run")
+    check_library(today, json.loads(json.dumps(today)), "run")
+    other = {"clips": [dict(today["clips"][0], sha256_float32="5" * 64), *today["clips"][1:]]}
+    check_library(today, other, "run")   # the new hashes agree: the float32 bytes differed in a last bit
+    with pytest.raises(LibraryMismatchError, match="clip 'dance/a' has other content"):
+        check_library(a, other, "run")
 
 
 def test_cli_resume_with_another_library_is_a_named_error(tmp_path):

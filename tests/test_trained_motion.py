@@ -18,7 +18,8 @@ from pmx.eval.__main__ import main
 from pmx.eval.reference_bundle import reference_following_bundle
 from pmx.g1 import constants as g1
 from pmx.motion import default_motion, load_motion
-from pmx.motion.library import DEFAULT_MOTION_SOURCE, MotionLibrary, clip_sha256, load_library
+from pmx.motion.library import (DEFAULT_MOTION_SOURCE, MotionLibrary, clip_hashes, clip_sha256,
+                                float32_clip_sha256, load_library)
 
 REPO = Path(__file__).resolve().parents[1]
 LIBRARY_RUN = REPO / "experiments" / "results" / "library_g1_moves_gpu" / "psp"
@@ -57,11 +58,42 @@ def test_the_content_hash_is_of_the_clip_not_its_file(tmp_path, real_data):
     jp = m.joint_pos.copy()
     jp[3, 0] += 1e-3
     assert clip_sha256(m.replace(joint_pos=jp)) != clip_sha256(m)
+    # the committed bundle was written before clip_sha256 rounded to its grid: it records the older
+    # float32 hash, which the clip still matches (clip_hashes); not at another frame rate
     recorded = {c["name"]: c["sha256"] for c in json.loads((LIBRARY_RUN / "policy" / "policy.json").read_text())
                 ["library"]["clips"]}
     csv = real_data("B_HandsUp.csv")
-    assert load_library([csv], input_fps=60.0, progress=False).hashes[0] == recorded["B_HandsUp"]
-    assert load_library([csv], input_fps=30.0, progress=False).hashes[0] != recorded["B_HandsUp"]
+    at60 = load_library([csv], input_fps=60.0, progress=False).motions[0]
+    assert recorded["B_HandsUp"] in clip_hashes(at60) and recorded["B_HandsUp"] == float32_clip_sha256(at60)
+    assert recorded["B_HandsUp"] not in clip_hashes(load_library([csv], input_fps=30.0, progress=False).motions[0])
+
+
+def test_the_content_hash_is_of_values_on_its_grid(real_data):
+    """clip_sha256 is the SHA-256 of the clip's arrays rounded to HASH_GRID (a hand computation); a
+    last-bit change of every value that is not within that change of a rounding boundary (what another
+    processor's trigonometry gives) leaves it, a change by one grid step of one value does not; the
+    older float32 hash changes with any bit."""
+    import hashlib
+    from pmx.motion.library import HASH_ARRAYS, HASH_GRID
+    m = load_library([real_data("B_HandsUp.csv")], input_fps=60.0, progress=False).motions[0]
+    h = hashlib.sha256(f"pmx-clip-v2 fps={float(m.fps)!r} grid={HASH_GRID!r}".encode())
+    for k in HASH_ARRAYS:
+        h.update(np.round(np.asarray(getattr(m, k), np.float64) / HASH_GRID).astype(np.int64).tobytes())
+    assert clip_sha256(m) == h.hexdigest()
+    moved = {}
+    for k in HASH_ARRAYS:
+        x = np.asarray(getattr(m, k))
+        up = np.nextafter(x, np.inf)
+        # the values whose one-ulp step crosses no rounding boundary of the grid (nearly all of them)
+        safe = np.rint(np.asarray(x, np.float64) / HASH_GRID) == np.rint(np.asarray(up, np.float64) / HASH_GRID)
+        assert safe.mean() > 0.99
+        moved[k] = np.where(safe, up, x).astype(x.dtype)
+    nudged = m.replace(**moved)
+    assert not np.array_equal(nudged.joint_pos, m.joint_pos)
+    assert clip_sha256(nudged) == clip_sha256(m) and float32_clip_sha256(nudged) != float32_clip_sha256(m)
+    jp = m.joint_pos.copy()
+    jp[5, 3] += HASH_GRID
+    assert clip_sha256(m.replace(joint_pos=jp)) != clip_sha256(m)
 
 
 def test_without_motion_a_default_run_is_evaluated_on_the_bundled_default(tmp_path, capsys):

@@ -24,6 +24,7 @@ import numpy as np
 
 from pmx.eval import metrics as M
 from pmx.eval.rollout import CpuEvaluator, EvalSettings, bundle_env_config
+from pmx.motion.library import clip_hashes
 from pmx.rl.bundle import PolicyBundle
 from pmx.sim import config as env_config
 
@@ -70,7 +71,7 @@ def evaluate_clip(bundle: PolicyBundle, task: ClipTask, settings: EvalSettings, 
                   progress: bool = False) -> dict:
     """``CpuEvaluator.evaluate`` of one clip under the run's ``cfg`` plus what identifies it (name,
     source, frames, fps, duration, content hash)."""
-    ev = CpuEvaluator(bundle, task.motion, settings, cfg, clip=(task.sha256, task.name))
+    ev = CpuEvaluator(bundle, task.motion, settings, cfg, clip=(*clip_hashes(task.motion), task.name))
     try:
         out = ev.evaluate(progress=progress, keep_trial=task.keep_trial, ground_truth=task.ground_truth)
     except ValueError as e:

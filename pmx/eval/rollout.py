@@ -44,7 +44,7 @@ import mujoco
 import numpy as np
 
 from pmx.eval import metrics as M
-from pmx.motion.library import clip_sha256
+from pmx.motion.library import clip_hashes
 from pmx.rl.bundle import PolicyBundle
 from pmx.sim import config as env_config
 from pmx.g1 import constants as g1
@@ -432,14 +432,14 @@ def frame_noise_table(key: jax.Array, cfg: env_config.ProprioObsConfig, n: int) 
 def bundle_clip(clips: list[dict], motion, clip: int | str | tuple[str, ...] | None, where) -> int:
     """The index of the evaluated clip in the bundle's library ``clips`` (its record's entries:
     ``name``, ``sha256``): ``clip`` as an index, or as a key (or keys, tried in order) that is a
-    clip's content hash or name; by default the motion's own content hash
-    (``pmx.motion.library.clip_sha256``), then the name of its file (its ``metadata["source"]`` stem)."""
+    clip's content hash or name; by default the motion's own content hashes
+    (``pmx.motion.library.clip_hashes``), then the name of its file (its ``metadata["source"]`` stem)."""
     if isinstance(clip, (int, np.integer)):
         if not 0 <= int(clip) < len(clips):
             raise ValueError(f"{where}: clip {clip} of a library of {len(clips)} clips")
         return int(clip)
     if clip is None:
-        clip = (clip_sha256(motion), str(motion.metadata.get("source", "")).rsplit("/", 1)[-1].rsplit(".", 1)[0])
+        clip = (*clip_hashes(motion), str(motion.metadata.get("source", "")).rsplit("/", 1)[-1].rsplit(".", 1)[0])
     keys = (clip,) if isinstance(clip, str) else tuple(clip)
     for key in keys:
         for field in ("sha256", "name"):

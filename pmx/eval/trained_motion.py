@@ -23,7 +23,8 @@ from pathlib import Path
 
 from pmx.control_rate import CONTROL_FPS
 from pmx.motion.format import MotionFileError, check_control_rate_motion
-from pmx.motion.library import (DEFAULT_MOTION_NAME, DEFAULT_MOTION_SOURCE, MotionLibrary, clip_sha256, load_clip)
+from pmx.motion.library import (DEFAULT_MOTION_NAME, DEFAULT_MOTION_SOURCE, MotionLibrary, clip_hashes,
+                               clip_sha256, load_clip)
 
 MOTION_FLAG = "--motion FILE"
 OTHER_FLAG = "--allow-other-motion"
@@ -110,7 +111,7 @@ def trained_library(bundle, input_fps: float | None = None, clips: list[Recorded
             except MotionFileError as e:
                 raise TrainedMotionError(f"{e} (the run's motion, recorded in {where}): pass {MOTION_FLAG}") from None
         sha = clip_sha256(motion)
-        if c.sha256 and sha != c.sha256:
+        if c.sha256 and c.sha256 not in clip_hashes(motion):
             raise TrainedMotionError(
                 f"{c.source}: not the clip {c.name!r} the run was trained on (content sha256 {sha[:12]}..., {where} "
                 f"records {c.sha256[:12]}...; changed since, or another --input-fps): pass {MOTION_FLAG}"
@@ -135,7 +136,7 @@ def check_clips(bundle, library, allow_other: bool = False) -> list[str]:
     hashed = {c.sha256 for c in recorded if c.sha256}
     names = {c.file_name for c in recorded}
     if hashed:
-        other = [i for i, h in enumerate(library.hashes) if h not in hashed]
+        other = [i for i, m in enumerate(library.motions) if not hashed & set(clip_hashes(m))]
         notes = [f"{library.num_clips - len(other)} of {library.num_clips} clip(s) matched to the run's by content hash"]
     else:
         other = [i for i, s in enumerate(library.sources)

@@ -43,16 +43,44 @@ class MotionLibraryError(MotionFileError):
         super().__init__(where, f"{len(self.errors)} of {total} clips cannot be used:\n{lines}")
 
 
+# The grid clip_sha256 rounds a clip's values to before hashing: 2^-14 (61 micrometres, 61 microradians,
+# 6e-5 of a quaternion component), far below any difference between two clips that matters and far above
+# the last-bit differences two processors give the same computation (a resampling slerp or an FK pass
+# through SIMD and scalar trigonometric code): a clip loaded on another machine hashes the same unless one
+# of its ~1e5 values lies within such a last-bit difference of a rounding boundary (about 1e-6 per clip).
+HASH_GRID = 2.0 ** -14
+HASH_ARRAYS = ("joint_pos", "body_pos_w", "body_quat_w")
+
+
 def clip_sha256(motion: Motion) -> str:
-    """Hex SHA-256 of a clip's content: its fps (as text) and the float32 bytes of ``joint_pos``,
-    ``body_pos_w`` and ``body_quat_w`` (C order, joints and bodies in pmx's order). It depends on
-    nothing else: not the file's name, format or npz zip metadata, nor the derived velocities and
-    contacts. The same clip loaded twice hashes the same, and so does a Unitree CSV loaded at the
-    same ``--input-fps`` (the hash is of the clip as the environment sees it, at the control rate)."""
+    """Hex SHA-256 of a clip's content: its fps (as text) and ``joint_pos``, ``body_pos_w`` and
+    ``body_quat_w`` (C order, joints and bodies in pmx's order) rounded to ``HASH_GRID`` (as int64).
+    It depends on nothing else: not the file's name, format or npz zip metadata, nor the derived
+    velocities and contacts. The same clip loaded twice hashes the same, on this machine and on another
+    (see ``HASH_GRID``), and so does a Unitree CSV loaded at the same ``--input-fps`` (the hash is of
+    the clip as the environment sees it, at the control rate). Records written before this hash
+    (2026-12-23) hold ``float32_clip_sha256``; ``clip_hashes`` gives both, to match either."""
+    h = hashlib.sha256(f"pmx-clip-v2 fps={float(motion.fps)!r} grid={HASH_GRID!r}".encode())
+    for key in HASH_ARRAYS:
+        x = np.asarray(getattr(motion, key), dtype=np.float64)
+        h.update(np.ascontiguousarray(np.rint(x / HASH_GRID), dtype=np.int64).tobytes())
+    return h.hexdigest()
+
+
+def float32_clip_sha256(motion: Motion) -> str:
+    """The content hash that records written before ``clip_sha256`` hold: SHA-256 of the fps (as text)
+    and the float32 bytes of the same arrays (exact bits, so another processor's last-bit differences
+    could change it)."""
     h = hashlib.sha256(f"fps={float(motion.fps)!r}".encode())
-    for key in ("joint_pos", "body_pos_w", "body_quat_w"):
+    for key in HASH_ARRAYS:
         h.update(np.ascontiguousarray(getattr(motion, key), dtype=np.float32).tobytes())
     return h.hexdigest()
+
+
+def clip_hashes(motion: Motion) -> tuple[str, str]:
+    """Every content hash a record may hold for this clip: ``clip_sha256``, then the older
+    ``float32_clip_sha256``. A recorded hash matches the clip when it is one of them."""
+    return clip_sha256(motion), float32_clip_sha256(motion)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -116,7 +144,10 @@ class MotionLibrary:
 
     def record(self) -> dict:
         """What checkpoints, bundles and run configs store to identify the library."""
-        return {"clips": [{"name": n, "frames": int(m.num_frames), "sha256": h, "source": s}
+        # sha256_float32: the older hash too, so that a record of a run from before clip_sha256 still
+        # matches this library's (pmx.rl.train.library_differences)
+        return {"clips": [{"name": n, "frames": int(m.num_frames), "sha256": h,
+                           "sha256_float32": float32_clip_sha256(m), "source": s}
                           for n, m, s, h in zip(self.names, self.motions, self.sources, self.hashes)]}
 
     def index(self, name_or_hash: str) -> int:

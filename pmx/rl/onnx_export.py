@@ -66,7 +66,7 @@ from pmx.flag_types import OptionalPositiveFloat
 from pmx.g1 import constants as g1
 from pmx.g1 import description as g1_assets
 from pmx.motion import MotionFileError, load_motion
-from pmx.motion.library import clip_sha256
+from pmx.motion.library import clip_hashes
 from pmx.rl.bundle import PolicyBundle, file_sha256, load_bundle, tracked_reference
 from pmx.rl.onnx_metadata import BEYONDMIMIC_TERM_NAMES, env_config_entry
 from pmx.sim import observations
@@ -470,7 +470,7 @@ def library_clip_reference(bundle: PolicyBundle, source: str, motion_file=None, 
     """The clip ``clip`` (default: the library's first) of a bundle that records its motion library
     (``policy.json["library"]``): from the bundle's ``reference/*`` when that is the clip, else
     loaded from ``motion_file`` or the clip's recorded source and checked against the clip's content
-    hash (``pmx.motion.library.clip_sha256``)."""
+    hash (``pmx.motion.library.clip_hashes``: this one or the older one)."""
 
     m = bundle.meta
     clips = m["library"]["clips"]
@@ -489,7 +489,7 @@ def library_clip_reference(bundle: PolicyBundle, source: str, motion_file=None, 
                          f"{src!r} is not here; pass --motion FILE (the clip's file)")
     fps = 1.0 / float(m["ctrl_dt"])
     motion = load_motion(path, fps=input_fps if input_fps is not None else m.get("input_fps"), target_fps=fps)
-    if entry.get("sha256") and clip_sha256(motion) != entry["sha256"]:
+    if entry.get("sha256") and entry["sha256"] not in clip_hashes(motion):
         raise ValueError(f"{path}: not the run's clip {name!r} (its content hash differs from the one recorded "
                          f"in {source}; another file, or a wrong --input-fps?)")
     return tracked_reference(motion, motion.body_names), str(Path(path).resolve()), file_sha256(path)

@@ -499,6 +499,14 @@ class LibraryMismatchError(CheckpointError):
     """A resume (or a checkpoint) with another motion library than the run's."""
 
 
+def _same_content(a: dict, b: dict) -> bool:
+    """Whether two clip entries of library records hash alike: any content hash of one (``sha256``,
+    and ``sha256_float32``, the older hash that newer records also hold) is one of the other's, or
+    one of them records none."""
+    ha, hb = ({e.get(f) for f in ("sha256", "sha256_float32")} - {None, ""} for e in (a, b))
+    return not ha or not hb or bool(ha & hb)
+
+
 def library_differences(old: dict, new: dict) -> list[str]:
     """What differs between two ``MotionLibrary.record()`` dicts, clip by clip (by name): clips
     only in one, other frame counts or content hashes, another order."""
@@ -510,7 +518,7 @@ def library_differences(old: dict, new: dict) -> list[str]:
         if k in n:
             if int(o[k]["frames"]) != int(n[k]["frames"]):
                 out.append(f"clip {k!r} has {n[k]['frames']} frames, the run's {o[k]['frames']}")
-            elif o[k].get("sha256") and n[k].get("sha256") and o[k]["sha256"] != n[k]["sha256"]:
+            elif not _same_content(o[k], n[k]):
                 out.append(f"clip {k!r} has other content (sha256 {n[k]['sha256'][:12]}..., the run's "
                            f"{o[k]['sha256'][:12]}...)")
     if not out and list(o) != list(n):
