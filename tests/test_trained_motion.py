@@ -58,13 +58,23 @@ def test_the_content_hash_is_of_the_clip_not_its_file(tmp_path, real_data):
     jp = m.joint_pos.copy()
     jp[3, 0] += 1e-3
     assert clip_sha256(m.replace(joint_pos=jp)) != clip_sha256(m)
-    # the committed bundle was written before clip_sha256 rounded to its grid: it records the older
-    # float32 hash, which the clip still matches (clip_hashes); not at another frame rate
+    # the committed library bundle's grid hash of B_HandsUp (from the GPU machine's training; re-recorded
+    # under the grid hash, experiments/results/library_g1_moves_gpu/README.md) is this machine's at 60 fps;
+    # not at 30. A record of before the grid hash (its float32 hash, made here in this process) matches too
     recorded = {c["name"]: c["sha256"] for c in json.loads((LIBRARY_RUN / "policy" / "policy.json").read_text())
                 ["library"]["clips"]}
     csv = real_data("B_HandsUp.csv")
     at60 = load_library([csv], input_fps=60.0, progress=False).motions[0]
-    assert recorded["B_HandsUp"] in clip_hashes(at60) and recorded["B_HandsUp"] == float32_clip_sha256(at60)
+    assert clip_sha256(at60) == recorded["B_HandsUp"]
+    import types
+    from pmx.eval.trained_motion import TrainedMotionError, check_clips
+    lib = MotionLibrary.single(at60, "B_HandsUp", str(csv))
+    old = types.SimpleNamespace(meta={"library": {"clips": [{"name": "B_HandsUp", "frames": at60.num_frames,
+                                                            "sha256": float32_clip_sha256(at60)}]}})
+    assert "1 of 1 clip(s) matched to the run's by content hash" in check_clips(old, lib)[0]
+    old.meta["library"]["clips"][0]["sha256"] = float32_clip_sha256(m)   # another clip's older hash
+    with pytest.raises(TrainedMotionError, match="not the motion"):
+        check_clips(old, lib)
     assert recorded["B_HandsUp"] not in clip_hashes(load_library([csv], input_fps=30.0, progress=False).motions[0])
 
 

@@ -24,7 +24,7 @@ from pathlib import Path
 from pmx.control_rate import CONTROL_FPS
 from pmx.motion.format import MotionFileError, check_control_rate_motion
 from pmx.motion.library import (DEFAULT_MOTION_NAME, DEFAULT_MOTION_SOURCE, MotionLibrary, clip_hashes,
-                               clip_sha256, load_clip)
+                               load_clip)
 
 MOTION_FLAG = "--motion FILE"
 OTHER_FLAG = "--allow-other-motion"
@@ -110,8 +110,9 @@ def trained_library(bundle, input_fps: float | None = None, clips: list[Recorded
                 check_control_rate_motion(motion, 1.0 / CONTROL_FPS, where=path)
             except MotionFileError as e:
                 raise TrainedMotionError(f"{e} (the run's motion, recorded in {where}): pass {MOTION_FLAG}") from None
-        sha = clip_sha256(motion)
-        if c.sha256 and c.sha256 not in clip_hashes(motion):
+        its = clip_hashes(motion)
+        sha = its[0]
+        if c.sha256 and c.sha256 not in its:
             raise TrainedMotionError(
                 f"{c.source}: not the clip {c.name!r} the run was trained on (content sha256 {sha[:12]}..., {where} "
                 f"records {c.sha256[:12]}...; changed since, or another --input-fps): pass {MOTION_FLAG}"
