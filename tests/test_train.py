@@ -1,9 +1,12 @@
 """PSP / BeyondMimic PPO trainer on a few CPU worlds: one iteration learns, a resumed run equals an
-uninterrupted one bit for bit, the curriculum's stage 2 moves o_ref, the policy bundle reproduces
-the Brax policy, checkpoints fail loudly. One training iteration is compiled for the module."""
+uninterrupted one bit for bit, the curriculum's stage 2 moves o_ref, rsl_rl's update (the default)
+and Brax's both learn on the module's own rollouts, the policy bundle reproduces the trained policy,
+checkpoints fail loudly. One training iteration is compiled for the module (with rsl_rl's update;
+Brax's epochs are compiled alone on its rollout: the rollout is the same program for both)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -24,14 +27,23 @@ from pmx.sim import config
 from pmx.sim.tracking_env import TrackingEnv
 from pmx.train_policy import bundle_metadata
 
+# The module env's episode-length cap, in control steps: past the 8 steps of the first rollout, so
+# iteration 1 is what main computed before the cap was set here (MAIN_EPISODE_RETURN), and inside the
+# second, so every world still standing times out there (rsl_rl's time-out rule on real transitions).
+EPISODE_STEPS = 10
+
 
 @pytest.fixture(scope="module")
 def trainer():
-    env = TrackingEnv(default_motion(duration=3.0), config.psp())
-    # Brax's update (pmx's before issue 36): the fixed-seed figures below (MAIN_EPISODE_RETURN) are its;
-    # rsl_rl's, the default, has its own trainer (gae_trainer)
+    cfg = config.psp()
+    cfg = dataclasses.replace(cfg, terminations=dataclasses.replace(
+        cfg.terminations, episode_length_s=EPISODE_STEPS * cfg.ctrl_dt))
+    env = TrackingEnv(default_motion(duration=3.0), cfg)
+    assert env.max_episode_steps == EPISODE_STEPS
+    # rsl_rl's update, the default (Brax's: test_brax_update_learns_on_the_same_rollout)
     ppo = PPOConfig(num_envs=8, unroll_length=8, num_minibatches=2, num_epochs=2,
-                    policy_hidden=(32, 32), value_hidden=(32, 32), advantage="brax")
+                    policy_hidden=(32, 32), value_hidden=(32, 32))
+    assert ppo.advantage == "gae"
     # a threshold every policy passes: stage 2 starts after the first iteration
     trainer = Trainer(env, ppo, cur.CurriculumConfig(switch_threshold=-1e9, kappa=0.2))
     _record_rollouts(trainer)
@@ -40,7 +52,8 @@ def trainer():
 
 def _record_rollouts(trainer):
     """Let ``trainer.iteration`` keep the rollout its update used (``trainer.last_rollout``: the
-    transitions [T, N] and the per-step o_R), so tests can check the update against its own data.
+    transitions [T, N], the per-step o_R and the o_ref each world read), so tests can check the
+    update against its own data.
     Still one compilation: the trainer's ``_iteration`` jitted with the rollout as extra outputs."""
     rollout, seen = trainer._rollout, {}
 
@@ -51,7 +64,7 @@ def _record_rollouts(trainer):
     def iteration_and_rollout(ts):
         new, metrics = trainer._iteration(ts)
         _, data, step_metrics = seen.pop("rollout")
-        return new, metrics, (data, step_metrics["pressure/o_robot"])
+        return new, metrics, (data, step_metrics["pressure/o_robot"], step_metrics["pressure/o_ref"])
 
     trainer._rollout = spy
     trainer._jit_iteration = jax.jit(iteration_and_rollout)
@@ -65,7 +78,7 @@ def _record_rollouts(trainer):
 @pytest.fixture(scope="module")
 def history(trainer):
     """Three iterations from the initial state: states [ts0..ts3], metrics [m1..m3] and the
-    rollouts [r1..r3] (r_k: the transitions of iteration k and their o_R)."""
+    rollouts [r1..r3] (r_k: the transitions of iteration k, their o_R and the o_ref read)."""
     states, metrics, rollouts = [trainer.init()], [], []
     for _ in range(3):
         ts, m = trainer.iteration(states[-1])
@@ -83,29 +96,20 @@ def _leaves_equal(a, b):
 
 @pytest.mark.slow   # the module's trainer: one MJX training iteration compiled (~90 s on 2 cores)
 def test_iteration_changes_parameters_and_logs_finite_metrics(trainer, history):
-    """The update learns: on the rollout it was computed from (a fixed batch, with the observation
-    statistics the rollout acted with), the PPO loss of the new parameters is below that of the old
-    ones, through its policy term. (The value term alone need not fall: its GAE targets are
-    bootstrapped from the value being evaluated.)"""
-    states, metrics, rollouts = history
-    p0, p1 = states[0].params, states[1].params
-    diffs = [float(jnp.max(jnp.abs(a - b))) for a, b in zip(jax.tree_util.tree_leaves(p0), jax.tree_util.tree_leaves(p1))]
-    assert max(diffs) > 0
-    batch = jax.tree_util.tree_map(lambda x: jnp.swapaxes(jnp.asarray(x), 0, 1), rollouts[0][0])   # [N, T]
-    loss = jax.jit(lambda p: trainer._loss(p, states[0].normalizer, batch, jax.random.PRNGKey(7)))
-    (before, m_before), (after, m_after) = loss(p0), loss(p1)
-    assert float(after) < float(before), (float(before), float(after))
-    # at the rollout's own parameters the clipped surrogate is -mean(normalised advantage) = 0; the
-    # update raises the probability of the better actions (measured: -0.075; a flipped gradient
-    # would make it positive)
-    assert abs(float(m_before["policy_loss"])) < 1e-3   # float differences from the rollout's log-probs
-    assert float(m_after["policy_loss"]) < -1e-2, float(m_after["policy_loss"])
+    """Every iteration moves the parameters and logs finite metrics; episodes end (falls in the first
+    rollout, the 10-step cap in the second) and their completion is a fraction of what they could run."""
+    states, metrics, _ = history
+    for k in range(3):
+        diffs = [float(jnp.max(jnp.abs(a - b))) for a, b in zip(jax.tree_util.tree_leaves(states[k].params),
+                                                                 jax.tree_util.tree_leaves(states[k + 1].params))]
+        assert max(diffs) > 0, k
     for m in metrics:
         for k, v in m.items():
             if k != "curriculum/switch_metric":   # per-clip metrics (clip/...) are (C,) arrays
                 assert np.all(np.isfinite(np.asarray(v))), k
+        assert 1e-5 <= float(m["ppo/learning_rate"]) <= 1e-2 and float(m["ppo/approx_kl"]) > 0
     assert int(states[-1].iteration) == 3
-    assert float(metrics[0]["episode/count"]) >= 0
+    assert float(metrics[1]["episode/count"]) > 0
     assert "reward/foot_pressure_offset" in metrics[0]
     for m in metrics:
         c = float(m["episode/completion"])
@@ -138,7 +142,7 @@ def _replay_curriculum(c, rollout, kappa: float, top_percentile: float):
     return (ties inclusive) and, in stage 2, move o_ref by EMA toward their per-frame mean o_R on
     the frames they covered; clear the ended rows. One clip (the module's trainer tracks one motion:
     o_ref (1, T)). Returns (o_ref (1, T), record_sum, record_count, EMA updates)."""
-    data, o_robot = rollout
+    data, o_robot = rollout[:2]
     ex = data.extras["state_extras"]
     assert np.asarray(c.o_ref).shape[0] == 1, "the replay is written for a one-clip library"
     o_ref = np.asarray(c.o_ref, np.float64)[0].copy()
@@ -206,9 +210,10 @@ def test_resume_equals_uninterrupted(trainer, history, tmp_path):
 @pytest.mark.slow   # the module's trainer: one MJX training iteration compiled (~90 s on 2 cores)
 def test_o_ref_has_one_owner_that_the_env_reads(history):
     """The training state holds o_ref once, as the curriculum's; the env's TaskParams is that array;
-    the worlds of each rollout read the o_ref of the iteration's start, which the curriculum has
-    moved away from the human's at the frames they were at (stage 2 from iteration 2)."""
-    states, *_ = history
+    the worlds of each rollout read the o_ref of the iteration's start, at every step at the clip
+    and frame they were at: in iteration 3, where the curriculum (stage 2 from iteration 2) has moved
+    it away from the human's at some of those frames."""
+    states, _, rollouts = history
     paths = [jax.tree_util.keystr(p) for p, _ in jax.tree_util.tree_flatten_with_path(states[3])[0]]
     # (the worlds' state records the value each read at its last step: info / metrics["o_ref"])
     assert [p for p in paths if "o_ref" in p and not p.startswith(".env_state")] == [".curriculum.o_ref"]
@@ -219,49 +224,34 @@ def test_o_ref_has_one_owner_that_the_env_reads(history):
     assert o_ref.shape[0] == 1 and (info["clip"] == 0).all()
     frame = np.clip(info["frame"], 0, o_ref.shape[1] - 1)
     np.testing.assert_array_equal(info["o_ref"], o_ref[info["clip"], frame])
-    assert np.any(o_ref[0, frame] != np.asarray(states[2].curriculum.o_human)[0, frame])
+    data, _, read = rollouts[2]                             # iteration 3: every step [T, N]
+    ex = data.extras["state_extras"]
+    np.testing.assert_array_equal(read, o_ref[ex["done_clip"], ex["done_frame"]])
+    o_human = np.asarray(states[2].curriculum.o_human)
+    assert np.any(read != o_human[ex["done_clip"], ex["done_frame"]])
 
 
-
-# ------------------------------------------------------------- rsl_rl's update (advantage="gae", the default)
-@pytest.fixture(scope="module")
-def gae_trainer():
-    """BeyondMimic with rsl_rl's update; episodes of 5 steps, so every world times out inside the
-    8-step rollout (the time-out rule is exercised on real transitions)."""
-    import dataclasses
-    cfg = config.beyondmimic()
-    cfg = dataclasses.replace(cfg, terminations=dataclasses.replace(cfg.terminations, episode_length_s=5 * cfg.ctrl_dt))
-    ppo = PPOConfig(num_envs=8, unroll_length=8, num_minibatches=2, num_epochs=2,
-                    policy_hidden=(32, 32), value_hidden=(32, 32))
-    assert ppo.advantage == "gae"
-    trainer = Trainer(TrackingEnv(default_motion(duration=2.0), cfg), ppo, cur.CurriculumConfig(enabled=False))
-    _record_rollouts(trainer)
-    return trainer
-
-
-@pytest.mark.slow   # a second MJX training iteration compiled (~90 s on 2 cores)
-def test_gae_update_uses_the_acting_values_once_over_the_batch_and_resumes_exactly(gae_trainer, tmp_path):
-    """On the iteration's own rollout: the values it stored are the critic's at acting time (the
-    state before the update); the update's returns and advantages are rsl_rl's recursion over them
-    (numpy, ``test_advantages``), time-outs bootstrapped from V(s_t); the advantages are normalised
-    over the whole batch; the update lowers rsl_rl's loss on those samples through its policy term;
-    a checkpointed state continues bit for bit; one compilation."""
+# ------------------------------------------------- the two updates: rsl_rl's (advantage="gae", the default), Brax's
+@pytest.mark.slow   # the module's trainer
+def test_gae_update_uses_the_acting_values_once_over_the_batch(trainer, history):
+    """On iteration 2's own rollout (the worlds still standing reach the 10-step cap inside it): the
+    values it stored are the critic's at acting time (the state before the update); the update's
+    returns and advantages are rsl_rl's recursion over them (numpy, ``test_advantages``), time-outs
+    bootstrapped from V(s_t); the advantages are normalised over the whole batch; the update lowers
+    rsl_rl's loss on those samples through its policy term."""
     from test_advantages import GAMMA, LAM, _numpy_rsl_rl
-    from pmx.rl import losses
-    tr = gae_trainer
+    tr = trainer
     assert (tr.cfg.discounting, tr.cfg.gae_lambda) == (GAMMA, LAM)
-    ts0 = tr.init()
-    ts1, m1 = tr.iteration(ts0)
-    data = jax.device_get(tr.last_rollout[0])
-    ts2, _ = tr.iteration(ts1)
+    states, _, rollouts = history
+    ts, data = states[1], rollouts[1][0]
     pe, trunc = data.extras["policy_extras"], np.asarray(data.extras["state_extras"]["truncation"])
     dones = 1.0 - np.asarray(data.discount)
     assert trunc.any() and (dones >= trunc).all()   # time-outs inside the rollout (and they are dones)
-    value_fn = jax.jit(lambda p, o: tr.networks.value_network.apply(ts0.normalizer, p, o))
-    np.testing.assert_allclose(np.asarray(pe["value"]), np.asarray(value_fn(ts0.params.value, data.observation)),
+    value_fn = jax.jit(lambda p, o: tr.networks.value_network.apply(ts.normalizer, p, o))
+    np.testing.assert_allclose(np.asarray(pe["value"]), np.asarray(value_fn(ts.params.value, data.observation)),
                                rtol=1e-5, atol=1e-5)
-    samples = jax.jit(tr.gae_samples)(ts0.params, ts0.normalizer, data)
-    boot = np.asarray(value_fn(ts0.params.value, jax.tree_util.tree_map(lambda x: x[-1], data.next_observation)))
+    samples = jax.jit(tr.gae_samples)(ts.params, ts.normalizer, data)
+    boot = np.asarray(value_fn(ts.params.value, jax.tree_util.tree_map(lambda x: x[-1], data.next_observation)))
     want_ret, want_adv = _numpy_rsl_rl(np.asarray(data.reward), np.asarray(pe["value"]), boot, dones, trunc, GAMMA, LAM)
     np.testing.assert_allclose(np.asarray(samples.returns), want_ret, rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(np.asarray(samples.advantage),
@@ -270,18 +260,34 @@ def test_gae_update_uses_the_acting_values_once_over_the_batch_and_resumes_exact
     assert float(samples.returns[t, w]) == pytest.approx(float(data.reward[t, w] + GAMMA * pe["value"][t, w]), rel=1e-5)
     # the update learns on its own samples: rsl_rl's surrogate goes from ~0 to below 0
     flat = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), samples)
-    loss = jax.jit(lambda p: tr._rsl_rl_loss(p, ts0.normalizer, flat, jax.random.PRNGKey(3)))
-    (before, m_before), (after, m_after) = loss(ts0.params), loss(ts1.params)
+    loss = jax.jit(lambda p: tr._rsl_rl_loss(p, ts.normalizer, flat, jax.random.PRNGKey(3)))
+    (before, m_before), (after, m_after) = loss(ts.params), loss(states[2].params)
     assert abs(float(m_before["policy_loss"])) < 1e-3 and float(m_after["policy_loss"]) < -1e-2
     assert float(after) < float(before)
-    assert all(np.all(np.isfinite(np.asarray(v))) for k, v in m1.items() if k != "curriculum/switch_metric")
-    assert 1e-5 <= float(m1["ppo/learning_rate"]) <= 1e-2 and float(m1["ppo/approx_kl"]) > 0
-    ck = Checkpointer(tmp_path / "ck")
-    ck.save(1, ts1)
-    restored, _ = Checkpointer(tmp_path / "ck").restore(ts0)
-    again, _ = tr.iteration(restored)
-    assert _leaves_equal(again, ts2)
-    assert tr._jit_iteration._cache_size() == 1
+
+
+@pytest.mark.slow   # the module's trainer; Brax's epochs compiled alone (small networks, no env)
+def test_brax_update_learns_on_the_same_rollout(trainer, history):
+    """``advantage="brax"`` (pmx's update before issue 36) on iteration 1's rollout, which is the same
+    program under either update: its epochs (``Trainer._sgd`` of a brax-configured trainer of the same
+    env) move the parameters and lower Brax's PPO loss on that fixed batch (with the observation
+    statistics the rollout acted with) through its policy term; at the rollout's own parameters the
+    clipped surrogate is -mean(normalised advantage) = 0, after the update below 0 (a flipped
+    gradient would make it positive); the KL it adapts the rate by is positive."""
+    states, _, rollouts = history
+    brax = Trainer(trainer.env, dataclasses.replace(trainer.cfg, advantage="brax"), trainer.curriculum_cfg)
+    ts0, data = states[0], rollouts[0][0]
+    params, _, lr, m = jax.jit(brax._sgd)(ts0, data, jax.random.PRNGKey(5))
+    assert max(float(jnp.max(jnp.abs(a - b))) for a, b in zip(jax.tree_util.tree_leaves(ts0.params),
+                                                             jax.tree_util.tree_leaves(params))) > 0
+    assert float(m["approx_kl"]) > 0 and 1e-5 <= float(lr) <= 1e-2
+    batch = jax.tree_util.tree_map(lambda x: jnp.swapaxes(jnp.asarray(x), 0, 1), data)   # [N, T]
+    loss = jax.jit(lambda p: brax._loss(p, ts0.normalizer, batch, jax.random.PRNGKey(7)))
+    (before, m_before), (after, m_after) = loss(ts0.params), loss(params)
+    assert float(after) < float(before), (float(before), float(after))
+    assert abs(float(m_before["policy_loss"])) < 1e-3   # float differences from the rollout's log-probs
+    assert float(m_after["policy_loss"]) < -1e-2, float(m_after["policy_loss"])
+
 
 def _old_layout(ts) -> dict:
     """The flat arrays of ``ts`` as a checkpoint written before o_ref had one owner stored them: the
@@ -314,13 +320,15 @@ def test_old_layout_checkpoint_resumes_or_fails_by_name(trainer, history, tmp_pa
         restore(Checkpointer(tmp_path / "ck"), states[0], step=2)
 
 
-# The episode returns of the three iterations of ``history`` as main's single-motion code computed them
-# before motion libraries existed (2-core CPU dev box, jax 0.9.2, 2026-12-16; iteration 2's was not
-# recorded). They are compared with a tolerance, never bit for bit: XLA's CPU code differs between
-# processors, and on an AMD EPYC box the same run's first return differs in its 7th significant digit
-# (-0x1.a0acd0p-5 against -0x1.a0accc p-5: 2.4e-7 relative). A change of what the run computes (the
-# sampler's start frames, a reward term, the curriculum's o_ref) moves these returns by percents.
-MAIN_EPISODE_RETURN = [float.fromhex("-0x1.a0accc0000000p-5"), None, float.fromhex("-0x1.3680160000000p+0")]   # None: not recorded
+# The episode return of iteration 1 of ``history`` as main's single-motion code computed it before motion
+# libraries existed (2-core CPU dev box, jax 0.9.2, 2026-12-16; then with Brax's update and no episode cap
+# within reach, which leave the first rollout as it is: it acts with the initial parameters, and no world
+# reaches the 10-step cap in its 8 steps; the later iterations' returns, recorded then, depend on both).
+# Compared with a tolerance, never bit for bit: XLA's CPU code differs between processors, and on an AMD
+# EPYC box the same run's return differs in its 7th significant digit (-0x1.a0acd0p-5 against
+# -0x1.a0accc p-5: 2.4e-7 relative). A change of what the run computes (the sampler's start frames, a
+# reward term, the initial parameters) moves it by percents.
+MAIN_EPISODE_RETURN = [float.fromhex("-0x1.a0accc0000000p-5")]   # iteration 1
 MAIN_RETURN_RTOL = 1e-3
 
 
@@ -329,7 +337,7 @@ def test_single_clip_library_reproduces_main(trainer, history):
     """A single motion is a one-clip library: the clip axis, the per-clip sampler, the per-clip
     curriculum and the per-clip metrics leave the numbers of a fixed-seed run as they were: in this
     process, the same three iterations from the initial state again give the same bits (metrics and
-    state); against main's recorded episode returns, agreement within ``MAIN_RETURN_RTOL``."""
+    state); against main's recorded episode return of iteration 1, agreement within ``MAIN_RETURN_RTOL``."""
     states, metrics, _ = history
     ts = trainer.init()
     for i in range(3):
@@ -339,10 +347,10 @@ def test_single_clip_library_reproduces_main(trainer, history):
         want = {k: np.asarray(v) for k, v in jax.device_get(metrics[i]).items()}
         assert got.keys() == want.keys()
         assert all(np.array_equal(got[k], want[k], equal_nan=True) for k in got), i
+    assert float(metrics[0]["episode/count"]) > 0   # falls in the first rollout: a return to compare
     for i, ret in enumerate(MAIN_EPISODE_RETURN):
-        if ret is not None:
-            got = float(metrics[i]["episode/return"])
-            assert got == pytest.approx(ret, rel=MAIN_RETURN_RTOL), (i, got.hex(), float(ret).hex())
+        got = float(metrics[i]["episode/return"])
+        assert got == pytest.approx(ret, rel=MAIN_RETURN_RTOL), (i, got.hex(), float(ret).hex())
 
 
 def _pre_library_layout(ts) -> dict:
@@ -428,16 +436,16 @@ def test_corrupt_checkpoint_is_a_clear_error(history, tmp_path):
 
 
 @pytest.mark.slow   # the module's trainer: one MJX training iteration compiled (~90 s on 2 cores)
-def test_bundle_reproduces_the_brax_policy(trainer, history, tmp_path):
+def test_bundle_reproduces_the_trained_policy(trainer, history, tmp_path):
     states, *_ = history
     ts = states[-1]
     save_bundle(tmp_path / "policy", jax.device_get(ts.params.policy), jax.device_get(ts.normalizer),
                 bundle_metadata(trainer.env, trainer.cfg, "psp", "default"), ts.curriculum.o_human, ts.curriculum.o_ref)
     bundle = load_bundle(tmp_path)
     obs = ts.env_state.obs
-    brax_action, _ = trainer.make_policy((ts.normalizer, ts.params.policy, ts.params.value), deterministic=True)(
+    policy_action, _ = trainer.make_policy((ts.normalizer, ts.params.policy, ts.params.value), deterministic=True)(
         obs, jax.random.PRNGKey(0))
-    np.testing.assert_allclose(bundle.act(np.asarray(obs["state"])), np.asarray(brax_action), rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(bundle.act(np.asarray(obs["state"])), np.asarray(policy_action), rtol=1e-4, atol=1e-4)
     # the ONNX export runs the same policy in onnxruntime and carries the deployment metadata
     import onnxruntime as ort
 
@@ -446,7 +454,7 @@ def test_bundle_reproduces_the_brax_policy(trainer, history, tmp_path):
     assert path == tmp_path / "policy" / "policy.onnx"
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     onnx_action = sess.run(["actions"], {"obs": np.asarray(obs["state"], np.float32)})[0]
-    np.testing.assert_allclose(onnx_action, np.asarray(brax_action), rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(onnx_action, np.asarray(policy_action), rtol=1e-4, atol=1e-4)
     props = sess.get_modelmeta().custom_metadata_map
     assert props["joint_names"].split(",") == bundle.meta["joint_names"]
     np.testing.assert_allclose([float(v) for v in props["joint_stiffness"].split(",")], bundle.meta["kp"], rtol=1e-6)

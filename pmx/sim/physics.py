@@ -50,6 +50,18 @@ WARP_ON_GPU = "pip install -e '.[cuda]' (or '.[cuda13]'), which installs jax's C
 _fallback_said: set = set()
 
 
+# MJX's functions that the environment calls, each jitted once per process. JAX caches the trace of a
+# jitted function by its arguments' types, so every later env of this scene in the process (another
+# config or number of worlds, the reset beside the step, a trainer's shape probe) reuses MJX's traced
+# step and kinematics instead of tracing them again: for the G1 on one CPU core the step's trace was
+# about 5 s of the env step's 15 s under vmap, and a second env's step traced in 4-5 s against 14-20 s
+# (tests and a process that builds several envs gain most). XLA inlines the nested calls: the env's
+# outputs are the same bits as with the plain functions (checked on the CPU, both XLA settings).
+step = jax.jit(mjx.step)
+kinematics = jax.jit(mjx.kinematics)
+com_pos = jax.jit(mjx.com_pos)
+
+
 class PhysicsImplError(ValueError):
     """An implementation that is not one of the choices, or that cannot run here."""
 

@@ -34,7 +34,6 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from brax.envs.base import State
-from mujoco import mjx
 
 from pmx.g1 import constants as g1
 from pmx.g1 import scene as g1_scene
@@ -44,6 +43,7 @@ from pmx.motion.library import MotionLibrary
 from pmx.sim.commands import (MotionRef, TaskParams, clip_table, frame_at, initial_task_params, library_ref,
                               pad_frames, sample_start)
 from pmx.sim.config import EnvConfig
+from pmx.sim import physics
 from pmx.sim.physics import Physics
 from pmx.sim.quantities import SceneIndex, relative_reference, robot_pressure, robot_view
 from pmx.sim.randomize import (DELAY_STREAM, action_delay, delayed_action, push_interval, push_step,
@@ -185,8 +185,8 @@ class TrackingEnv:
         data = self._make_data(model)
         ref = frame_at(self.ref, frame, clip)
         data = data.replace(qpos=qpos, qvel=qvel, ctrl=ref.joint_pos)
-        data = mjx.kinematics(model, data)
-        data = mjx.com_pos(model, data)
+        data = physics.kinematics(model, data)
+        data = physics.com_pos(model, data)
         view = robot_view(data, self.idx, self.cfg.rewards.undesired_contact_force)
         o_ref = params.o_ref[clip, frame]
         zeros = jnp.zeros(g1.NUM_JOINTS)
@@ -246,7 +246,7 @@ class TrackingEnv:
             countdown = info["push_countdown"] - 1
 
         data = data.replace(ctrl=ctrl)
-        data = jax.lax.fori_loop(0, self.n_substeps, lambda _, d: mjx.step(model, d), data)
+        data = jax.lax.fori_loop(0, self.n_substeps, lambda _, d: physics.step(model, d), data)
 
         clip = info["clip"]
         frame = info["frame"] + 1
