@@ -37,13 +37,12 @@ from brax.envs.base import State
 
 from pmx.g1 import constants as g1
 from pmx.g1 import scene as g1_scene
-from pmx.sim import observations, rewards, terminations
+from pmx.sim import observations, physics, rewards, terminations
 from pmx.motion.format import Motion
 from pmx.motion.library import MotionLibrary
 from pmx.sim.commands import (MotionRef, TaskParams, clip_table, frame_at, initial_task_params, library_ref,
                               pad_frames, sample_start)
 from pmx.sim.config import EnvConfig
-from pmx.sim import physics
 from pmx.sim.physics import Physics
 from pmx.sim.quantities import SceneIndex, relative_reference, robot_pressure, robot_view
 from pmx.sim.randomize import (DELAY_STREAM, action_delay, delayed_action, push_interval, push_step,
