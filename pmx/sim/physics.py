@@ -56,7 +56,8 @@ _fallback_said: set = set()
 # step and kinematics instead of tracing them again: for the G1 on one CPU core the step's trace was
 # about 5 s of the env step's 15 s under vmap, and a second env's step traced in 4-5 s against 14-20 s
 # (tests and a process that builds several envs gain most). XLA inlines the nested calls: the env's
-# outputs are the same bits as with the plain functions (checked on the CPU, both XLA settings).
+# outputs were the same bits as with the plain functions (60 steps of 4 PSP worlds, qpos, observations
+# and rewards, under full and under minimal XLA optimisation; 2-core AMD EPYC, jax 0.9.2, 2026-12-24).
 step = jax.jit(mjx.step)
 kinematics = jax.jit(mjx.kinematics)
 com_pos = jax.jit(mjx.com_pos)
