@@ -29,7 +29,8 @@ from pmx.train_policy import bundle_metadata
 
 # The module env's episode-length cap, in control steps: past the 8 steps of the first rollout, so
 # iteration 1 is what main computed before the cap was set here (MAIN_EPISODE_RETURN), and inside the
-# second, so every world still standing times out there (rsl_rl's time-out rule on real transitions).
+# second, so the worlds standing since the start time out there (rsl_rl's time-out rule on real
+# transitions).
 EPISODE_STEPS = 10
 
 
@@ -234,7 +235,7 @@ def test_o_ref_has_one_owner_that_the_env_reads(history):
 # ------------------------------------------------- the two updates: rsl_rl's (advantage="gae", the default), Brax's
 @pytest.mark.slow   # the module's trainer
 def test_gae_update_uses_the_acting_values_once_over_the_batch(trainer, history):
-    """On iteration 2's own rollout (the worlds still standing reach the 10-step cap inside it): the
+    """On iteration 2's own rollout (the worlds standing since the start reach the 10-step cap in it): the
     values it stored are the critic's at acting time (the state before the update); the update's
     returns and advantages are rsl_rl's recursion over them (numpy, ``test_advantages``), time-outs
     bootstrapped from V(s_t); the advantages are normalised over the whole batch; the update lowers

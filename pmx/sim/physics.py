@@ -53,11 +53,12 @@ _fallback_said: set = set()
 # MJX's functions that the environment calls, each jitted once per process. JAX caches the trace of a
 # jitted function by its arguments' types, so every later env of this scene in the process (another
 # config or number of worlds, the reset beside the step, a trainer's shape probe) reuses MJX's traced
-# step and kinematics instead of tracing them again: for the G1 on one CPU core the step's trace was
-# about 5 s of the env step's 15 s under vmap, and a second env's step traced in 4-5 s against 14-20 s
-# (tests and a process that builds several envs gain most). XLA inlines the nested calls: the env's
-# outputs were the same bits as with the plain functions (60 steps of 4 PSP worlds, qpos, observations
-# and rewards, under full and under minimal XLA optimisation; 2-core AMD EPYC, jax 0.9.2, 2026-12-24).
+# step and kinematics instead of tracing them again (tests and a process that builds several envs gain
+# most). `python -m bench.mjx_trace [--plain]` times it: on the 2-core AMD EPYC box (2026-12-24) the
+# vmapped env step traced in 9.3 s for the first env of a process and 3.6-4.2 s for the next two, against
+# 12.8, 10.5 and 11.1 s with the plain functions. XLA inlines the nested calls: the env's outputs are the
+# same bits as with the plain functions (`python -m bench.mjx_trace --compare-bits`: 60 steps of 4 PSP
+# worlds, qpos, observations and rewards; same there under full and minimal XLA optimisation).
 step = jax.jit(mjx.step)
 kinematics = jax.jit(mjx.kinematics)
 com_pos = jax.jit(mjx.com_pos)
